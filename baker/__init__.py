@@ -1,0 +1,1 @@
+"""baker: two-bounce diffuse lightmaps for glTF assets."""

@@ -1,0 +1,108 @@
+"""Every option of a bake, with its default, checked once.
+
+The command line builds its flags and help texts from `BakeOptions` fields, so a default
+lives here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+from .errors import OptionsError
+
+
+@dataclass(frozen=True)
+class BakeOptions:
+    resolution: int = field(
+        default=1024,
+        metadata={"help": "lightmap width and height in texels (square atlas)"},
+    )
+    texel_density: float | None = field(
+        default=None,
+        metadata={
+            "help": "texels per scene unit; the atlas size follows from it "
+            "(overrides --resolution)"
+        },
+    )
+    padding: int = field(
+        default=2, metadata={"help": "texels of padding around every chart"}
+    )
+    unwrap: bool = field(
+        default=False,
+        metadata={"help": "make new lightmap UVs even where the asset has TEXCOORD_1"},
+    )
+    light_resolution: int = field(
+        default=512,
+        metadata={"help": "width and height of every light image (each cube face)"},
+    )
+    pcf_radius: int = field(
+        default=1,
+        metadata={
+            "help": "shadow filter radius in light pixels (0: one bilinear tap; "
+            "1: 3x3 taps, softens the shadow-map aliasing the report shows)"
+        },
+    )
+    shadow_normal_offset: float = field(
+        default=1.0,
+        metadata={
+            "help": "receivers are pushed this many light-pixel footprints along "
+            "their normal before the depth test (scale-free acne guard)"
+        },
+    )
+    shadow_bias: float = field(
+        default=0.5,
+        metadata={"help": "depth tolerance of the shadow test, in light-pixel footprints"},
+    )
+    max_resolution: int = field(
+        default=8192,
+        metadata={"help": "largest lightmap side --texel-density may lead to"},
+    )
+
+    def validated(self) -> "BakeOptions":
+        """Return self when every option is in range; raise OptionsError naming the first that is not."""
+        _require(self.resolution >= 1, f"--resolution must be at least 1, got {self.resolution}")
+        _require(
+            self.resolution <= self.max_resolution,
+            f"--resolution {self.resolution} is above the limit of {self.max_resolution}",
+        )
+        if self.texel_density is not None:
+            _require(
+                self.texel_density > 0 and self.texel_density < float("inf"),
+                f"--texel-density must be a positive number, got {self.texel_density}",
+            )
+        _require(self.padding >= 0, f"--padding must be 0 or more, got {self.padding}")
+        _require(
+            self.light_resolution >= 8,
+            f"--light-resolution must be at least 8, got {self.light_resolution}",
+        )
+        _require(
+            self.light_resolution <= 8192,
+            f"--light-resolution {self.light_resolution} is above the limit of 8192",
+        )
+        _require(
+            0 <= self.pcf_radius <= 8, f"--pcf-radius must be 0 to 8, got {self.pcf_radius}"
+        )
+        _require(
+            0 <= self.shadow_normal_offset <= 16,
+            f"--shadow-normal-offset must be 0 to 16, got {self.shadow_normal_offset}",
+        )
+        _require(
+            0 <= self.shadow_bias <= 16, f"--shadow-bias must be 0 to 16, got {self.shadow_bias}"
+        )
+        return self
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def digest(self) -> str:
+        """A short hash of every option, to key caches and name a bake in reports."""
+        text = json.dumps(self.as_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise OptionsError(message)
