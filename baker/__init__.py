@@ -1,1 +1,23 @@
-"""baker: two-bounce diffuse lightmaps for glTF assets."""
+"""baker: two-bounce diffuse lightmaps for glTF assets.
+
+    result = baker.bake("asset.glb", baker.BakeOptions(resolution=512))
+    baker.write_outputs(result, "lightmap.exr", out_mesh="asset_baked.glb")
+"""
+
+__version__ = "0.1.0"
+
+from .errors import BakeError, ExportError, OptionsError, SceneError, UnwrapError  # noqa: E402
+from .options import BakeOptions  # noqa: E402
+from .pipeline import BakeResult, bake, write_outputs  # noqa: E402
+
+__all__ = [
+    "BakeError",
+    "BakeOptions",
+    "BakeResult",
+    "ExportError",
+    "OptionsError",
+    "SceneError",
+    "UnwrapError",
+    "bake",
+    "write_outputs",
+]

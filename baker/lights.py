@@ -128,7 +128,7 @@ def load_lights_file(path: str | Path) -> list[Light]:
             raise SceneError(f"{entry_where}: must be a JSON object")
         placement = dict(entry)
         if "direction" in entry:
-            placement["rotation"] = _rotation_to_direction(
+            placement["rotation"] = rotation_to_direction(
                 _finite_vector(entry["direction"], 3, f"{entry_where}: direction"), entry_where
             )
         world = node_local_matrix(placement, entry_where)
@@ -136,7 +136,7 @@ def load_lights_file(path: str | Path) -> list[Light]:
     return lights
 
 
-def _rotation_to_direction(direction: np.ndarray, where: str) -> list[float]:
+def rotation_to_direction(direction: np.ndarray, where: str) -> list[float]:
     """The quaternion (x, y, z, w) that turns -Z onto `direction`."""
     norm = np.linalg.norm(direction)
     if norm < 1e-12:

@@ -75,8 +75,8 @@ class BakeOptions:
             )
         _require(self.padding >= 0, f"--padding must be 0 or more, got {self.padding}")
         _require(
-            self.light_resolution >= 8,
-            f"--light-resolution must be at least 8, got {self.light_resolution}",
+            self.light_resolution >= 32,
+            f"--light-resolution must be at least 32, got {self.light_resolution}",
         )
         _require(
             self.light_resolution <= 8192,

@@ -73,6 +73,7 @@ class Scene:
     materials: tuple[Material, ...]
     lights: tuple[Light, ...]
     bounds: np.ndarray  # (2, 3) float64, world min and max of all triangles
+    added_lights: tuple[Light, ...] = ()  # the lights of `lights` that came from a lights file
     stats: dict = field(default_factory=dict)  # counts for the bake report
 
     @property
@@ -110,13 +111,13 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None) -> Scene
             name = spec.get("name") or node.get("name") or f"light{li}"
             lights.append(light_from_khr(spec, world, name, f"{doc.path.name}: light {li}"))
         if "mesh" in node:
-            for gpu_index, placed in _gpu_instances(doc, node, world):
+            for gpu_index, placed in gpu_instance_matrices(doc, node, world):
                 instances.extend(
                     _read_mesh(doc, node_index, node["mesh"], placed, gpu_index, stats, len(materials))
                 )
 
-    if lights_file is not None:
-        lights.extend(load_lights_file(lights_file))
+    added = tuple(load_lights_file(lights_file)) if lights_file is not None else ()
+    lights.extend(added)
     if not instances:
         raise SceneError(f"{doc.path.name}: the asset has no triangles to bake")
     if not lights:
@@ -135,6 +136,7 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None) -> Scene
         materials=materials if materials else (DEFAULT_MATERIAL,),
         lights=tuple(lights),
         bounds=np.stack([mins, maxs]),
+        added_lights=added,
         stats=stats,
     )
 
@@ -164,7 +166,7 @@ def _walk_nodes(doc: GltfDocument):
             stack.append((child, world, ancestors + (index,)))
 
 
-def _gpu_instances(doc: GltfDocument, node: dict, world: np.ndarray):
+def gpu_instance_matrices(doc: GltfDocument, node: dict, world: np.ndarray):
     """(instance index, world matrix) pairs: one (-1, world) unless EXT_mesh_gpu_instancing."""
     ext = node.get("extensions", {}).get("EXT_mesh_gpu_instancing")
     if ext is None:

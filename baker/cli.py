@@ -1,0 +1,113 @@
+"""`bake asset.glb --out lightmap.exr`: the command line, a thin layer over baker.bake.
+
+Exit codes: 0 the bake and every output succeeded; 2 bad input or options (one line on
+stderr, no output file left behind); 1 an internal error (a bug in baker: please report it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+from pathlib import Path
+
+from .errors import BakeError, OptionsError
+from .options import BakeOptions
+from .pipeline import bake, check_output_paths, write_outputs
+
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, not usage + message
+        raise OptionsError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="bake",
+        description="Bake diffuse global illumination of a glTF asset into an HDR lightmap.",
+        epilog="exit codes: 0 success, 2 bad input or options, 1 internal error",
+    )
+    parser.add_argument("asset", type=Path, help="the .glb or .gltf asset to bake")
+    parser.add_argument("--out", type=Path, required=True, help="lightmap to write (.exr)")
+    parser.add_argument("--out-mesh", type=Path,
+                        help="baked asset to write (.glb); default: beside --out, named after it")
+    parser.add_argument("--no-mesh", action="store_true", help="do not write the baked asset")
+    parser.add_argument("--report", type=Path, help="write a JSON bake report here")
+    parser.add_argument("--preview", type=Path, help="write a tone-mapped PNG of the lightmap here")
+    parser.add_argument("--lights", type=Path,
+                        help='JSON file of extra lights: {"lights": [KHR_lights_punctual light + '
+                        '"translation", "direction" or "rotation"]}')
+    parser.add_argument("--float", action="store_true",
+                        help="write 32-bit float instead of half float")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    for f in dataclasses.fields(BakeOptions):
+        help_text = f.metadata.get("help")
+        if help_text is None:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(f.default, bool):
+            parser.add_argument(flag, dest=f.name, action="store_true", help=help_text)
+        else:
+            kind = float if f.type in ("float", "float | None") else int
+            default = "" if f.default is None else f" (default {f.default})"
+            parser.add_argument(flag, dest=f.name, type=kind, default=f.default, help=help_text + default)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        return _run(argv)
+    except BakeError as exc:
+        print(f"bake: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("bake: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: one line, the traceback only on request
+        if os.environ.get("BAKER_DEBUG"):
+            raise
+        print(f"bake: internal error: {type(exc).__name__}: {exc} (BAKER_DEBUG=1 shows where)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def _run(argv) -> int:
+    parser = build_parser()
+    if argv is None:
+        argv = sys.argv[1:]
+    if not argv or argv in (["-h"], ["--help"]):
+        parser.print_help(sys.stdout if argv else sys.stderr)
+        return EXIT_OK if argv else EXIT_BAD_INPUT
+    args = parser.parse_args(argv)
+    options = BakeOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(BakeOptions)
+                             if hasattr(args, f.name)}).validated()
+    if args.out.suffix.lower() != ".exr":
+        raise OptionsError(f"--out must name an .exr file, got {args.out}")
+    out_mesh = None if args.no_mesh else (args.out_mesh or args.out.with_suffix(".glb"))
+    if out_mesh is not None and out_mesh.suffix.lower() != ".glb":
+        raise OptionsError(f"--out-mesh must name a .glb file, got {out_mesh}")
+    if args.preview is not None and args.preview.suffix.lower() != ".png":
+        raise OptionsError(f"--preview must name a .png file, got {args.preview}")
+    check_output_paths(args.out, out_mesh, args.report, args.preview)
+    if out_mesh is not None and out_mesh.resolve() == args.asset.resolve():
+        raise OptionsError(f"--out-mesh {out_mesh} would overwrite the input asset")
+
+    progress = None
+    if not args.quiet and sys.stderr.isatty():
+        def progress(stage: str, fraction: float, message: str) -> None:
+            print(f"bake: [{fraction * 100:3.0f}%] {stage}: {message}", file=sys.stderr, flush=True)
+
+    result = bake(args.asset, options, lights_file=args.lights, progress=progress)
+    report = write_outputs(result, args.out, out_mesh=out_mesh, report=args.report,
+                           preview=args.preview, half=not args.float)
+    if progress:
+        lm = report["lightmap"]
+        print(f"bake: wrote {args.out} ({lm['width']}x{lm['height']}, {report['outputs']['lightmap_format']}, "
+              f"{lm['texels_covered']} texels baked)" + (f" and {out_mesh}" if out_mesh else ""), file=sys.stderr)
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,72 @@
+"""Stage 5, direct light: every texel projected into the light G-buffers (report step 3).
+
+E = I * spot(ω) * window(d) * max(0, cos θp) / d² for point and spot lights, E0 * max(0, cos θp)
+for directional ones (DESIGN.md), times a percentage-closer-filtered shadow-map visibility.
+The irradiance itself is evaluated at the texel's exact position, so only the visibility
+carries the light image's discretization.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .gbuffer import TexelGBuffer
+from .kernels.direct_light import KIND_DIRECTIONAL, KIND_POINT, KIND_SPOT, direct_irradiance
+from .light_gbuffer import LightGBuffers
+from .options import BakeOptions
+
+_KIND_CODES = {"point": KIND_POINT, "spot": KIND_SPOT, "directional": KIND_DIRECTIONAL}
+_CUBE_ORDER = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
+def direct_light(texels: TexelGBuffer, lights, light_gbuffers: LightGBuffers, options: BakeOptions,
+                 scene_extent: float) -> np.ndarray:
+    """(N, 3) float64 direct irradiance of every covered texel, W/m² (or lux)."""
+    n_lights = len(lights)
+    light_views = np.full((n_lights, 6), -1, dtype=np.int64)
+    view_count = np.zeros(n_lights, dtype=np.int64)
+    for vi, view in enumerate(light_gbuffers.views):
+        if view.face in _CUBE_ORDER:
+            light_views[view.light, _CUBE_ORDER.index(view.face)] = vi
+            view_count[view.light] = 6
+        else:
+            light_views[view.light, 0] = vi
+            view_count[view.light] = 1
+    radiant = np.array([light.radiant for light in lights]).reshape(-1, 3)
+    # Lights skipped for zero intensity have no views and contribute exactly zero.
+    scale = np.array([1.0 / max(0.001, math.cos(l.inner_cone) - math.cos(l.outer_cone)) for l in lights])
+    offset = np.array([-math.cos(l.outer_cone) for l in lights]) * scale
+    views = light_gbuffers.views
+    out = np.zeros((texels.count, 3))
+    direct_irradiance(
+        texels.position,
+        texels.normal,
+        texels.geometric_normal,
+        np.array([_KIND_CODES[l.kind] for l in lights], dtype=np.int64),
+        np.array([l.position for l in lights]).reshape(-1, 3),
+        np.array([l.direction for l in lights]).reshape(-1, 3),
+        radiant,
+        np.array([l.range for l in lights], dtype=np.float64),
+        scale,
+        offset,
+        light_views,
+        view_count,
+        np.array([v.projection for v in views], dtype=np.int64),
+        np.array([v.origin for v in views]).reshape(-1, 3),
+        np.array([v.right for v in views]).reshape(-1, 3),
+        np.array([v.up for v in views]).reshape(-1, 3),
+        np.array([v.forward for v in views]).reshape(-1, 3),
+        np.array([v.half for v in views], dtype=np.float64),
+        light_gbuffers.distance,
+        light_gbuffers.plane,
+        options.pcf_radius,
+        options.shadow_normal_offset,
+        options.shadow_bias,
+        # A receiver touching a point light: irradiance there is I/d² with d -> 0; floor d at
+        # 1e-9 of the scene so the value stays finite (it is inside one texel of the light).
+        (1e-9 * scene_extent) ** 2,
+        out,
+    )
+    return out

@@ -1,0 +1,118 @@
+"""Stage 7, write: the lightmap as HDR EXR (OpenImageIO), a preview PNG, the JSON report.
+
+Every file is written beside its target under a temporary name and renamed into place, so a
+failed bake never leaves a half-written output.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path, atomic_write_bytes
+from .errors import ExportError
+
+HALF_MAX = 65504.0
+HALF_SMALLEST = 5.96e-8  # smallest positive half (subnormal); below half of it rounds to zero
+
+EXR_ATTRIBUTES = {
+    "baker:quantity": "irradiance E",
+    "baker:units": "W/m^2 (lux where light intensities are photometric: candela, lux)",
+    "baker:encoding": "linear RGB, not multiplied by albedo; outgoing radiance = albedo / pi * E",
+    "baker:uv": "glTF TEXCOORD_1; uv (0,0) is the left edge of the top row, v grows downwards",
+}
+
+
+def choose_exr_format(image: np.ndarray, covered: np.ndarray, prefer_half: bool) -> tuple[str, str]:
+    """("half" | "float", why): half unless its range would turn baked values into Inf or 0."""
+    if not prefer_half:
+        return "float", "--float was given"
+    values = image[covered]
+    if values.size and values.max() > HALF_MAX:
+        return "float", f"the largest value {values.max():.3g} overflows half float (max {HALF_MAX})"
+    positive = values[values > 0]
+    if positive.size and positive.min() < HALF_SMALLEST:
+        return "float", f"the smallest value {positive.min():.3g} would round to zero in half float"
+    return "half", "default"
+
+
+def write_exr(path: str | Path, image: np.ndarray, pixel_format: str, attributes: dict) -> None:
+    """Write an (H, W, 3) linear image to an OpenEXR file (zip compression), atomically."""
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    if not np.all(np.isfinite(image)):
+        raise ExportError(f"{path}: refusing to write NaN or Inf")
+    height, width, channels = image.shape
+    with atomic_path(path) as tmp:
+        spec = oiio.ImageSpec(width, height, channels, pixel_format)
+        spec.attribute("compression", "zip")
+        for key, value in attributes.items():
+            spec.attribute(key, value if isinstance(value, (int, float)) else str(value))
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), spec):
+            raise ExportError(f"{path}: cannot write EXR ({oiio.geterror() or 'no EXR writer'})")
+        ok = out.write_image(np.ascontiguousarray(image, dtype=np.float32))
+        out.close()
+        if not ok:
+            raise ExportError(f"{path}: writing the EXR failed ({oiio.geterror()})")
+
+
+def read_exr(path: str | Path) -> tuple[np.ndarray, dict]:
+    """(H, W, C) float32 pixels of an image file and its header attributes."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise ExportError(f"{path}: cannot read ({oiio.geterror()})")
+    try:
+        spec = inp.spec()
+        pixels = inp.read_image("float")
+        header = {a.name: a.value for a in spec.extra_attribs}
+        header["format"] = str(spec.format)
+    finally:
+        inp.close()
+    return np.asarray(pixels), header
+
+
+def write_preview_png(path: str | Path, image: np.ndarray, covered: np.ndarray) -> float:
+    """A tone-mapped sRGB PNG for people: exposure puts the 99th percentile of covered texels
+    at white, then Reinhard. Returns the exposure used."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    luminance = image[covered] @ np.array([0.2126, 0.7152, 0.0722]) if covered.any() else np.zeros(1)
+    white = float(np.percentile(luminance, 99)) if luminance.size else 0.0
+    exposure = 1.0 / white if white > 0 else 1.0
+    mapped = image * exposure
+    mapped = mapped / (1.0 + mapped) * 2.0  # Reinhard, rescaled so exposure 1 maps to 1
+    encoded = np.where(mapped <= 0.0031308, 12.92 * mapped, 1.055 * np.power(np.clip(mapped, 0, None), 1 / 2.4) - 0.055)
+    pixels = (np.clip(encoded, 0, 1) * 255 + 0.5).astype(np.uint8)
+    buffer = BytesIO()
+    Image.fromarray(pixels).save(buffer, format="PNG")
+    atomic_write_bytes(path, buffer.getvalue())
+    return exposure
+
+
+def write_report(path: str | Path, report: dict) -> None:
+    atomic_write_bytes(path, (json.dumps(_plain(report), indent=2, sort_keys=False) + "\n").encode())
+
+
+def _plain(value):
+    """JSON-ready copy: numpy scalars and arrays to Python, non-finite floats to strings."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return str(value)
+    if isinstance(value, Path):
+        return str(value)
+    return value

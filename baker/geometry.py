@@ -1,0 +1,137 @@
+"""The scene as one triangle soup, and surface attributes at points on its triangles.
+
+Both G-buffers (texel space and light space) rasterize the same soup and read position,
+normal and albedo at their samples through `surface_at`, so the two can never disagree on
+what a surface is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import Material, Scene
+from .unwrap import Atlas
+
+_WRAP_CLAMP, _WRAP_MIRROR = 33071, 33648
+
+
+@dataclass(frozen=True)
+class TriangleSoup:
+    positions: np.ndarray  # (T, 3, 3) float64 world corners, counter-clockwise seen from the front
+    normals: np.ndarray  # (T, 3, 3) float64 unit corner normals (geometric where the asset's fail)
+    geometric_normals: np.ndarray  # (T, 3) float64 unit
+    texcoords: np.ndarray  # (T, 3, 2) float64 albedo texture uv of each corner (zeros if none)
+    lightmap_uv: np.ndarray  # (T, 3, 2) float64 TEXCOORD_1 of each corner
+    material: np.ndarray  # (T,) int32 index into Scene.materials
+    instance: np.ndarray  # (T,) int32 index into Scene.instances
+    materials: tuple[Material, ...]
+    fallback_normal_corners: int  # corners whose asset normal was missing, zero or flipped
+
+
+def build_soup(scene: Scene, atlas: Atlas) -> TriangleSoup:
+    """Flatten every charted instance of `scene` into world-space triangles."""
+    parts = {k: [] for k in ("pos", "nrm", "geo", "tex", "lm", "mat", "inst")}
+    fallback = 0
+    for index, (inst, chart) in enumerate(zip(scene.instances, atlas.instances)):
+        src = chart.vertex_source[chart.triangles]  # (F, 3) instance vertex of each corner
+        pos = inst.positions[src]
+        geo = np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0])
+        geo /= np.linalg.norm(geo, axis=1, keepdims=True)
+        if inst.normals is None:
+            nrm = np.repeat(geo[:, None, :], 3, axis=1)
+            fallback += nrm.shape[0] * 3
+        else:
+            nrm = inst.normals[src]
+            # Zero-length normals (rows zeroed by the loader) and normals on the back of
+            # their own face are not usable for shading: fall back to the geometric normal.
+            bad = np.einsum("fkc,fc->fk", nrm, geo) <= 1e-3
+            fallback += int(bad.sum())
+            nrm = np.where(bad[..., None], geo[:, None, :], nrm)
+        material = scene.materials[inst.material]
+        uv_tex = inst.uv1 if material.texcoord == 1 else inst.uv0
+        tex = uv_tex[src] if uv_tex is not None else np.zeros(src.shape + (2,))
+        parts["pos"].append(pos)
+        parts["nrm"].append(nrm)
+        parts["geo"].append(geo)
+        parts["tex"].append(tex)
+        parts["lm"].append(chart.uv[chart.triangles])
+        parts["mat"].append(np.full(len(src), inst.material, dtype=np.int32))
+        parts["inst"].append(np.full(len(src), index, dtype=np.int32))
+    return TriangleSoup(
+        positions=np.concatenate(parts["pos"]),
+        normals=np.concatenate(parts["nrm"]),
+        geometric_normals=np.concatenate(parts["geo"]),
+        texcoords=np.concatenate(parts["tex"]),
+        lightmap_uv=np.concatenate(parts["lm"]),
+        material=np.concatenate(parts["mat"]),
+        instance=np.concatenate(parts["inst"]),
+        materials=scene.materials,
+        fallback_normal_corners=fallback,
+    )
+
+
+@dataclass(frozen=True)
+class SurfacePoints:
+    position: np.ndarray  # (N, 3) float64 world
+    normal: np.ndarray  # (N, 3) float64 unit shading normal
+    geometric_normal: np.ndarray  # (N, 3) float64 unit
+    albedo: np.ndarray  # (N, 3) float64 linear RGB in [0, 1]
+
+
+def surface_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> SurfacePoints:
+    """Attributes at points given by triangle index (N,) and barycentrics (N, 2) of corners 1, 2."""
+    b = np.empty((len(triangle), 3))
+    b[:, 1:] = bary
+    b[:, 0] = 1.0 - bary[:, 0] - bary[:, 1]
+    position = np.einsum("nk,nkc->nc", b, soup.positions[triangle])
+    geo = soup.geometric_normals[triangle]
+    normal = np.einsum("nk,nkc->nc", b, soup.normals[triangle])
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    ok = length[:, 0] > 1e-6  # opposite corner normals can cancel: use the face's normal
+    normal = np.where(ok[:, None], normal / np.where(ok, length[:, 0], 1.0)[:, None], geo)
+    texcoord = np.einsum("nk,nkc->nc", b, soup.texcoords[triangle])
+    albedo = np.empty((len(triangle), 3))
+    materials = soup.material[triangle]
+    for index in np.unique(materials):
+        rows = materials == index
+        material = soup.materials[index]
+        color = np.broadcast_to(material.base_color_factor[:3], (rows.sum(), 3))
+        if material.base_color_texture is not None:
+            color = color * sample_srgb_texture(material.base_color_texture, texcoord[rows], material.wrap)
+        albedo[rows] = color
+    return SurfacePoints(position=position, normal=normal, geometric_normal=geo, albedo=albedo)
+
+
+def srgb_to_linear(encoded: np.ndarray) -> np.ndarray:
+    """The sRGB transfer function, inverted: encoded values in [0, 1] to linear."""
+    c = np.asarray(encoded, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+_SRGB_TABLE = srgb_to_linear(np.arange(256) / 255.0)
+
+
+def sample_srgb_texture(image: np.ndarray, uv: np.ndarray, wrap: tuple[int, int]) -> np.ndarray:
+    """Bilinear sample of an (H, W, 3) uint8 sRGB image at glTF uv (N, 2), blended in linear."""
+    h, w = image.shape[:2]
+    x = uv[:, 0] * w - 0.5
+    y = uv[:, 1] * h - 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    out = 0.0
+    for dx, dy, weight in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+        ix = _wrap_index(x0.astype(np.int64) + dx, w, wrap[0])
+        iy = _wrap_index(y0.astype(np.int64) + dy, h, wrap[1])
+        out = out + weight * _SRGB_TABLE[image[iy, ix]]
+    return out
+
+
+def _wrap_index(i: np.ndarray, n: int, mode: int) -> np.ndarray:
+    if mode == _WRAP_CLAMP:
+        return np.clip(i, 0, n - 1)
+    if mode == _WRAP_MIRROR:
+        period = np.mod(i, 2 * n)
+        return np.where(period < n, period, 2 * n - 1 - period)
+    return np.mod(i, n)

@@ -1,0 +1,174 @@
+"""Direct irradiance of receivers from punctual lights, shadowed through the light images.
+
+Per receiver p (normal n) and light (DESIGN.md, physical mode):
+  point / spot:  E = I * spot(ω) * window(d) * max(0, cos θp) / d²
+  directional:   E = E0 * max(0, cos θp)
+times the filtered shadow-map visibility.
+
+Shadow test, free of scale: the receiver is pushed along its geometric normal by
+`normal_offset` light-pixel footprints, then compared with each filter tap's surface. The
+tap's depth is not read as a constant but extrapolated along the plane of the surface the tap
+saw (its geometric normal and offset), so a planar receiver meets its own plane exactly at any
+angle and distance; a tolerance of `bias` footprints absorbs what curvature leaves. Taps are
+(2r+1)² bilinear lookups (percentage-closer filtering), which softens the shadow-map aliasing.
+"""
+
+import numpy as np
+from numba import njit, prange
+
+from .light_raster import PERSPECTIVE
+
+KIND_POINT = 0
+KIND_SPOT = 1
+KIND_DIRECTIONAL = 2
+_GRAZING = 0.05  # below this |cos| between tap ray and tap plane, use the stored depth
+
+
+@njit(cache=True)
+def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, distance, plane,
+                pcf_radius, bias):
+    """Filtered fraction of the receiver at (px, py, pz) that view v sees unoccluded."""
+    res = distance.shape[1]
+    o = origin[v]
+    qx, qy, qz = px - o[0], py - o[1], pz - o[2]
+    x = qx * right[v, 0] + qy * right[v, 1] + qz * right[v, 2]
+    y = qx * up[v, 0] + qy * up[v, 1] + qz * up[v, 2]
+    z = qx * forward[v, 0] + qy * forward[v, 1] + qz * forward[v, 2]
+    pixel = 2.0 * half[v] / res
+    if projection[v] == PERSPECTIVE:
+        if z <= 0.0:
+            return 1.0
+        a, b = x / z, y / z
+        t_receiver = np.sqrt(qx * qx + qy * qy + qz * qz)
+        dx, dy, dz = qx / t_receiver, qy / t_receiver, qz / t_receiver
+        footprint = t_receiver * pixel
+        start_x, start_y, start_z = o[0], o[1], o[2]
+    else:
+        a, b = x, y
+        t_receiver = z
+        dx, dy, dz = forward[v, 0], forward[v, 1], forward[v, 2]
+        footprint = pixel
+        start_x, start_y, start_z = px - z * dx, py - z * dy, pz - z * dz
+    # Continuous pixel coordinates, pixel centres at integers.
+    col = (a + half[v]) / pixel - 0.5
+    row = (half[v] - b) / pixel - 0.5
+    c0 = int(np.floor(col))
+    r0 = int(np.floor(row))
+    fx = col - c0
+    fy = row - r0
+    taps = 2 * pcf_radius + 1
+    lit = 0.0
+    for ky in range(taps + 1):
+        wy = 1.0
+        if ky == 0:
+            wy = 1.0 - fy
+        elif ky == taps:
+            wy = fy
+        rr = r0 - pcf_radius + ky
+        for kx in range(taps + 1):
+            wx = 1.0
+            if kx == 0:
+                wx = 1.0 - fx
+            elif kx == taps:
+                wx = fx
+            w = wx * wy
+            if w == 0.0:
+                continue
+            cc = c0 - pcf_radius + kx
+            if rr < 0 or rr >= res or cc < 0 or cc >= res:
+                lit += w
+                continue
+            stored = distance[v, rr, cc]
+            if not np.isfinite(stored):
+                lit += w
+                continue
+            gx, gy, gz, offset = plane[v, rr, cc, 0], plane[v, rr, cc, 1], plane[v, rr, cc, 2], plane[v, rr, cc, 3]
+            denom = gx * dx + gy * dy + gz * dz
+            t_occluder = stored
+            if abs(denom) > _GRAZING:
+                shift = gx * (o[0] - start_x) + gy * (o[1] - start_y) + gz * (o[2] - start_z)
+                t_occluder = (offset + shift) / denom
+            if t_receiver <= t_occluder + bias * footprint:
+                lit += w
+    return lit / (taps * taps)
+
+
+@njit(parallel=True, cache=True)
+def direct_irradiance(position, normal, geometric_normal,
+                      kind, light_position, light_direction, radiant, light_range,
+                      spot_scale, spot_offset, light_views, view_count,
+                      projection, origin, right, up, forward, half, distance, plane,
+                      pcf_radius, normal_offset, bias, min_d2, out):
+    """Fill out (N, 3) float64 with the direct irradiance of N receivers from L lights.
+
+    Receivers: position (N, 3) float64, normal and geometric_normal (N, 3) unit. Lights:
+    kind (L,), light_position / light_direction / radiant (L, 3), light_range (L,) (inf for
+    none), spot_scale / spot_offset (L,), and their views: light_views (L, 6) view indices,
+    view_count (L,) of 0 (unshadowed), 1 (light_views[l, 0]) or 6 (cube faces +x -x +y -y +z
+    -z, chosen by the dominant axis; -1 for a face left out, which no receiver can be in).
+    Views as in light_raster, with distance (V, R, R) and plane (V, R, R, 4) images.
+    """
+    n_receivers = position.shape[0]
+    n_lights = kind.shape[0]
+    res = distance.shape[1] if distance.shape[0] > 0 else 1
+    for i in prange(n_receivers):
+        px, py, pz = position[i, 0], position[i, 1], position[i, 2]
+        nx, ny, nz = normal[i, 0], normal[i, 1], normal[i, 2]
+        gx, gy, gz = geometric_normal[i, 0], geometric_normal[i, 1], geometric_normal[i, 2]
+        e0 = 0.0
+        e1 = 0.0
+        e2 = 0.0
+        for l in range(n_lights):
+            if kind[l] == KIND_DIRECTIONAL:
+                lx, ly, lz = -light_direction[l, 0], -light_direction[l, 1], -light_direction[l, 2]
+                falloff = 1.0
+            else:
+                vx = light_position[l, 0] - px
+                vy = light_position[l, 1] - py
+                vz = light_position[l, 2] - pz
+                d2 = max(vx * vx + vy * vy + vz * vz, min_d2)
+                d = np.sqrt(d2)
+                lx, ly, lz = vx / d, vy / d, vz / d
+                falloff = 1.0 / d2
+                if np.isfinite(light_range[l]):
+                    ratio = d / light_range[l]
+                    window = min(1.0, max(0.0, 1.0 - ratio * ratio * ratio * ratio))
+                    falloff *= window * window
+                if kind[l] == KIND_SPOT:
+                    cos_axis = -(lx * light_direction[l, 0] + ly * light_direction[l, 1] + lz * light_direction[l, 2])
+                    att = min(1.0, max(0.0, cos_axis * spot_scale[l] + spot_offset[l]))
+                    falloff *= att * att
+            cos_receiver = nx * lx + ny * ly + nz * lz
+            cos_geometric = gx * lx + gy * ly + gz * lz
+            if cos_receiver <= 0.0 or cos_geometric <= 0.0 or falloff <= 0.0:
+                continue
+            visible = 1.0
+            if view_count[l] > 0:
+                face = 0
+                if view_count[l] == 6:
+                    # Cube face of the direction from the light to the receiver (-L).
+                    ax, ay, az = abs(lx), abs(ly), abs(lz)
+                    if ax >= ay and ax >= az:
+                        face = 1 if lx > 0 else 0
+                    elif ay >= az:
+                        face = 3 if ly > 0 else 2
+                    else:
+                        face = 5 if lz > 0 else 4
+                v = light_views[l, face]
+                if v >= 0:
+                    if projection[v] == PERSPECTIVE:
+                        dist = np.sqrt((px - origin[v, 0]) ** 2 + (py - origin[v, 1]) ** 2 + (pz - origin[v, 2]) ** 2)
+                        footprint = dist * 2.0 * half[v] / res
+                    else:
+                        footprint = 2.0 * half[v] / res
+                    push = normal_offset * footprint
+                    visible = _visibility(v, px + gx * push, py + gy * push, pz + gz * push,
+                                          projection, origin, right, up, forward, half,
+                                          distance, plane, pcf_radius, bias)
+            scale = falloff * cos_receiver * visible
+            e0 += radiant[l, 0] * scale
+            e1 += radiant[l, 1] * scale
+            e2 += radiant[l, 2] * scale
+        out[i, 0] = e0
+        out[i, 1] = e1
+        out[i, 2] = e2

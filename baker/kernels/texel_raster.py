@@ -1,0 +1,117 @@
+"""Conservative rasterization of triangles in lightmap texel space (numba kernel).
+
+A texel that any triangle overlaps gets a sample: at its centre when a triangle covers the
+centre, otherwise at the point of the overlapping triangle closest to the centre (so the
+sample stays inside that triangle). Where several triangles compete, the one nearest the
+centre wins.
+"""
+
+import numpy as np
+from numba import njit
+
+_EPS = 1e-9
+
+
+@njit(cache=True)
+def _closest_point(px, py, ax, ay, bx, by, cx, cy):
+    """Closest point of triangle abc to p: (barycentric of b, of c, squared distance)."""
+    # Barycentrics of p; inside when all three are >= 0.
+    v0x, v0y = bx - ax, by - ay
+    v1x, v1y = cx - ax, cy - ay
+    v2x, v2y = px - ax, py - ay
+    den = v0x * v1y - v1x * v0y
+    u = (v2x * v1y - v1x * v2y) / den
+    v = (v0x * v2y - v2x * v0y) / den
+    if u >= 0.0 and v >= 0.0 and u + v <= 1.0:
+        return u, v, 0.0
+    best_u, best_v, best_d2 = 0.0, 0.0, np.inf
+    # Edge ab (b weight t), edge ac (c weight t), edge bc (b weight 1-t, c weight t).
+    for edge in range(3):
+        if edge == 0:
+            sx, sy, ex, ey = ax, ay, bx, by
+        elif edge == 1:
+            sx, sy, ex, ey = ax, ay, cx, cy
+        else:
+            sx, sy, ex, ey = bx, by, cx, cy
+        dx, dy = ex - sx, ey - sy
+        length2 = dx * dx + dy * dy
+        t = 0.0
+        if length2 > 0.0:
+            t = min(1.0, max(0.0, ((px - sx) * dx + (py - sy) * dy) / length2))
+        qx, qy = sx + t * dx, sy + t * dy
+        d2 = (px - qx) * (px - qx) + (py - qy) * (py - qy)
+        if d2 < best_d2:
+            best_d2 = d2
+            if edge == 0:
+                best_u, best_v = t, 0.0
+            elif edge == 1:
+                best_u, best_v = 0.0, t
+            else:
+                best_u, best_v = 1.0 - t, t
+    return best_u, best_v, best_d2
+
+
+@njit(cache=True)
+def _overlaps_texel(x0, y0, ax, ay, bx, by, cx, cy):
+    """Separating-axis test of triangle abc against the open texel square [x0, x0+1] x [y0, y0+1]."""
+    if max(ax, bx, cx) <= x0 + _EPS or min(ax, bx, cx) >= x0 + 1 - _EPS:
+        return False
+    if max(ay, by, cy) <= y0 + _EPS or min(ay, by, cy) >= y0 + 1 - _EPS:
+        return False
+    for edge in range(3):
+        if edge == 0:
+            sx, sy, ex, ey, ox, oy = ax, ay, bx, by, cx, cy
+        elif edge == 1:
+            sx, sy, ex, ey, ox, oy = bx, by, cx, cy, ax, ay
+        else:
+            sx, sy, ex, ey, ox, oy = cx, cy, ax, ay, bx, by
+        nx, ny = -(ey - sy), ex - sx  # edge normal
+        side = nx * (ox - sx) + ny * (oy - sy)  # the triangle's own side of this edge
+        # Largest projection of the square onto the normal, towards the triangle's side.
+        best = -np.inf
+        for k in range(4):
+            qx = x0 + (k & 1)
+            qy = y0 + (k >> 1)
+            proj = nx * (qx - sx) + ny * (qy - sy)
+            if side < 0:
+                proj = -proj
+            best = max(best, proj)
+        if best <= _EPS * (abs(nx) + abs(ny)):
+            return False
+    return True
+
+
+@njit(cache=True)
+def rasterize_texels(uv_px, out_triangle, out_bary, out_dist2):
+    """Fill per-texel triangle index, barycentrics (of corners 1, 2) and distance² to centre.
+
+    uv_px: (T, 3, 2) float64 corners in texel units. out_triangle (H, W) int32 = -1,
+    out_bary (H, W, 2) float64, out_dist2 (H, W) float64 = inf, all allocated by the caller.
+    Returns the number of triangles skipped for zero area in texel space.
+    """
+    height, width = out_triangle.shape
+    skipped = 0
+    for t in range(uv_px.shape[0]):
+        ax, ay = uv_px[t, 0, 0], uv_px[t, 0, 1]
+        bx, by = uv_px[t, 1, 0], uv_px[t, 1, 1]
+        cx, cy = uv_px[t, 2, 0], uv_px[t, 2, 1]
+        area2 = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+        if abs(area2) < 1e-12:
+            skipped += 1
+            continue
+        i0 = max(0, int(np.floor(min(ax, bx, cx))))
+        i1 = min(width - 1, int(np.floor(max(ax, bx, cx))))
+        j0 = max(0, int(np.floor(min(ay, by, cy))))
+        j1 = min(height - 1, int(np.floor(max(ay, by, cy))))
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                u, v, d2 = _closest_point(i + 0.5, j + 0.5, ax, ay, bx, by, cx, cy)
+                if d2 >= out_dist2[j, i]:
+                    continue
+                if d2 > 0.0 and not _overlaps_texel(i, j, ax, ay, bx, by, cx, cy):
+                    continue
+                out_dist2[j, i] = d2
+                out_triangle[j, i] = t
+                out_bary[j, i, 0] = u
+                out_bary[j, i, 1] = v
+    return skipped

@@ -1,0 +1,246 @@
+"""Stage 4, light G-buffers: the scene seen from every light, shadow-map style (report §1.2.1).
+
+Views per light:
+- point: six cube faces;
+- spot: one perspective view over its outer cone, or cube faces (those the cone misses are
+  skipped) when the cone is wider than 60° and one view would stretch its pixels;
+- directional: one orthographic view fitted to the scene's bounding sphere.
+Every view has a guard band of a few pixels beyond its own domain, so shadow filtering near a
+view's edge reads real depths; guard pixels are no VPLs (they belong to another face).
+
+Per pixel that sees a surface (a VPL): position, normal, albedo, patch area and the flux that
+reaches it (DESIGN.md): point or spot light `Φk = I spot(ωk) window(dk) Ωk` with the pinhole
+pixel solid angle `Ωk = du dv f / (f² + u² + v²)^(3/2)`; directional `Φk = E0 a⊥`.
+The patch area is `Ak = Ωk dk² / cos θk` (or `a⊥ / cos θk`), cos θk clamped at 1e-3.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import TriangleSoup, surface_at
+from .kernels.light_raster import ORTHOGRAPHIC, PERSPECTIVE, rasterize_views
+from .lights import Light, range_window, spot_attenuation
+from .options import BakeOptions
+
+# Cube faces: (name, forward, up). Right = forward x up would flip handedness per face;
+# the projection only needs an orthonormal frame, so right = up x forward throughout.
+_CUBE_FACES = (
+    ("+x", (1, 0, 0), (0, 1, 0)),
+    ("-x", (-1, 0, 0), (0, 1, 0)),
+    ("+y", (0, 1, 0), (0, 0, -1)),
+    ("-y", (0, -1, 0), (0, 0, 1)),
+    ("+z", (0, 0, 1), (0, 1, 0)),
+    ("-z", (0, 0, -1), (0, 1, 0)),
+)
+SINGLE_SPOT_VIEW_MAX_CONE = math.radians(60.0)
+_MIN_COS_VPL = 1e-3
+
+
+@dataclass(frozen=True)
+class LightView:
+    light: int  # index into Scene.lights
+    face: str  # "+x" ... "-z", "spot" or "sun"
+    projection: int  # PERSPECTIVE or ORTHOGRAPHIC
+    origin: np.ndarray  # (3,) light position, or the centre of the orthographic image plane
+    right: np.ndarray  # (3,) unit, image +x
+    up: np.ndarray  # (3,) unit, image +y (rows grow downwards)
+    forward: np.ndarray  # (3,) unit, viewing direction
+    half: float  # tan of the half field of view, or half width in world units (guard included)
+    domain: float  # |u|, |v| at most this (plane units) for a pixel to count as a VPL
+    near: float  # perspective near plane, world units
+
+
+@dataclass(frozen=True)
+class VPLs:
+    """The surface patches one view sees, lit by its light: the second bounce's emitters."""
+
+    view: np.ndarray  # (K,) int32 index into LightGBuffers.views
+    pixel: np.ndarray  # (K, 2) int32 (row, col)
+    position: np.ndarray  # (K, 3) float64 world
+    normal: np.ndarray  # (K, 3) float64 unit shading normal
+    albedo: np.ndarray  # (K, 3) float64
+    flux: np.ndarray  # (K, 3) float64 W reaching the patch (not yet reflected)
+    area: np.ndarray  # (K,) float64 patch area, world units²
+
+
+@dataclass(frozen=True)
+class LightGBuffers:
+    resolution: int  # every view is resolution x resolution
+    views: tuple[LightView, ...]
+    distance: np.ndarray  # (V, R, R) float32 distance to the nearest surface (inf: none)
+    plane: np.ndarray  # (V, R, R, 4) float32 that surface's geometric normal g and dot(g, s - origin)
+    vpls: VPLs
+    per_light: tuple[dict, ...]  # per light: views made, skipped and why, VPL counts
+
+
+def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options: BakeOptions) -> LightGBuffers:
+    """Rasterize `soup` from every light in `lights` at options.light_resolution."""
+    res = options.light_resolution
+    guard_pixels = options.pcf_radius + 2
+    centre = 0.5 * (bounds[0] + bounds[1])
+    radius = max(0.5 * float(np.linalg.norm(bounds[1] - bounds[0])), 1e-300)
+    views: list[LightView] = []
+    per_light = []
+    for index, light in enumerate(lights):
+        info = {"name": light.name, "kind": light.kind, "views": [], "skipped_views": {}}
+        per_light.append(info)
+        if not np.any(light.radiant > 0):
+            info["skipped"] = "zero intensity or black colour"
+            continue
+        for view in _views_for(index, light, centre, radius, res, guard_pixels):
+            reason = _view_skip_reason(view, light, res)
+            if reason:
+                info["skipped_views"][view.face] = reason
+            else:
+                views.append(view)
+                info["views"].append(view.face)
+
+    count = len(views)
+    distance = np.full((count, res, res), np.inf)
+    triangle = np.full((count, res, res), -1, dtype=np.int32)
+    bary = np.zeros((count, res, res, 2))
+    if count:
+        rasterize_views(
+            np.ascontiguousarray(soup.positions),
+            np.array([v.projection for v in views], dtype=np.int64),
+            np.array([v.origin for v in views]),
+            np.array([v.right for v in views]),
+            np.array([v.up for v in views]),
+            np.array([v.forward for v in views]),
+            np.array([v.half for v in views]),
+            np.array([v.near for v in views]),
+            distance,
+            triangle,
+            bary,
+        )
+    hit_view, hit_row, hit_col = np.nonzero(triangle >= 0)
+    surface = surface_at(soup, triangle[hit_view, hit_row, hit_col], bary[hit_view, hit_row, hit_col])
+    plane = np.zeros((count, res, res, 4), dtype=np.float32)
+    origins = np.array([v.origin for v in views]).reshape(-1, 3)
+    plane[hit_view, hit_row, hit_col, :3] = surface.geometric_normal
+    plane[hit_view, hit_row, hit_col, 3] = np.einsum(
+        "nc,nc->n", surface.geometric_normal, surface.position - origins[hit_view]
+    )
+
+    flux, area, keep = _vpl_flux(views, lights, res, hit_view, hit_row, hit_col, surface)
+    vpls = VPLs(
+        view=hit_view[keep].astype(np.int32),
+        pixel=np.stack([hit_row[keep], hit_col[keep]], axis=1).astype(np.int32),
+        position=surface.position[keep],
+        normal=surface.normal[keep],
+        albedo=surface.albedo[keep],
+        flux=flux[keep],
+        area=area[keep],
+    )
+    for vi, view in enumerate(views):
+        info = per_light[view.light]
+        info.setdefault("pixels_hit", 0)
+        info.setdefault("vpls", 0)
+        hits = int((hit_view == vi).sum())
+        info["pixels_hit"] += hits
+        info["vpls"] += int((vpls.view == vi).sum())
+        if hits == 0:
+            info.setdefault("views_seeing_nothing", []).append(view.face)
+    return LightGBuffers(
+        resolution=res,
+        views=tuple(views),
+        distance=distance.astype(np.float32),
+        plane=plane,
+        vpls=vpls,
+        per_light=tuple(per_light),
+    )
+
+
+def _views_for(index: int, light: Light, centre, radius, res, guard_pixels):
+    near = radius * 1e-9
+    # The domain spans res - 2 * guard_pixels whole pixels, so its border is a pixel border
+    # and cube faces tile the sphere of directions without overlap.
+    guard = res / (res - 2.0 * guard_pixels)
+    if light.kind == "directional":
+        forward = light.direction
+        up, right = _frame(forward)
+        half = radius * guard
+        yield LightView(index, "sun", ORTHOGRAPHIC, centre - forward * radius * 1.01, right, up,
+                        forward, half, half, near)
+        return
+    if light.kind == "spot" and light.outer_cone <= SINGLE_SPOT_VIEW_MAX_CONE:
+        forward = light.direction
+        up, right = _frame(forward)
+        domain = math.tan(light.outer_cone)
+        yield LightView(index, "spot", PERSPECTIVE, light.position, right, up, forward,
+                        domain * guard, domain, near)
+        return
+    for name, forward, up in _CUBE_FACES:
+        forward, up = np.array(forward, float), np.array(up, float)
+        yield LightView(index, name, PERSPECTIVE, light.position, np.cross(up, forward), up,
+                        forward, guard, 1.0, near)
+
+
+def _frame(forward: np.ndarray):
+    """An (up, right) pair orthonormal to `forward`."""
+    helper = np.array([0.0, 1.0, 0.0]) if abs(forward[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    right = np.cross(helper, forward)
+    right /= np.linalg.norm(right)
+    return np.cross(forward, right), right
+
+
+def _view_skip_reason(view: LightView, light: Light, res: int) -> str | None:
+    """Why a view can be left out before rasterizing it, or None."""
+    if light.kind != "spot" or view.face == "spot":
+        return None
+    a, b = _plane_coords(view, res)
+    dirs = view.forward + a[..., None] * view.right + b[..., None] * view.up
+    cos_axis = (dirs @ light.direction) / np.linalg.norm(dirs, axis=-1)
+    if not np.any(spot_attenuation(cos_axis, light.inner_cone, light.outer_cone) > 0):
+        return "outside the spot cone"
+    return None
+
+
+def _plane_coords(view: LightView, res: int):
+    """(R, R) image-plane coordinates (a right, b up) of every pixel centre."""
+    centres = (np.arange(res) + 0.5) * (2.0 * view.half / res) - view.half
+    return centres[None, :], -centres[:, None] * np.ones((1, res))
+
+
+def _vpl_flux(views, lights, res, hit_view, hit_row, hit_col, surface):
+    """Flux reaching each hit pixel's patch, its area, and which hits are VPLs."""
+    n = len(hit_view)
+    flux = np.zeros((n, 3))
+    area = np.zeros(n)
+    keep = np.zeros(n, dtype=bool)
+    for vi, view in enumerate(views):
+        rows = np.nonzero(hit_view == vi)[0]
+        if len(rows) == 0:
+            continue
+        light = lights[view.light]
+        pixel = 2.0 * view.half / res
+        a = (hit_col[rows] + 0.5) * pixel - view.half
+        b = view.half - (hit_row[rows] + 0.5) * pixel
+        inside = (np.abs(a) <= view.domain) & (np.abs(b) <= view.domain)
+        position = surface.position[rows]
+        if view.projection == ORTHOGRAPHIC:
+            base = np.broadcast_to(light.radiant * pixel * pixel, (len(rows), 3))
+            cos_patch = -np.einsum("nc,c->n", surface.geometric_normal[rows], view.forward)
+            area_k = pixel * pixel / np.maximum(cos_patch, _MIN_COS_VPL)
+            weight = np.ones(len(rows))
+        else:
+            offset = position - view.origin
+            d = np.linalg.norm(offset, axis=1)
+            to_patch = offset / d[:, None]
+            omega = pixel * pixel / (1.0 + a * a + b * b) ** 1.5
+            weight = omega * range_window(d, light.range)
+            if light.kind == "spot":
+                weight = weight * spot_attenuation(to_patch @ light.direction, light.inner_cone, light.outer_cone)
+            cos_patch = -np.einsum("nc,nc->n", surface.geometric_normal[rows], to_patch)
+            area_k = omega * d * d / np.maximum(cos_patch, _MIN_COS_VPL)
+            base = weight[:, None] * light.radiant[None, :]
+        facing = cos_patch > 0.0  # a back face still casts shadow but reflects nothing forward
+        ok = inside & facing & (weight > 0)
+        flux[rows] = np.where(ok[:, None], base, 0.0)
+        area[rows] = area_k
+        keep[rows] = ok
+    return flux, area, keep

@@ -1,0 +1,198 @@
+"""The bake, stage by stage: `bake(path, options) -> BakeResult`, then `write_outputs`.
+
+Each stage takes plain data and returns plain data (see each module); this file only runs
+them in order, times them, reports progress through a callback, and gathers the report.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import __version__
+from .dilate import dilate
+from .direct import direct_light
+from .errors import BakeError, ExportError
+from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_preview_png, write_report
+from .gbuffer import TexelGBuffer, build_texel_gbuffer
+from .geometry import build_soup
+from .gltf_export import baked_gltf
+from .light_gbuffer import LightGBuffers, build_light_gbuffers
+from .options import BakeOptions
+from .scene import Scene, load_scene
+from .unwrap import Atlas, unwrap
+
+# progress(stage, fraction of the whole bake done, message)
+Progress = Callable[[str, float, str], None]
+
+
+@dataclass(frozen=True)
+class BakeResult:
+    scene: Scene
+    atlas: Atlas
+    texels: TexelGBuffer
+    light_gbuffers: LightGBuffers
+    direct: np.ndarray  # (N, 3) float64 direct irradiance per covered texel
+    lightmap: np.ndarray  # (H, W, 3) float64 irradiance, dilated into the padding
+    report: dict = field(default_factory=dict)
+
+
+# Share of the bake's run time each stage usually takes, for the progress fraction.
+_STAGES = (("load", 0.05), ("unwrap", 0.15), ("texel_gbuffer", 0.2), ("light_gbuffers", 0.25),
+           ("direct", 0.3), ("dilate", 0.05))
+
+
+class _Timer:
+    def __init__(self, progress: Progress | None):
+        self.progress = progress
+        self.timings: dict[str, float] = {}
+        self.done = 0.0
+
+    def stage(self, name: str):
+        timer = self
+
+        class _Stage:
+            def __enter__(self):
+                self.start = time.perf_counter()
+                if timer.progress:
+                    timer.progress(name, timer.done, "started")
+
+            def __exit__(self, *exc):
+                elapsed = time.perf_counter() - self.start
+                timer.timings[name] = round(elapsed, 4)
+                timer.done += dict(_STAGES).get(name, 0.0)
+                if timer.progress and exc[0] is None:
+                    timer.progress(name, min(timer.done, 1.0), f"done in {elapsed:.2f} s")
+
+        return _Stage()
+
+
+def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
+         progress: Progress | None = None) -> BakeResult:
+    """Bake the asset at `path` into a direct-light lightmap (issue 2: bounce one)."""
+    options = options.validated()
+    timer = _Timer(progress)
+    with timer.stage("load"):
+        scene = load_scene(path, lights_file)
+    with timer.stage("unwrap"):
+        atlas = unwrap(scene, options)
+        soup = build_soup(scene, atlas)
+    with timer.stage("texel_gbuffer"):
+        texels = build_texel_gbuffer(soup, atlas.width, atlas.height)
+    if texels.count == 0:
+        raise BakeError(f"{scene.source.name}: no lightmap texel is covered by any triangle")
+    with timer.stage("light_gbuffers"):
+        light_gbuffers = build_light_gbuffers(scene.lights, soup, scene.bounds, options)
+    with timer.stage("direct"):
+        direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent)
+    if not np.all(np.isfinite(direct)) or np.any(direct < 0):
+        raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
+    with timer.stage("dilate"):
+        lightmap, dilated = dilate(texels.to_image(direct), texels.covered)
+    report = _report(path, options, scene, atlas, texels, light_gbuffers, direct, dilated, timer.timings)
+    return BakeResult(scene, atlas, texels, light_gbuffers, direct, lightmap, report)
+
+
+def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | None = None,
+                  report: str | Path | None = None, preview: str | Path | None = None,
+                  half: bool = True) -> dict:
+    """Write the lightmap EXR and, where asked, the baked GLB, a preview PNG and the report.
+
+    Returns the report, completed with what was written. Each file is written atomically.
+    """
+    out = Path(out)
+    started = time.perf_counter()
+    pixel_format, why = choose_exr_format(result.lightmap, result.texels.covered, half)
+    attributes = dict(EXR_ATTRIBUTES)
+    attributes["baker:version"] = __version__
+    attributes["baker:asset"] = result.scene.source.name
+    write_exr(out, result.lightmap, pixel_format, attributes)
+    written = {"lightmap": str(out), "lightmap_format": pixel_format, "lightmap_format_reason": why}
+    if out_mesh is not None:
+        out_mesh = Path(out_mesh)
+        uri = os.path.relpath(out.resolve(), out_mesh.resolve().parent).replace(os.sep, "/")
+        baked_gltf(result.scene, result.atlas, uri).write(out_mesh)
+        written["mesh"] = str(out_mesh)
+    if preview is not None:
+        written["preview"] = str(preview)
+        written["preview_exposure"] = write_preview_png(preview, result.lightmap, result.texels.covered)
+    full = dict(result.report)
+    full["outputs"] = written
+    full["timings_s"] = dict(full["timings_s"], write=round(time.perf_counter() - started, 4))
+    if report is not None:
+        write_report(report, full)
+    return full
+
+
+def check_output_paths(*paths: str | Path | None) -> None:
+    """Fail before baking if an output could not be written at all."""
+    for path in paths:
+        if path is None:
+            continue
+        path = Path(path)
+        if path.is_dir():
+            raise ExportError(f"{path}: is a folder, not a file")
+        if not path.parent.is_dir():
+            raise ExportError(f"{path}: the folder {path.parent} does not exist")
+
+
+def _report(path, options, scene, atlas, texels, light_gbuffers, direct, dilated, timings) -> dict:
+    lit = direct.max(axis=1) > 0
+    skipped = []
+    for info in light_gbuffers.per_light:
+        if "skipped" in info:
+            skipped.append({"what": f"light {info['name']}", "why": info["skipped"]})
+        for face, why in info["skipped_views"].items():
+            skipped.append({"what": f"light {info['name']} view {face}", "why": why})
+        for face in info.get("views_seeing_nothing", []):
+            skipped.append({"what": f"light {info['name']} view {face}", "why": "sees no geometry: no VPLs"})
+    if scene.stats["degenerate_triangles_skipped"]:
+        skipped.append({"what": f"{scene.stats['degenerate_triangles_skipped']} degenerate triangles",
+                        "why": "zero area: no normal, nothing to light"})
+    for mode, count in scene.stats["primitives_skipped"].items():
+        skipped.append({"what": f"{count} primitives of {mode}", "why": "not surfaces"})
+    return {
+        "baker_version": __version__,
+        "asset": str(path),
+        "options": options.as_dict(),
+        "options_digest": options.digest(),
+        "bounces": 1,
+        "scene": {
+            "triangles": scene.triangle_count,
+            "triangles_read": scene.stats["triangles_read"],
+            "degenerate_triangles_skipped": scene.stats["degenerate_triangles_skipped"],
+            "primitives_skipped": scene.stats["primitives_skipped"],
+            "mesh_instances": len(scene.instances),
+            "materials": len(scene.materials),
+            "extent": scene.extent,
+        },
+        "lightmap": {
+            "width": atlas.width,
+            "height": atlas.height,
+            "uv_source": atlas.source,
+            "uv_source_reason": atlas.reason,
+            "charts": atlas.chart_count,
+            "texels_per_unit": atlas.texels_per_unit,
+            "texels_covered": texels.count,
+            "texels_centre_covered": texels.centre_covered,
+            "texels_conservative": texels.count - texels.centre_covered,
+            "texels_dilated": dilated,
+            "texels_unlit": int((~lit).sum()),
+            "degenerate_uv_triangles": texels.degenerate_uv_triangles,
+        },
+        "lights": [dict(info) for info in light_gbuffers.per_light],
+        "light_resolution": light_gbuffers.resolution,
+        "vpls": int(len(light_gbuffers.vpls.view)),
+        "irradiance": {
+            "min": float(direct.min()),
+            "max": float(direct.max()),
+            "mean": [float(v) for v in direct.mean(axis=0)],
+        },
+        "skipped": skipped,
+        "timings_s": dict(timings),
+    }

@@ -1,0 +1,119 @@
+"""Small glTF scenes from code: quads, boxes and lights, written as GLB.
+
+`tools/make_assets.py` builds the bundled sample assets with it, and the tests build their
+analytic scenes with it, so both exercise the same loader a user's file goes through.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .gltf_write import ELEMENT_ARRAY_BUFFER, GlbBuilder
+from .lights import rotation_to_direction
+
+
+@dataclass
+class Part:
+    """One mesh placed by one node. Positions are in the node's frame."""
+
+    name: str
+    positions: np.ndarray  # (V, 3)
+    triangles: np.ndarray  # (F, 3), counter-clockwise seen from the front
+    normals: np.ndarray | None = None  # (V, 3)
+    color: tuple = (0.8, 0.8, 0.8)  # linear baseColorFactor RGB
+    node: dict = field(default_factory=dict)  # extra node fields: translation, rotation, scale, matrix
+
+
+def quad(corner, edge_u, edge_v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A parallelogram corner + s edge_u + t edge_v; its front faces along edge_u x edge_v."""
+    corner, edge_u, edge_v = (np.asarray(a, dtype=np.float64) for a in (corner, edge_u, edge_v))
+    positions = np.array([corner, corner + edge_u, corner + edge_u + edge_v, corner + edge_v])
+    normal = np.cross(edge_u, edge_v)
+    normal /= np.linalg.norm(normal)
+    return positions, np.array([[0, 1, 2], [0, 2, 3]]), np.repeat(normal[None], 4, axis=0)
+
+
+def box(lo, hi, inward: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An axis-aligned box of six quads, facing out (or in, for a room)."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    size = hi - lo
+    ex, ey, ez = np.diag(size)
+    faces = [
+        (lo, ez, ey), (lo + ex, ey, ez),  # -x, +x
+        (lo, ex, ez), (lo + ey, ez, ex),  # -y, +y
+        (lo, ey, ex), (lo + ez, ex, ey),  # -z, +z
+    ]
+    return merge([quad(c, v, u) if inward else quad(c, u, v) for c, u, v in faces])
+
+
+def merge(pieces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Concatenate (positions, triangles, normals) triples into one."""
+    positions, triangles, normals, offset = [], [], [], 0
+    for p, t, n in pieces:
+        positions.append(p)
+        triangles.append(t + offset)
+        normals.append(n)
+        offset += len(p)
+    return np.concatenate(positions), np.concatenate(triangles), np.concatenate(normals)
+
+
+def part(name, geometry, color=(0.8, 0.8, 0.8), **node) -> Part:
+    positions, triangles, normals = geometry
+    return Part(name, positions, triangles, normals, tuple(color), node)
+
+
+def point_light(position, color=(1, 1, 1), intensity=1.0, **extra) -> dict:
+    return {"type": "point", "color": list(color), "intensity": intensity, "translation": list(position), **extra}
+
+
+def spot_light(position, direction, inner, outer, color=(1, 1, 1), intensity=1.0, **extra) -> dict:
+    return {"type": "spot", "color": list(color), "intensity": intensity, "translation": list(position),
+            "direction": list(direction), "spot": {"innerConeAngle": inner, "outerConeAngle": outer}, **extra}
+
+
+def directional_light(direction, color=(1, 1, 1), intensity=1.0, **extra) -> dict:
+    return {"type": "directional", "color": list(color), "intensity": intensity, "direction": list(direction), **extra}
+
+
+def scene_gltf(parts: list[Part], lights: list[dict] = ()) -> GlbBuilder:
+    """A GLB document of `parts` (one node, mesh and material each) and KHR lights.
+
+    A light dict is a KHR_lights_punctual light plus `translation` and, for spot and
+    directional lights, `direction` (world), which becomes the node's rotation.
+    """
+    gltf: dict = {"asset": {"version": "2.0", "generator": "baker scene_builder"},
+                  "scene": 0, "scenes": [{"nodes": []}], "nodes": [], "meshes": [], "materials": []}
+    builder = GlbBuilder(gltf)
+    for p in parts:
+        attributes = {"POSITION": builder.add_accessor(np.asarray(p.positions, np.float32), with_bounds=True)}
+        if p.normals is not None:
+            attributes["NORMAL"] = builder.add_accessor(np.asarray(p.normals, np.float32))
+        indices = builder.add_accessor(np.asarray(p.triangles, np.uint32).reshape(-1), target=ELEMENT_ARRAY_BUFFER)
+        gltf["materials"].append({"name": p.name, "pbrMetallicRoughness": {
+            "baseColorFactor": [*map(float, p.color), 1.0], "metallicFactor": 0.0}})
+        gltf["meshes"].append({"name": p.name, "primitives": [
+            {"attributes": attributes, "indices": indices, "material": len(gltf["materials"]) - 1}]})
+        gltf["nodes"].append({"name": p.name, "mesh": len(gltf["meshes"]) - 1, **p.node})
+        gltf["scenes"][0]["nodes"].append(len(gltf["nodes"]) - 1)
+    if lights:
+        gltf["extensionsUsed"] = ["KHR_lights_punctual"]
+        specs = []
+        for i, light in enumerate(lights):
+            light = dict(light)
+            node = {"name": light.get("name", f"light{i}"), "translation": light.pop("translation", [0, 0, 0]),
+                    "extensions": {"KHR_lights_punctual": {"light": i}}}
+            if "direction" in light:
+                node["rotation"] = [float(c) for c in rotation_to_direction(np.asarray(light.pop("direction"), float), "light")]
+            specs.append(light)
+            gltf["nodes"].append(node)
+            gltf["scenes"][0]["nodes"].append(len(gltf["nodes"]) - 1)
+        gltf["extensions"] = {"KHR_lights_punctual": {"lights": specs}}
+    return builder
+
+
+def write_scene(path: str | Path, parts: list[Part], lights: list[dict] = ()) -> Path:
+    scene_gltf(parts, lights).write(path)
+    return Path(path)

@@ -1,0 +1,82 @@
+"""Render a baked asset from a camera, lit only by its lightmap, to look at a bake.
+
+    python tools/render_view.py asset.glb lightmap.exr view.png --eye 0.5 0.5 2.2 --target 0.5 0.5 0
+
+Each pixel shows the outgoing radiance albedo / pi * E of the surface it sees, E read from the
+lightmap by a bilinear lookup at the surface's TEXCOORD_1, so seams and leaks show as they would
+in an engine. Pass the baked .glb (the one beside the lightmap) so TEXCOORD_1 is the baked one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from baker.export import read_exr, write_preview_png  # noqa: E402
+from baker.geometry import build_soup, surface_at  # noqa: E402
+from baker.kernels.light_raster import PERSPECTIVE, rasterize_views  # noqa: E402
+from baker.options import BakeOptions  # noqa: E402
+from baker.scene import load_scene  # noqa: E402
+from baker.unwrap import unwrap  # noqa: E402
+
+
+def render(asset, lightmap_path, eye, target, size=512, fov_degrees=60.0, lights=None):
+    scene = load_scene(asset, lights)
+    atlas = unwrap(scene, BakeOptions())
+    if atlas.source != "TEXCOORD_1":
+        raise SystemExit(f"{asset}: has no usable TEXCOORD_1; pass the baked .glb")
+    soup = build_soup(scene, atlas)
+    lightmap, _ = read_exr(lightmap_path)
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    helper = np.array([0.0, 1.0, 0.0]) if abs(forward[1]) < 0.99 else np.array([1.0, 0.0, 0.0])
+    right = np.cross(forward, helper)
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    distance = np.full((1, size, size), np.inf)
+    triangle = np.full((1, size, size), -1, dtype=np.int32)
+    bary = np.zeros((1, size, size, 2))
+    half = np.tan(np.radians(fov_degrees) / 2)
+    rasterize_views(soup.positions, np.array([PERSPECTIVE]), eye[None], right[None], up[None], forward[None],
+                    np.array([half]), np.array([1e-6]), distance, triangle, bary)
+    hit = triangle[0] >= 0
+    tri = triangle[0][hit]
+    b = bary[0][hit]
+    surface = surface_at(soup, tri, b)
+    weights = np.stack([1 - b[:, 0] - b[:, 1], b[:, 0], b[:, 1]], axis=1)
+    uv = np.einsum("nk,nkc->nc", weights, soup.lightmap_uv[tri])
+    h, w = lightmap.shape[:2]
+    x, y = uv[:, 0] * w - 0.5, uv[:, 1] * h - 0.5
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    def tap(dx, dy):
+        return lightmap[np.clip(y0 + dy, 0, h - 1), np.clip(x0 + dx, 0, w - 1), :3]
+    irradiance = (tap(0, 0) * (1 - fx) * (1 - fy) + tap(1, 0) * fx * (1 - fy)
+                  + tap(0, 1) * (1 - fx) * fy + tap(1, 1) * fx * fy)
+    image = np.zeros((size, size, 3))
+    image[hit] = surface.albedo / np.pi * irradiance
+    return image, hit
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("asset", type=Path)
+    parser.add_argument("lightmap", type=Path)
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--eye", type=float, nargs=3, required=True)
+    parser.add_argument("--target", type=float, nargs=3, required=True)
+    parser.add_argument("--size", type=int, default=512)
+    parser.add_argument("--fov", type=float, default=60.0)
+    args = parser.parse_args()
+    image, hit = render(args.asset, args.lightmap, args.eye, args.target, args.size, args.fov)
+    write_preview_png(args.out, image, hit)
+    print(args.out)
+
+
+if __name__ == "__main__":
+    main()
