@@ -21,7 +21,7 @@ EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, not usage + message
-        raise OptionsError(message)
+        raise OptionsError(f"{message} (bake --help lists the options)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     try:
         return _run(argv)
+    except SystemExit as exc:  # --help
+        return exc.code if isinstance(exc.code, int) else EXIT_OK
     except BakeError as exc:
         print(f"bake: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -75,12 +77,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(argv) -> int:
     parser = build_parser()
-    if argv is None:
-        argv = sys.argv[1:]
-    if not argv or argv in (["-h"], ["--help"]):
-        parser.print_help(sys.stdout if argv else sys.stderr)
-        return EXIT_OK if argv else EXIT_BAD_INPUT
-    args = parser.parse_args(argv)
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     options = BakeOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(BakeOptions)
                              if hasattr(args, f.name)}).validated()
     if args.out.suffix.lower() != ".exr":

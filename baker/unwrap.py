@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import UnwrapError
+from .kernels.texel_raster import count_centre_coverage
 from .options import BakeOptions
 from .scene import Scene
 
@@ -41,9 +42,14 @@ class Atlas:
     texels_per_unit: float  # texels per scene unit (world length)
 
 
+# An asset's TEXCOORD_1 whose triangles overlap on more than this share of the texels they
+# cover is a texture layout, not a lightmap layout (overlapping charts would share texels).
+MAX_OWN_UV1_OVERLAP = 0.005
+
+
 def unwrap(scene: Scene, options: BakeOptions) -> Atlas:
     """Choose or make the lightmap UVs of `scene` at the size `options` ask for."""
-    keep_reason = _own_uv1_problem(scene)
+    keep_reason = _own_uv1_problem(scene, options.resolution)
     if not options.unwrap and keep_reason is None:
         return _atlas_from_uv1(scene, options)
     if options.unwrap:
@@ -53,7 +59,7 @@ def unwrap(scene: Scene, options: BakeOptions) -> Atlas:
     return _atlas_from_xatlas(scene, options, reason)
 
 
-def _own_uv1_problem(scene: Scene) -> str | None:
+def _own_uv1_problem(scene: Scene, resolution: int) -> str | None:
     """Why the asset's TEXCOORD_1 cannot serve as the lightmap layout, or None if it can."""
     missing = [inst.name for inst in scene.instances if inst.uv1 is None]
     if missing:
@@ -65,6 +71,12 @@ def _own_uv1_problem(scene: Scene) -> str | None:
         uv = inst.uv1[np.unique(inst.triangles)]
         if uv.min() < -1e-6 or uv.max() > 1 + 1e-6:
             return f"TEXCOORD_1 of {inst.name} leaves the unit square"
+    count = np.zeros((resolution, resolution), dtype=np.int32)
+    for inst in scene.instances:
+        count_centre_coverage(np.ascontiguousarray(inst.uv1[inst.triangles] * resolution), count)
+    overlap = (count > 1).sum() / max(1, (count > 0).sum())
+    if overlap > MAX_OWN_UV1_OVERLAP:
+        return f"TEXCOORD_1 overlaps itself on {overlap:.0%} of its texels"
     return None
 
 

@@ -115,3 +115,30 @@ def rasterize_texels(uv_px, out_triangle, out_bary, out_dist2):
                 out_bary[j, i, 0] = u
                 out_bary[j, i, 1] = v
     return skipped
+
+
+@njit(cache=True)
+def count_centre_coverage(uv_px, out_count):
+    """Add to out_count (H, W) int32 the number of triangles whose interior holds each texel centre."""
+    height, width = out_count.shape
+    for t in range(uv_px.shape[0]):
+        ax, ay = uv_px[t, 0, 0], uv_px[t, 0, 1]
+        bx, by = uv_px[t, 1, 0], uv_px[t, 1, 1]
+        cx, cy = uv_px[t, 2, 0], uv_px[t, 2, 1]
+        area2 = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+        if abs(area2) < 1e-12:
+            continue
+        i0 = max(0, int(np.floor(min(ax, bx, cx))))
+        i1 = min(width - 1, int(np.floor(max(ax, bx, cx))))
+        j0 = max(0, int(np.floor(min(ay, by, cy))))
+        j1 = min(height - 1, int(np.floor(max(ay, by, cy))))
+        for j in range(j0, j1 + 1):
+            py = j + 0.5
+            for i in range(i0, i1 + 1):
+                px = i + 0.5
+                e0 = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+                e1 = (cx - bx) * (py - by) - (cy - by) * (px - bx)
+                e2 = (ax - cx) * (py - cy) - (ay - cy) * (px - cx)
+                # Strictly inside, either winding: shared edges between neighbours don't count.
+                if (e0 > 0 and e1 > 0 and e2 > 0) or (e0 < 0 and e1 < 0 and e2 < 0):
+                    out_count[j, i] += 1

@@ -1,0 +1,155 @@
+"""The `bake` command as a user runs it: bad input ends in one line and exit 2, nothing written."""
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import ASSETS
+
+from baker.cli import main
+from baker.export import read_exr
+from baker.gltf_write import ELEMENT_ARRAY_BUFFER, GlbBuilder
+from baker.scene import load_scene
+from baker.scene_builder import part, point_light, quad, scene_gltf, write_scene
+
+BAKE = [shutil.which("bake")] if shutil.which("bake") else [sys.executable, "-m", "baker"]
+SMALL = ["--resolution", "64", "--light-resolution", "64"]
+
+
+def run_bake(*args, cwd=None):
+    return subprocess.run([*BAKE, *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def _glb_with(tmp_path, name, positions, indices=(0, 1, 2), mode=4, lights=True):
+    gltf = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}]}
+    builder = GlbBuilder(gltf)
+    prim = {"attributes": {"POSITION": builder.add_accessor(np.asarray(positions, np.float32))},
+            "indices": builder.add_accessor(np.asarray(indices, np.uint32), target=ELEMENT_ARRAY_BUFFER),
+            "mode": mode}
+    gltf["meshes"] = [{"primitives": [prim]}]
+    if lights:
+        gltf["extensions"] = {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 1}]}}
+        gltf["nodes"].append({"translation": [0, 0, 1], "extensions": {"KHR_lights_punctual": {"light": 0}}})
+        gltf["scenes"][0]["nodes"].append(1)
+    path = tmp_path / name
+    builder.write(path)
+    return path
+
+
+def _bad_inputs(tmp_path):
+    """(name, asset path, extra args, expected fragment of the message)."""
+    good = ASSETS / "cornell_box.glb"
+    text = tmp_path / "notes.glb"
+    text.write_text("these are not the triangles you are looking for")
+    truncated = tmp_path / "truncated.glb"
+    truncated.write_bytes(good.read_bytes()[: len(good.read_bytes()) // 2])
+    missing_buffer = tmp_path / "missing_buffer.gltf"
+    missing_buffer.write_text(json.dumps({
+        "asset": {"version": "2.0"}, "buffers": [{"uri": "gone.bin", "byteLength": 36}],
+        "bufferViews": [{"buffer": 0, "byteLength": 36}],
+        "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}], "nodes": [{"mesh": 0}]}))
+    nan = _glb_with(tmp_path, "nan.glb", [[0, 0, 0], [1, math.nan, 0], [0, 1, 0]])
+    lines_only = _glb_with(tmp_path, "lines.glb", [[0, 0, 0], [1, 0, 0], [0, 1, 0]], indices=(0, 1, 1, 2), mode=1)
+    no_light = _glb_with(tmp_path, "dark.glb", [[0, 0, 0], [1, 0, 0], [0, 1, 0]], lights=False)
+    return [
+        ("missing file", tmp_path / "nowhere.glb", [], "no such file"),
+        ("not glTF", text, [], "not a glTF file"),
+        ("truncated glb", truncated, [], "truncated"),
+        ("missing buffer", missing_buffer, [], "gone.bin"),
+        ("NaN positions", nan, [], "NaN or Inf"),
+        ("no triangles", lines_only, [], "no triangles"),
+        ("no light", no_light, [], "no light"),
+        ("resolution 0", good, ["--resolution", "0"], "--resolution must be at least 1"),
+        ("negative padding", good, ["--padding", "-1"], "--padding must be 0 or more"),
+        ("bad number", good, ["--resolution", "many"], "invalid int value"),
+        ("bad lights file", good, ["--lights", tmp_path / "nolights.json"], "no such file"),
+        ("out not exr", good, ["--out-mesh", tmp_path / "x.obj"], "--out-mesh must name a .glb"),
+    ]
+
+
+def test_bad_inputs_end_in_one_line_and_exit_2(tmp_path):
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    for name, asset, extra, fragment in _bad_inputs(tmp_path):
+        proc = run_bake(asset, "--out", out_dir / "lightmap.exr", "--report", out_dir / "r.json", *SMALL, *extra)
+        assert proc.returncode == 2, (name, proc.stderr)
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("bake: error:"), (name, proc.stderr)
+        assert fragment in lines[0], (name, lines[0])
+        assert "Traceback" not in proc.stderr and proc.stdout == ""
+        assert list(out_dir.iterdir()) == [], (name, list(out_dir.iterdir()))
+
+
+def test_missing_arguments_are_one_line_too(tmp_path):
+    proc = run_bake(ASSETS / "cornell_box.glb")
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "--out" in proc.stderr
+
+
+def test_a_bake_writes_lightmap_mesh_and_report(tmp_path):
+    proc = run_bake(ASSETS / "cornell_box.glb", "--out", tmp_path / "lm.exr", "--report", tmp_path / "r.json",
+                    "--preview", tmp_path / "lm.png", *SMALL)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == "" and proc.stdout == ""  # not a terminal: no progress
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lm.exr", "lm.glb", "lm.png", "r.json"]
+    pixels, header = read_exr(tmp_path / "lm.exr")
+    assert pixels.shape == (64, 64, 3) and header["format"] == "half"
+    assert header["baker:quantity"] == "irradiance E" and "W/m^2" in header["baker:units"]
+    assert np.all(np.isfinite(pixels)) and pixels.min() >= 0
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert set(report["timings_s"]) >= {"load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "write"}
+    assert report["scene"]["triangles"] == 34 and report["lightmap"]["texels_covered"] > 0
+    assert report["lights"][0]["vpls"] > 0 and report["options"]["resolution"] == 64
+    # The baked mesh carries the lightmap's TEXCOORD_1 and names the lightmap.
+    baked = load_scene(tmp_path / "lm.glb")
+    assert all(inst.uv1 is not None for inst in baked.instances)
+    assert baked.document.gltf["extras"]["baker"]["lightmap"] == "lm.exr"
+    assert baked.triangle_count == 34 and len(baked.lights) == 1
+
+
+def test_baked_mesh_reproduces_the_atlas(tmp_path):
+    """Re-baking the baked GLB (which keeps its TEXCOORD_1) gives the same lightmap."""
+    assert main([str(ASSETS / "cornell_box.glb"), "--out", str(tmp_path / "a.exr"), *SMALL, "--float"]) == 0
+    assert main([str(tmp_path / "a.glb"), "--out", str(tmp_path / "b.exr"), "--no-mesh", *SMALL, "--float"]) == 0
+    a, _ = read_exr(tmp_path / "a.exr")
+    b, _ = read_exr(tmp_path / "b.exr")
+    np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6 * a.max())
+
+
+def test_degenerate_triangles_are_skipped_and_counted(tmp_path):
+    parts = [part("ground", quad((-1, 0, 1), (2, 0, 0), (0, 0, -2)))]
+    builder = scene_gltf(parts, [point_light((0, 1, 0))])
+    gltf = builder.gltf
+    # Add a primitive of two zero-area triangles (a repeated vertex, and three collinear points).
+    prim = {"attributes": {"POSITION": builder.add_accessor(np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], np.float32))},
+            "indices": builder.add_accessor(np.array([0, 0, 1, 0, 1, 2], np.uint32), target=ELEMENT_ARRAY_BUFFER)}
+    gltf["meshes"][0]["primitives"].append(prim)
+    builder.write(tmp_path / "degenerate.glb")
+    assert main([str(tmp_path / "degenerate.glb"), "--out", str(tmp_path / "lm.exr"), "--report",
+                 str(tmp_path / "r.json"), *SMALL]) == 0
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["scene"]["degenerate_triangles_skipped"] == 2
+    assert any("degenerate" in s["what"] for s in report["skipped"])
+
+
+def test_huge_values_switch_the_exr_to_float_rather_than_overflow(tmp_path):
+    write_scene(tmp_path / "bright.glb", [part("ground", quad((-1, 0, 1), (2, 0, 0), (0, 0, -2)))],
+                [point_light((0, 1, 0), intensity=1e9)])
+    assert main([str(tmp_path / "bright.glb"), "--out", str(tmp_path / "lm.exr"), "--report",
+                 str(tmp_path / "r.json"), *SMALL]) == 0
+    pixels, header = read_exr(tmp_path / "lm.exr")
+    assert header["format"] == "float" and np.all(np.isfinite(pixels)) and pixels.max() > 1e8
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert "overflows half" in report["outputs"]["lightmap_format_reason"]
+
+
+@pytest.mark.parametrize("argv", [["--help"]])
+def test_help_lists_the_options_with_defaults(argv, capsys):
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "--light-resolution" in text and "default 512" in text and "exit codes" in text

@@ -1,0 +1,130 @@
+"""Direct light against analytic values, and shadows against a brute-force ray test."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import unshadowed_direct
+
+import baker
+from baker.scene_builder import directional_light, part, point_light, quad, spot_light, write_scene
+
+GROUND = part("ground", quad((-10, 0, 10), (20, 0, 0), (0, 0, -20)))
+
+
+def _bake(tmp_path, parts, lights, name="scene.glb", **options):
+    path = write_scene(tmp_path / name, parts, lights)
+    return baker.bake(path, baker.BakeOptions(**{"resolution": 256, "light_resolution": 256, **options}))
+
+
+def test_point_light_over_a_plane_gives_i_h_over_d_cubed(tmp_path):
+    intensity, h = 3.0, 1.5
+    result = _bake(tmp_path, [GROUND], [point_light((0.5, h, -0.25), intensity=intensity)])
+    p = result.texels.position
+    d = np.linalg.norm(p - [0.5, h, -0.25], axis=1)
+    expected = intensity * h / d**3
+    away_from_edges = np.max(np.abs(p[:, [0, 2]]), axis=1) < 8
+    relative = np.abs(result.direct[away_from_edges, 0] - expected[away_from_edges]) / expected[away_from_edges]
+    assert relative.max() < 0.01
+
+
+def test_spot_light_cone_profile(tmp_path):
+    inner, outer, h, intensity = math.radians(20), math.radians(35), 2.0, 50.0
+    result = _bake(tmp_path, [GROUND], [spot_light((0, h, 0), (0, -1, 0), inner, outer, intensity=intensity)])
+    p = result.texels.position
+    d = np.linalg.norm(p - [0, h, 0], axis=1)
+    cos_axis = h / d
+    scale = 1 / (math.cos(inner) - math.cos(outer))
+    a = np.clip((cos_axis - math.cos(outer)) * scale, 0, 1)
+    expected = intensity * a * a * h / d**3
+    inside = cos_axis > math.cos(inner)
+    assert np.all(np.abs(result.direct[inside, 0] - expected[inside]) <= 0.01 * expected[inside])
+    outside = cos_axis < math.cos(outer) - 1e-3
+    assert outside.sum() > 1000 and np.all(result.direct[outside] == 0)
+    ramp = ~inside & ~outside
+    assert ramp.sum() > 100
+    np.testing.assert_allclose(result.direct[ramp, 0], expected[ramp], rtol=0.01, atol=1e-12)
+
+
+def test_directional_light_gives_e0_cos_theta(tmp_path):
+    # Three tiled planes facing up, tilted 30° and 60°; the sun shines straight down.
+    parts = []
+    for i, tilt in enumerate((0, 30, 60)):
+        t = math.radians(tilt)
+        parts.append(part(f"plane{tilt}", quad((4 * i, 0, 1), (math.cos(t), math.sin(t), 0), (0, 0, -2))))
+    e0 = 7.0
+    result = _bake(tmp_path, parts, [directional_light((0, -1, 0), intensity=e0)])
+    normal = result.texels.normal
+    expected = e0 * normal[:, 1]
+    np.testing.assert_allclose(result.direct[:, 0], expected, rtol=1e-9)
+    for tilt in (0, 30, 60):  # the GLB stores positions and normals in float32
+        assert np.any(np.isclose(result.direct[:, 0], e0 * math.cos(math.radians(tilt)), rtol=1e-6))
+
+
+def test_blocker_gives_zero_in_its_umbra_and_full_light_outside_its_penumbra(tmp_path):
+    h_light, h_block, half = 4.0, 2.0, 0.5
+    blocker = part("blocker", quad((-half, h_block, half), (2 * half, 0, 0), (0, 0, -2 * half)))
+    options = dict(light_resolution=256, pcf_radius=1)
+    result = _bake(tmp_path, [GROUND, blocker], [point_light((0, h_light, 0), intensity=10.0)], **options)
+    on_ground = np.abs(result.texels.position[:, 1]) < 1e-9
+    p = result.texels.position[on_ground]
+    e = result.direct[on_ground, 0]
+    # The blocker's shadow on the ground is the square |x|, |z| < half * h_light / (h_light - h_block).
+    edge = half * h_light / (h_light - h_block)
+    # Penumbra: the PCF kernel (2r+2 taps) of light pixels, seen at the ground, plus one texel.
+    light_pixel_at_ground = h_light * 2.0 / options["light_resolution"] * 1.2
+    margin = (2 * options["pcf_radius"] + 2) * light_pixel_at_ground + 20 / 256
+    chebyshev = np.max(np.abs(p[:, [0, 2]]), axis=1)
+    umbra = chebyshev < edge - margin
+    lit = (chebyshev > edge + margin) & (np.max(np.abs(p[:, [0, 2]]), axis=1) < 8)
+    assert umbra.sum() > 100 and lit.sum() > 1000
+    assert np.all(e[umbra] == 0.0)
+    d = np.linalg.norm(p - [0, h_light, 0], axis=1)
+    np.testing.assert_allclose(e[lit], 10.0 * h_light / d[lit] ** 3, rtol=1e-9)
+
+
+@pytest.mark.parametrize("asset", ["cornell_box.glb", "cube_lights.glb", "doghouse.glb", "spot_room.glb"])
+def test_shadows_agree_with_brute_force_rays(asset):
+    from conftest import ASSETS, ray_visible
+
+    result = baker.bake(ASSETS / asset, baker.BakeOptions(resolution=128, light_resolution=512))
+    rng = np.random.default_rng(1)
+    pick = rng.choice(result.texels.count, size=min(600, result.texels.count), replace=False)
+    position, normal = result.texels.position[pick], result.texels.normal[pick]
+    triangles = np.concatenate([inst.positions[inst.triangles] for inst in result.scene.instances])
+    expected = np.zeros((len(pick), 3))
+    for light in result.scene.lights:
+        target = (position - light.direction * 10 * result.scene.extent if light.kind == "directional"
+                  else np.broadcast_to(light.position, position.shape))
+        visible = ray_visible(position, triangles, target, offset=1e-6 * result.scene.extent)
+        expected += unshadowed_direct(light, position, normal) * visible[:, None]
+    got = result.direct[pick]
+    lit_ref, lit_bake = expected.max(1) > 0, got.max(1) > 0
+    # Shadow maps disagree with exact rays only along shadow borders (the PCF penumbra).
+    assert np.mean(lit_ref == lit_bake) > 0.97
+    assert np.abs(got - expected).sum() / expected.sum() < 0.03
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1e4])
+def test_direct_light_is_scale_invariant(tmp_path, scale):
+    def scene(s):
+        blocker = part("blocker", quad((-0.5 * s, 2 * s, 0.5 * s), (s, 0, 0), (0, 0, -s)))
+        ground = part("ground", quad((-10 * s, 0, 10 * s), (20 * s, 0, 0), (0, 0, -20 * s)))
+        return _bake(tmp_path, [ground, blocker], [point_light((0, 4 * s, 0), intensity=10.0 * s * s)],
+                     name=f"s{s}.glb", resolution=128)
+    reference, scaled = scene(1.0), scene(scale)
+    np.testing.assert_allclose(scaled.lightmap, reference.lightmap, rtol=1e-4, atol=1e-6 * reference.lightmap.max())
+
+
+def test_receiver_touching_a_point_light_stays_finite(tmp_path):
+    result = _bake(tmp_path, [GROUND], [point_light((0, 1e-7, 0), intensity=1.0)], resolution=64)
+    assert np.all(np.isfinite(result.lightmap)) and result.lightmap.max() > 0
+
+
+def test_range_window_cuts_light_off(tmp_path):
+    result = _bake(tmp_path, [GROUND], [point_light((0, 1, 0), intensity=1.0, range=3.0)], resolution=128)
+    d = np.linalg.norm(result.texels.position - [0, 1, 0], axis=1)
+    assert np.all(result.direct[d >= 3.0] == 0)
+    near = d < 2.5
+    expected = (1 / d**3) * np.clip(1 - (d / 3) ** 4, 0, 1) ** 2
+    np.testing.assert_allclose(result.direct[near, 0], expected[near], rtol=1e-9)

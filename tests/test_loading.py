@@ -1,0 +1,163 @@
+"""Loading: node transforms, instancing, primitive modes, lights and their units."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import real_asset
+
+from baker.errors import SceneError
+from baker.gltf_write import ELEMENT_ARRAY_BUFFER, GlbBuilder
+from baker.lights import load_lights_file, range_window, spot_attenuation
+from baker.scene import load_scene
+
+TRIANGLE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float32)
+
+
+def _write(tmp_path, nodes, scene_nodes, lights=None, mode=4, positions=TRIANGLE, indices=(0, 1, 2)):
+    gltf = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": scene_nodes}], "nodes": nodes}
+    builder = GlbBuilder(gltf)
+    prim = {"attributes": {"POSITION": builder.add_accessor(positions, with_bounds=True)}, "mode": mode}
+    if indices is not None:
+        prim["indices"] = builder.add_accessor(np.asarray(indices, np.uint32), target=ELEMENT_ARRAY_BUFFER)
+    gltf["meshes"] = [{"primitives": [prim]}]
+    gltf["extensions"] = {"KHR_lights_punctual": {"lights": lights or [{"type": "point", "intensity": 1}]}}
+    if not any("extensions" in n for n in nodes):
+        nodes.append({"extensions": {"KHR_lights_punctual": {"light": 0}}})
+        gltf["scenes"][0]["nodes"].append(len(nodes) - 1)
+    path = tmp_path / "scene.glb"
+    builder.write(path)
+    return path
+
+
+def _quat(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    return [*(axis * math.sin(angle / 2)), math.cos(angle / 2)]
+
+
+def test_nested_trs_and_instancing(tmp_path):
+    # parent: translate (10, 0, 0), rotate 90° about z; child: scale 2, translate (0, 0, 5).
+    # The mesh is placed twice: under the child, and directly with a column-major matrix.
+    matrix = np.eye(4)
+    matrix[:3, 3] = [0, -3, 0]
+    nodes = [
+        {"translation": [10, 0, 0], "rotation": _quat([0, 0, 1], math.pi / 2), "children": [1]},
+        {"translation": [0, 0, 5], "scale": [2, 2, 2], "mesh": 0},
+        {"matrix": matrix.T.reshape(-1).tolist(), "mesh": 0},
+    ]
+    scene = load_scene(_write(tmp_path, nodes, [0, 2]))
+    assert len(scene.instances) == 2  # one mesh, two placements, two instances
+    nested, direct = scene.instances
+    # child local: p -> 2 p + (0, 0, 5); parent: rotate (x, y) -> (-y, x), then + (10, 0, 0)
+    expected = np.array([[10, 0, 5], [10, 2, 5], [8, 0, 5]], dtype=float)
+    np.testing.assert_allclose(nested.positions, expected, atol=1e-12)
+    np.testing.assert_allclose(direct.positions, TRIANGLE + [0, -3, 0], atol=1e-12)
+
+
+def test_mirrored_instance_keeps_its_front_face(tmp_path):
+    nodes = [{"scale": [-1, 1, 1], "mesh": 0}]
+    scene = load_scene(_write(tmp_path, nodes, [0]))
+    inst = scene.instances[0]
+    assert inst.mirrored
+    p = inst.positions[inst.triangles[0]]
+    normal = np.cross(p[1] - p[0], p[2] - p[0])
+    assert normal[2] > 0  # the file's face looks along +z; mirroring x must not turn it
+
+
+def test_strips_and_fans_unroll_to_the_specified_triangles(tmp_path):
+    quad = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 0.5, 0]], dtype=np.float32)
+    strip = load_scene(_write(tmp_path, [{"mesh": 0}], [0], mode=5, positions=quad[:4], indices=None))
+    # glTF 2.0: strip triangle i is (v_i, v_{i+1+i%2}, v_{i+2-i%2}); fan i is (v_{i+1}, v_{i+2}, v_0)
+    np.testing.assert_array_equal(strip.instances[0].triangles, [[0, 1, 2], [1, 3, 2]])
+    fan = load_scene(_write(tmp_path, [{"mesh": 0}], [0], mode=6, positions=quad, indices=(0, 1, 4, 3, 2)))
+    np.testing.assert_array_equal(fan.instances[0].triangles, [[1, 4, 0], [4, 3, 0], [3, 2, 0]])
+
+
+def test_lights_units_directions_and_cone(tmp_path):
+    lights = [
+        {"type": "spot", "color": [1, 0.5, 0.25], "intensity": 8, "range": 12,
+         "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.5}},
+        {"type": "directional", "intensity": 3},
+    ]
+    down = _quat([1, 0, 0], -math.pi / 2)  # turns -z onto -y
+    nodes = [
+        {"mesh": 0},
+        {"translation": [1, 4, 2], "rotation": down, "extensions": {"KHR_lights_punctual": {"light": 0}}},
+        {"children": [3], "translation": [0, 100, 0]},
+        {"rotation": down, "extensions": {"KHR_lights_punctual": {"light": 1}}},
+    ]
+    scene = load_scene(_write(tmp_path, nodes, [0, 1, 2], lights=lights))
+    spot, sun = scene.lights
+    assert spot.kind == "spot" and sun.kind == "directional"
+    np.testing.assert_allclose(spot.position, [1, 4, 2])
+    np.testing.assert_allclose(spot.direction, [0, -1, 0], atol=1e-12)
+    np.testing.assert_allclose(spot.radiant, [8, 4, 2])  # candela used as W/sr, times colour
+    assert spot.range == 12 and spot.inner_cone == 0.2 and spot.outer_cone == 0.5
+    np.testing.assert_allclose(sun.direction, [0, -1, 0], atol=1e-12)
+    assert math.isinf(sun.range)
+
+
+def test_spot_cone_and_range_window_follow_the_extension():
+    inner, outer = 0.2, 0.5
+    assert spot_attenuation(1.0, inner, outer) == 1.0
+    assert spot_attenuation(math.cos(inner), inner, outer) == pytest.approx(1.0)
+    assert spot_attenuation(math.cos(outer), inner, outer) == pytest.approx(0.0, abs=1e-12)
+    mid = math.cos(0.35)
+    a = (mid - math.cos(outer)) / (math.cos(inner) - math.cos(outer))
+    assert spot_attenuation(mid, inner, outer) == pytest.approx(a * a)
+    assert range_window(5.0, 10.0) == pytest.approx((1 - 0.5**4) ** 2)
+    assert range_window(10.0, 10.0) == 0.0
+
+
+def test_lights_file_places_lights_like_nodes(tmp_path):
+    path = tmp_path / "lights.json"
+    path.write_text(json.dumps({"lights": [
+        {"type": "spot", "intensity": 2, "translation": [0, 3, 0], "direction": [0, -1, 0],
+         "spot": {"outerConeAngle": 0.4}},
+        {"type": "directional", "intensity": 1, "direction": [1, -1, 0]},
+    ]}))
+    spot, sun = load_lights_file(path)
+    np.testing.assert_allclose(spot.position, [0, 3, 0])
+    np.testing.assert_allclose(spot.direction, [0, -1, 0], atol=1e-12)
+    np.testing.assert_allclose(sun.direction, np.array([1, -1, 0]) / math.sqrt(2), atol=1e-12)
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"lights": [{"type": "area"}]}, "is not one of"),
+    ({"lights": [{"type": "point", "intensity": -1}]}, "must not be negative"),
+    ({"lights": [{"type": "spot", "spot": {"innerConeAngle": 0.6, "outerConeAngle": 0.5}}]}, "spot cone"),
+    ({"light": []}, '"lights" list'),
+])
+def test_bad_lights_file_names_the_problem(tmp_path, bad, message):
+    path = tmp_path / "lights.json"
+    path.write_text(json.dumps(bad))
+    with pytest.raises(SceneError, match=message):
+        load_lights_file(path)
+
+
+def test_real_assets_that_break_naive_loaders(sun_file):
+    instancing = load_scene(real_asset("khronos_SimpleInstancing/SimpleInstancing.gltf"), sun_file)
+    assert len(instancing.instances) == 125 and instancing.triangle_count == 1500
+    modes = load_scene(real_asset("khronos_MeshPrimitiveModes/MeshPrimitiveModes.gltf"), sun_file)
+    assert modes.triangle_count == 16  # triangles, strip and fan unrolled; points and lines skipped
+    assert sum(modes.stats["primitives_skipped"].values()) == 4
+    truck = load_scene(real_asset("khronos_CesiumMilkTruck_Draco/CesiumMilkTruck.gltf"), sun_file)
+    assert truck.triangle_count == 3624  # Draco decoded, wheels instanced twice
+    spaces = load_scene(real_asset("khronos_BoxWithSpaces/Box With Spaces.gltf"), sun_file)
+    assert spaces.triangle_count == 12  # percent-encoded external URIs
+    lamp = load_scene(real_asset("LightsPunctualLamp/LightsPunctualLamp.gltf"))
+    assert len(lamp.lights) == 5 and all(light.kind == "point" for light in lamp.lights)
+    with pytest.raises(SceneError, match="NaN or Inf"):
+        load_scene(real_asset("assimp_BadBoxes/BoxWithInfinites.glb"), sun_file)
+    with pytest.raises(SceneError, match="EXT_meshopt_compression"):
+        load_scene(real_asset("meshopt_BoxMeshopt/BoxMeshopt.glb"), sun_file)
+
+
+def test_textured_albedo_is_decoded_from_srgb():
+    from baker.geometry import sample_srgb_texture, srgb_to_linear
+
+    image = np.full((2, 2, 3), 188, dtype=np.uint8)  # sRGB 188/255 is linear ~0.5
+    value = sample_srgb_texture(image, np.array([[0.3, 0.7]]), (10497, 10497))
+    np.testing.assert_allclose(value, srgb_to_linear(188 / 255), rtol=1e-12)
+    assert 0.49 < float(srgb_to_linear(188 / 255)) < 0.51
