@@ -1,0 +1,94 @@
+"""Time every stage of a bake for every bundled asset, with the direct light's error beside it.
+
+    python tools/bench_bake.py [--resolution 1024] [--light-resolution 512] [--assets a.glb ...]
+
+Per asset: seconds per stage (a warm run: numba kernels already compiled), the G-buffer +
+direct total the target speaks of, and the direct light's error against a brute-force
+reference (exact ray visibility, DESIGN.md's analytic irradiance) on 600 random texels: the
+relative L1 error and the share of texels whose lit/shadowed state differs. Then the wall
+time of a whole `bake` process, first and second run, to show the compiled-kernel cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+import baker  # noqa: E402
+from conftest import ray_visible, unshadowed_direct  # noqa: E402  (the tests' slow references)
+
+STAGES = ("load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "dilate")
+
+
+def direct_error(result, samples=600, seed=1):
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(result.texels.count, size=min(samples, result.texels.count), replace=False)
+    position, normal = result.texels.position[pick], result.texels.normal[pick]
+    triangles = np.concatenate([inst.positions[inst.triangles] for inst in result.scene.instances])
+    expected = np.zeros((len(pick), 3))
+    for light in result.scene.lights:
+        target = (position - light.direction * 10 * result.scene.extent if light.kind == "directional"
+                  else np.broadcast_to(light.position, position.shape))
+        visible = ray_visible(position, triangles, target, offset=1e-6 * result.scene.extent)
+        expected += unshadowed_direct(light, position, normal) * visible[:, None]
+    got = result.direct[pick]
+    l1 = np.abs(got - expected).sum() / max(expected.sum(), 1e-300)
+    flipped = np.mean((expected.max(1) > 0) != (got.max(1) > 0))
+    return l1, flipped
+
+
+def process_times(asset: Path, options: list[str]) -> tuple[float, float]:
+    """Wall time of two `bake` processes in a row (the first may compile kernels)."""
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(2):
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "baker", str(asset), "--out", f"{tmp}/lm.exr", "--quiet", *options],
+                           check=True, cwd=ROOT)
+            times.append(time.perf_counter() - start)
+    return times[0], times[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--resolution", type=int, default=1024)
+    parser.add_argument("--light-resolution", type=int, default=512)
+    parser.add_argument("--assets", nargs="*", default=None)
+    args = parser.parse_args()
+    assets = [Path(a) for a in args.assets] if args.assets else sorted((ROOT / "assets").glob("*.glb"))
+    options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution)
+    print(f"cores: {os.cpu_count()}  lightmap {args.resolution}^2  light images {args.light_resolution}^2 (per view)")
+    print("stage times in seconds, warm run (kernels compiled)")
+    header = f"{'asset':18s} " + " ".join(f"{s:>14s}" for s in STAGES) + f" {'gbuf+direct':>12s} {'views':>5s}"
+    header += f" {'direct L1 err':>13s} {'lit/shadow flips':>16s}"
+    print(header)
+    baker.bake(assets[0], baker.BakeOptions(resolution=64, light_resolution=64))  # compile or load kernels
+    for asset in assets:
+        result = baker.bake(asset, options)
+        t = result.report["timings_s"]
+        l1, flipped = direct_error(result)
+        views = len(result.light_gbuffers.views)
+        row = f"{asset.name:18s} " + " ".join(f"{t[s]:14.3f}" for s in STAGES)
+        row += f" {t['texel_gbuffer'] + t['light_gbuffers'] + t['direct']:12.3f} {views:5d} {l1:13.2e} {flipped:16.2%}"
+        print(row, flush=True)
+    print()
+    print("whole `bake` process, wall seconds (first run compiles kernels unless cached)")
+    cli = ["--resolution", str(args.resolution), "--light-resolution", str(args.light_resolution)]
+    for asset in assets:
+        first, second = process_times(asset, cli)
+        print(f"{asset.name:18s} first {first:7.2f}  second {second:7.2f}")
+
+
+if __name__ == "__main__":
+    main()
