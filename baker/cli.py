@@ -94,7 +94,9 @@ def _run(argv) -> int:
     progress = None
     if not args.quiet and sys.stderr.isatty():
         def progress(stage: str, fraction: float, message: str) -> None:
-            print(f"bake: [{fraction * 100:3.0f}%] {stage}: {message}", file=sys.stderr, flush=True)
+            # A terminal: the start of a stage is overwritten by its end, one line per stage.
+            end = "" if message == "started" else "\n"
+            print(f"\rbake: [{fraction * 100:3.0f}%] {stage}: {message}\033[K", end=end, file=sys.stderr, flush=True)
 
     result = bake(args.asset, options, lights_file=args.lights, progress=progress)
     report = write_outputs(result, args.out, out_mesh=out_mesh, report=args.report,

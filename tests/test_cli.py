@@ -112,6 +112,20 @@ def test_a_bake_writes_lightmap_mesh_and_report(tmp_path):
     assert baked.triangle_count == 34 and len(baked.lights) == 1
 
 
+def test_exr_rows_are_the_texel_rows_of_the_gltf_uv_convention(tmp_path):
+    """EXR pixel (row, col) holds the texel whose centre is uv ((col + .5) / W, (row + .5) / H)."""
+    import baker
+
+    path = write_scene(tmp_path / "plane.glb", [part("ground", quad((-4, 0, 4), (8, 0, 0), (0, 0, -8)))],
+                       [point_light((1, 1, -1), intensity=2.0)])
+    result = baker.bake(path, baker.BakeOptions(resolution=64, light_resolution=64))
+    baker.write_outputs(result, tmp_path / "lm.exr", half=False)
+    pixels, _ = read_exr(tmp_path / "lm.exr")
+    rows, cols = result.texels.texel_index.T
+    d = np.linalg.norm(result.texels.position - [1, 1, -1], axis=1)
+    np.testing.assert_allclose(pixels[rows, cols, 0], 2.0 / d**3, rtol=1e-6)
+
+
 def test_baked_mesh_reproduces_the_atlas(tmp_path):
     """Re-baking the baked GLB (which keeps its TEXCOORD_1) gives the same lightmap."""
     assert main([str(ASSETS / "cornell_box.glb"), "--out", str(tmp_path / "a.exr"), *SMALL, "--float"]) == 0

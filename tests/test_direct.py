@@ -28,8 +28,9 @@ def test_point_light_over_a_plane_gives_i_h_over_d_cubed(tmp_path):
     assert relative.max() < 0.01
 
 
-def test_spot_light_cone_profile(tmp_path):
-    inner, outer, h, intensity = math.radians(20), math.radians(35), 2.0, 50.0
+@pytest.mark.parametrize("inner_deg, outer_deg", [(20, 35), (50, 75)])  # one view; cube faces
+def test_spot_light_cone_profile(tmp_path, inner_deg, outer_deg):
+    inner, outer, h, intensity = math.radians(inner_deg), math.radians(outer_deg), 2.0, 50.0
     result = _bake(tmp_path, [GROUND], [spot_light((0, h, 0), (0, -1, 0), inner, outer, intensity=intensity)])
     p = result.texels.position
     d = np.linalg.norm(p - [0, h, 0], axis=1)
@@ -44,6 +45,10 @@ def test_spot_light_cone_profile(tmp_path):
     ramp = ~inside & ~outside
     assert ramp.sum() > 100
     np.testing.assert_allclose(result.direct[ramp, 0], expected[ramp], rtol=0.01, atol=1e-12)
+    if outer_deg > 60:  # the cube face looking up, away from the cone, is left out and reported
+        info = result.light_gbuffers.per_light[0]
+        assert info["skipped_views"] == {"+y": "outside the spot cone"}
+        assert any(s["why"] == "outside the spot cone" for s in result.report["skipped"])
 
 
 def test_directional_light_gives_e0_cos_theta(tmp_path):

@@ -161,3 +161,14 @@ def test_textured_albedo_is_decoded_from_srgb():
     value = sample_srgb_texture(image, np.array([[0.3, 0.7]]), (10497, 10497))
     np.testing.assert_allclose(value, srgb_to_linear(188 / 255), rtol=1e-12)
     assert 0.49 < float(srgb_to_linear(188 / 255)) < 0.51
+
+
+def test_base_color_texture_reaches_the_texels(sun_file):
+    import baker
+
+    result = baker.bake(real_asset("khronos_BoxTextured_Embedded/BoxTextured.gltf"),
+                        baker.BakeOptions(resolution=128, light_resolution=64), lights_file=sun_file)
+    albedo = result.texels.albedo
+    # The CesiumLogo texture has dark and light regions, sRGB-decoded into [0, 1].
+    assert albedo.min() >= 0 and albedo.max() <= 1
+    assert albedo.std(axis=0).max() > 0.05
