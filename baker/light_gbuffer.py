@@ -86,7 +86,7 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
     views: list[LightView] = []
     per_light = []
     for index, light in enumerate(lights):
-        info = {"name": light.name, "kind": light.kind, "views": [], "skipped_views": {}}
+        info = {"name": light.name, "kind": light.kind, "views": [], "skipped_views": {}, "pixels_hit": 0, "vpls": 0}
         per_light.append(info)
         if not np.any(light.radiant > 0):
             info["skipped"] = "zero intensity or black colour"
@@ -117,6 +117,18 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
             triangle,
             bary,
         )
+    # A view that sees no triangle holds no VPL and no occluder, and no receiver can lie in
+    # its frustum: drop it (a shadow lookup into a missing view finds the receiver unshadowed).
+    seen = (triangle >= 0).reshape(count, -1).any(axis=1)
+    for view, was_seen in zip(views, seen):
+        if not was_seen:
+            info = per_light[view.light]
+            info["views"].remove(view.face)
+            info["skipped_views"][view.face] = "sees no geometry"
+    views = [view for view, was_seen in zip(views, seen) if was_seen]
+    distance, triangle, bary = distance[seen], triangle[seen], bary[seen]
+    count = len(views)
+
     hit_view, hit_row, hit_col = np.nonzero(triangle >= 0)
     surface = surface_at(soup, triangle[hit_view, hit_row, hit_col], bary[hit_view, hit_row, hit_col])
     plane = np.zeros((count, res, res, 4), dtype=np.float32)
@@ -138,13 +150,8 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
     )
     for vi, view in enumerate(views):
         info = per_light[view.light]
-        info.setdefault("pixels_hit", 0)
-        info.setdefault("vpls", 0)
-        hits = int((hit_view == vi).sum())
-        info["pixels_hit"] += hits
+        info["pixels_hit"] += int((hit_view == vi).sum())
         info["vpls"] += int((vpls.view == vi).sum())
-        if hits == 0:
-            info.setdefault("views_seeing_nothing", []).append(view.face)
     return LightGBuffers(
         resolution=res,
         views=tuple(views),

@@ -149,8 +149,6 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, dilated
             skipped.append({"what": f"light {info['name']}", "why": info["skipped"]})
         for face, why in info["skipped_views"].items():
             skipped.append({"what": f"light {info['name']} view {face}", "why": why})
-        for face in info.get("views_seeing_nothing", []):
-            skipped.append({"what": f"light {info['name']} view {face}", "why": "sees no geometry: no VPLs"})
     if scene.stats["degenerate_triangles_skipped"]:
         skipped.append({"what": f"{scene.stats['degenerate_triangles_skipped']} degenerate triangles",
                         "why": "zero area: no normal, nothing to light"})
