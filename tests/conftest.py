@@ -76,3 +76,19 @@ def unshadowed_direct(light, position: np.ndarray, normal: np.ndarray) -> np.nda
     if light.kind == "spot":
         falloff = falloff * spot_attenuation(-to_light @ light.direction, light.inner_cone, light.outer_cone)
     return (cos * falloff)[:, None] * light.radiant[None]
+
+
+def direct_against_rays(result, samples: int = 600, seed: int = 1):
+    """(baked, reference) direct irradiance (n, 3) on random covered texels of a BakeResult;
+    the reference is the analytic formula times exact ray visibility."""
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(result.texels.count, size=min(samples, result.texels.count), replace=False)
+    position, normal = result.texels.position[pick], result.texels.normal[pick]
+    triangles = np.concatenate([inst.positions[inst.triangles] for inst in result.scene.instances])
+    expected = np.zeros((len(pick), 3))
+    for light in result.scene.lights:
+        target = (position - light.direction * 10 * result.scene.extent if light.kind == "directional"
+                  else np.broadcast_to(light.position, position.shape))
+        visible = ray_visible(position, triangles, target, offset=1e-6 * result.scene.extent)
+        expected += unshadowed_direct(light, position, normal) * visible[:, None]
+    return result.direct[pick], expected

@@ -90,20 +90,10 @@ def test_blocker_gives_zero_in_its_umbra_and_full_light_outside_its_penumbra(tmp
 
 @pytest.mark.parametrize("asset", ["cornell_box.glb", "cube_lights.glb", "doghouse.glb", "spot_room.glb"])
 def test_shadows_agree_with_brute_force_rays(asset):
-    from conftest import ASSETS, ray_visible
+    from conftest import ASSETS, direct_against_rays
 
     result = baker.bake(ASSETS / asset, baker.BakeOptions(resolution=128, light_resolution=512))
-    rng = np.random.default_rng(1)
-    pick = rng.choice(result.texels.count, size=min(600, result.texels.count), replace=False)
-    position, normal = result.texels.position[pick], result.texels.normal[pick]
-    triangles = np.concatenate([inst.positions[inst.triangles] for inst in result.scene.instances])
-    expected = np.zeros((len(pick), 3))
-    for light in result.scene.lights:
-        target = (position - light.direction * 10 * result.scene.extent if light.kind == "directional"
-                  else np.broadcast_to(light.position, position.shape))
-        visible = ray_visible(position, triangles, target, offset=1e-6 * result.scene.extent)
-        expected += unshadowed_direct(light, position, normal) * visible[:, None]
-    got = result.direct[pick]
+    got, expected = direct_against_rays(result)
     lit_ref, lit_bake = expected.max(1) > 0, got.max(1) > 0
     # Shadow maps disagree with exact rays only along shadow borders (the PCF penumbra).
     assert np.mean(lit_ref == lit_bake) > 0.97

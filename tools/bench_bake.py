@@ -26,23 +26,13 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 import baker  # noqa: E402
-from conftest import ray_visible, unshadowed_direct  # noqa: E402  (the tests' slow references)
+from conftest import direct_against_rays  # noqa: E402  (the tests' slow reference)
 
 STAGES = ("load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "dilate")
 
 
-def direct_error(result, samples=600, seed=1):
-    rng = np.random.default_rng(seed)
-    pick = rng.choice(result.texels.count, size=min(samples, result.texels.count), replace=False)
-    position, normal = result.texels.position[pick], result.texels.normal[pick]
-    triangles = np.concatenate([inst.positions[inst.triangles] for inst in result.scene.instances])
-    expected = np.zeros((len(pick), 3))
-    for light in result.scene.lights:
-        target = (position - light.direction * 10 * result.scene.extent if light.kind == "directional"
-                  else np.broadcast_to(light.position, position.shape))
-        visible = ray_visible(position, triangles, target, offset=1e-6 * result.scene.extent)
-        expected += unshadowed_direct(light, position, normal) * visible[:, None]
-    got = result.direct[pick]
+def direct_error(result):
+    got, expected = direct_against_rays(result)
     l1 = np.abs(got - expected).sum() / max(expected.sum(), 1e-300)
     flipped = np.mean((expected.max(1) > 0) != (got.max(1) > 0))
     return l1, flipped

@@ -25,6 +25,16 @@ _GRAZING = 0.05  # below this |cos| between tap ray and tap plane, use the store
 
 
 @njit(cache=True)
+def _tap_weight(k, taps, frac):
+    """Weight of pixel k of the taps + 1 a row of `taps` bilinear lookups at offset frac touches."""
+    if k == 0:
+        return 1.0 - frac
+    if k == taps:
+        return frac
+    return 1.0
+
+
+@njit(cache=True)
 def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, distance, plane,
                 pcf_radius, bias):
     """Filtered fraction of the receiver at (px, py, pz) that view v sees unoccluded."""
@@ -59,19 +69,10 @@ def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, dis
     taps = 2 * pcf_radius + 1
     lit = 0.0
     for ky in range(taps + 1):
-        wy = 1.0
-        if ky == 0:
-            wy = 1.0 - fy
-        elif ky == taps:
-            wy = fy
+        wy = _tap_weight(ky, taps, fy)
         rr = r0 - pcf_radius + ky
         for kx in range(taps + 1):
-            wx = 1.0
-            if kx == 0:
-                wx = 1.0 - fx
-            elif kx == taps:
-                wx = fx
-            w = wx * wy
+            w = _tap_weight(kx, taps, fx) * wy
             if w == 0.0:
                 continue
             cc = c0 - pcf_radius + kx

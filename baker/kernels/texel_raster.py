@@ -82,6 +82,21 @@ def _overlaps_texel(x0, y0, ax, ay, bx, by, cx, cy):
 
 
 @njit(cache=True)
+def _degenerate(ax, ay, bx, by, cx, cy):
+    return abs((bx - ax) * (cy - ay) - (cx - ax) * (by - ay)) < 1e-12
+
+
+@njit(cache=True)
+def _texel_box(ax, ay, bx, by, cx, cy, width, height):
+    """Texel columns i0..i1 and rows j0..j1 a triangle's bounding box touches, clipped."""
+    i0 = max(0, int(np.floor(min(ax, bx, cx))))
+    i1 = min(width - 1, int(np.floor(max(ax, bx, cx))))
+    j0 = max(0, int(np.floor(min(ay, by, cy))))
+    j1 = min(height - 1, int(np.floor(max(ay, by, cy))))
+    return i0, i1, j0, j1
+
+
+@njit(cache=True)
 def rasterize_texels(uv_px, out_triangle, out_bary, out_dist2):
     """Fill per-texel triangle index, barycentrics (of corners 1, 2) and distance² to centre.
 
@@ -95,14 +110,10 @@ def rasterize_texels(uv_px, out_triangle, out_bary, out_dist2):
         ax, ay = uv_px[t, 0, 0], uv_px[t, 0, 1]
         bx, by = uv_px[t, 1, 0], uv_px[t, 1, 1]
         cx, cy = uv_px[t, 2, 0], uv_px[t, 2, 1]
-        area2 = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
-        if abs(area2) < 1e-12:
+        if _degenerate(ax, ay, bx, by, cx, cy):
             skipped += 1
             continue
-        i0 = max(0, int(np.floor(min(ax, bx, cx))))
-        i1 = min(width - 1, int(np.floor(max(ax, bx, cx))))
-        j0 = max(0, int(np.floor(min(ay, by, cy))))
-        j1 = min(height - 1, int(np.floor(max(ay, by, cy))))
+        i0, i1, j0, j1 = _texel_box(ax, ay, bx, by, cx, cy, width, height)
         for j in range(j0, j1 + 1):
             for i in range(i0, i1 + 1):
                 u, v, d2 = _closest_point(i + 0.5, j + 0.5, ax, ay, bx, by, cx, cy)
@@ -125,13 +136,9 @@ def count_centre_coverage(uv_px, out_count):
         ax, ay = uv_px[t, 0, 0], uv_px[t, 0, 1]
         bx, by = uv_px[t, 1, 0], uv_px[t, 1, 1]
         cx, cy = uv_px[t, 2, 0], uv_px[t, 2, 1]
-        area2 = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
-        if abs(area2) < 1e-12:
+        if _degenerate(ax, ay, bx, by, cx, cy):
             continue
-        i0 = max(0, int(np.floor(min(ax, bx, cx))))
-        i1 = min(width - 1, int(np.floor(max(ax, bx, cx))))
-        j0 = max(0, int(np.floor(min(ay, by, cy))))
-        j1 = min(height - 1, int(np.floor(max(ay, by, cy))))
+        i0, i1, j0, j1 = _texel_box(ax, ay, bx, by, cx, cy, width, height)
         for j in range(j0, j1 + 1):
             py = j + 0.5
             for i in range(i0, i1 + 1):
