@@ -72,7 +72,8 @@ class LightGBuffers:
     resolution: int  # every view is resolution x resolution
     views: tuple[LightView, ...]
     distance: np.ndarray  # (V, R, R) float32 distance to the nearest surface (inf: none)
-    plane: np.ndarray  # (V, R, R, 4) float32 that surface's geometric normal g and dot(g, s - origin)
+    triangle: np.ndarray  # (V, R, R) int32 soup triangle of that surface (-1: none)
+    planes: np.ndarray  # (T, 4) float64 per soup triangle: unit geometric normal g, dot(g, corner)
     vpls: VPLs
     per_light: tuple[dict, ...]  # per light: views made, skipped and why, VPL counts
 
@@ -127,39 +128,33 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
             info["skipped_views"][view.face] = "sees no geometry"
     views = [view for view, was_seen in zip(views, seen) if was_seen]
     distance, triangle, bary = distance[seen], triangle[seen], bary[seen]
-    count = len(views)
 
-    hit_view, hit_row, hit_col = np.nonzero(triangle >= 0)
-    surface = surface_at(soup, triangle[hit_view, hit_row, hit_col], bary[hit_view, hit_row, hit_col])
-    plane = np.zeros((count, res, res, 4), dtype=np.float32)
-    origins = np.array([v.origin for v in views]).reshape(-1, 3)
-    plane[hit_view, hit_row, hit_col, :3] = surface.geometric_normal
-    plane[hit_view, hit_row, hit_col, 3] = np.einsum(
-        "nc,nc->n", surface.geometric_normal, surface.position - origins[hit_view]
-    )
-
-    flux, area, keep = _vpl_flux(views, lights, res, hit_view, hit_row, hit_col, surface)
-    vpls = VPLs(
-        view=hit_view[keep].astype(np.int32),
-        pixel=np.stack([hit_row[keep], hit_col[keep]], axis=1).astype(np.int32),
-        position=surface.position[keep],
-        normal=surface.normal[keep],
-        albedo=surface.albedo[keep],
-        flux=flux[keep],
-        area=area[keep],
-    )
+    parts = [_view_vpls(vi, view, lights[view.light], res, distance[vi], triangle[vi], bary[vi], soup)
+             for vi, view in enumerate(views)]
+    for view, (hits, _) in zip(views, parts):
+        per_light[view.light]["pixels_hit"] += hits
+    columns = [arrays for _, arrays in parts] or [_view_vpls(0, None, None, res, None, None, None, soup)[1]]
+    view_ids, pixels, tris, barys, flux, area = (np.concatenate(col) for col in zip(*columns))
+    surface = surface_at(soup, tris, barys)
+    vpls = VPLs(view=view_ids, pixel=pixels, position=surface.position, normal=surface.normal,
+                albedo=surface.albedo, flux=flux, area=area)
     for vi, view in enumerate(views):
-        info = per_light[view.light]
-        info["pixels_hit"] += int((hit_view == vi).sum())
-        info["vpls"] += int((vpls.view == vi).sum())
+        per_light[view.light]["vpls"] += int((view_ids == vi).sum())
     return LightGBuffers(
         resolution=res,
         views=tuple(views),
         distance=distance.astype(np.float32),
-        plane=plane,
+        triangle=triangle,
+        planes=triangle_planes(soup),
         vpls=vpls,
         per_light=tuple(per_light),
     )
+
+
+def triangle_planes(soup: TriangleSoup) -> np.ndarray:
+    """(T, 4) float64: each triangle's unit geometric normal g and dot(g, corner 0)."""
+    g = soup.geometric_normals
+    return np.concatenate([g, np.einsum("tc,tc->t", g, soup.positions[:, 0])[:, None]], axis=1)
 
 
 def _views_for(index: int, light: Light, centre, radius, res, guard_pixels):
@@ -213,41 +208,40 @@ def _plane_coords(view: LightView, res: int):
     return centres[None, :], -centres[:, None] * np.ones((1, res))
 
 
-def _vpl_flux(views, lights, res, hit_view, hit_row, hit_col, surface):
-    """Flux reaching each hit pixel's patch, its area, and which hits are VPLs."""
-    n = len(hit_view)
-    flux = np.zeros((n, 3))
-    area = np.zeros(n)
-    keep = np.zeros(n, dtype=bool)
-    for vi, view in enumerate(views):
-        rows = np.nonzero(hit_view == vi)[0]
-        if len(rows) == 0:
-            continue
-        light = lights[view.light]
-        pixel = 2.0 * view.half / res
-        a = (hit_col[rows] + 0.5) * pixel - view.half
-        b = view.half - (hit_row[rows] + 0.5) * pixel
-        inside = (np.abs(a) <= view.domain) & (np.abs(b) <= view.domain)
-        position = surface.position[rows]
-        if view.projection == ORTHOGRAPHIC:
-            base = np.broadcast_to(light.radiant * pixel * pixel, (len(rows), 3))
-            cos_patch = -np.einsum("nc,c->n", surface.geometric_normal[rows], view.forward)
-            area_k = pixel * pixel / np.maximum(cos_patch, _MIN_COS_VPL)
-            weight = np.ones(len(rows))
-        else:
-            offset = position - view.origin
-            d = np.linalg.norm(offset, axis=1)
-            to_patch = offset / d[:, None]
-            omega = pixel * pixel / (1.0 + a * a + b * b) ** 1.5
-            weight = omega * range_window(d, light.range)
-            if light.kind == "spot":
-                weight = weight * spot_attenuation(to_patch @ light.direction, light.inner_cone, light.outer_cone)
-            cos_patch = -np.einsum("nc,nc->n", surface.geometric_normal[rows], to_patch)
-            area_k = omega * d * d / np.maximum(cos_patch, _MIN_COS_VPL)
-            base = weight[:, None] * light.radiant[None, :]
-        facing = cos_patch > 0.0  # a back face still casts shadow but reflects nothing forward
-        ok = inside & facing & (weight > 0)
-        flux[rows] = np.where(ok[:, None], base, 0.0)
-        area[rows] = area_k
-        keep[rows] = ok
-    return flux, area, keep
+def _view_vpls(vi, view: LightView | None, light: Light, res, distance, triangle, bary, soup: TriangleSoup):
+    """The VPLs of one view: (pixels hit, ((K,) view ids, (K, 2) pixels, triangles,
+    barycentrics, (K, 3) flux reaching each patch, (K,) patch areas)) for the K hit pixels that
+    are VPLs: inside the view's own domain, facing the light, with non-zero flux. With no view,
+    empty arrays of those shapes."""
+    if view is None:
+        return 0, (np.zeros(0, np.int32), np.zeros((0, 2), np.int32), np.zeros(0, np.int32),
+                   np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0))
+    rows, cols = np.nonzero(triangle >= 0)
+    tri = triangle[rows, cols]
+    d = distance[rows, cols]
+    pixel = 2.0 * view.half / res
+    a = (cols + 0.5) * pixel - view.half
+    b = view.half - (rows + 0.5) * pixel
+    inside = (np.abs(a) <= view.domain) & (np.abs(b) <= view.domain)
+    geo = soup.geometric_normals[tri]
+    if view.projection == ORTHOGRAPHIC:
+        cos_patch = -(geo @ view.forward)
+        weight = np.ones(len(rows))
+        omega_d2 = np.full(len(rows), pixel * pixel)  # the pixel's area across the beam
+        base = light.radiant[None, :] * (pixel * pixel)
+    else:
+        ray = view.forward[None, :] + a[:, None] * view.right + b[:, None] * view.up
+        to_patch = ray / np.linalg.norm(ray, axis=1, keepdims=True)
+        omega = pixel * pixel / (1.0 + a * a + b * b) ** 1.5
+        weight = omega * range_window(d, light.range)
+        if light.kind == "spot":
+            weight = weight * spot_attenuation(to_patch @ light.direction, light.inner_cone, light.outer_cone)
+        cos_patch = -np.einsum("nc,nc->n", geo, to_patch)
+        omega_d2 = omega * d * d
+        base = weight[:, None] * light.radiant[None, :]
+    ok = inside & (cos_patch > 0.0) & (weight > 0)  # a back face casts shadow but reflects nothing forward
+    flux = np.broadcast_to(base, (len(rows), 3))[ok]
+    area = omega_d2[ok] / np.maximum(cos_patch[ok], _MIN_COS_VPL)
+    pixels = np.stack([rows[ok], cols[ok]], axis=1).astype(np.int32)
+    return len(rows), (np.full(int(ok.sum()), vi, dtype=np.int32), pixels, tri[ok],
+                       bary[rows[ok], cols[ok]], np.ascontiguousarray(flux), area)

@@ -6,7 +6,8 @@ Per asset: seconds per stage (a warm run: numba kernels already compiled), the G
 direct total the target speaks of, and the direct light's error against a brute-force
 reference (exact ray visibility, DESIGN.md's analytic irradiance) on 600 random texels: the
 relative L1 error and the share of texels whose lit/shadowed state differs. Then the wall
-time of a whole `bake` process, first and second run, to show the compiled-kernel cache.
+time of a whole `bake` process on the first asset, with the kernel cache cleared and again
+with it filled: only the first bake after installing pays for compilation.
 """
 
 from __future__ import annotations
@@ -38,8 +39,17 @@ def direct_error(result):
     return l1, flipped
 
 
+def clear_kernel_cache() -> int:
+    """Remove numba's cached compilations of baker's kernels, as a fresh install has none."""
+    files = list((ROOT / "baker" / "kernels" / "__pycache__").glob("*.nb[ic]"))
+    for f in files:
+        f.unlink()
+    return len(files)
+
+
 def process_times(asset: Path, options: list[str]) -> tuple[float, float]:
-    """Wall time of two `bake` processes in a row (the first may compile kernels)."""
+    """Wall time of two `bake` processes in a row; the first compiles the kernels."""
+    clear_kernel_cache()
     times = []
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(2):
@@ -73,11 +83,10 @@ def main() -> None:
         row += f" {t['texel_gbuffer'] + t['light_gbuffers'] + t['direct']:12.3f} {views:5d} {l1:13.2e} {flipped:16.2%}"
         print(row, flush=True)
     print()
-    print("whole `bake` process, wall seconds (first run compiles kernels unless cached)")
+    print("whole `bake` process, wall seconds: first after clearing the kernel cache (compiles), then cached")
     cli = ["--resolution", str(args.resolution), "--light-resolution", str(args.light_resolution)]
-    for asset in assets:
-        first, second = process_times(asset, cli)
-        print(f"{asset.name:18s} first {first:7.2f}  second {second:7.2f}")
+    first, second = process_times(assets[0], cli)
+    print(f"{assets[0].name:18s} first {first:7.2f}  second {second:7.2f}")
 
 
 if __name__ == "__main__":

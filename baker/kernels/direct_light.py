@@ -35,8 +35,8 @@ def _tap_weight(k, taps, frac):
 
 
 @njit(cache=True)
-def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, distance, plane,
-                pcf_radius, bias):
+def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, distance, triangle,
+                planes, pcf_radius, bias):
     """Filtered fraction of the receiver at (px, py, pz) that view v sees unoccluded."""
     res = distance.shape[1]
     o = origin[v]
@@ -79,16 +79,15 @@ def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, dis
             if rr < 0 or rr >= res or cc < 0 or cc >= res:
                 lit += w
                 continue
-            stored = distance[v, rr, cc]
-            if not np.isfinite(stored):
+            t = triangle[v, rr, cc]
+            if t < 0:
                 lit += w
                 continue
-            gx, gy, gz, offset = plane[v, rr, cc, 0], plane[v, rr, cc, 1], plane[v, rr, cc, 2], plane[v, rr, cc, 3]
+            gx, gy, gz = planes[t, 0], planes[t, 1], planes[t, 2]
             denom = gx * dx + gy * dy + gz * dz
-            t_occluder = stored
-            if abs(denom) > _GRAZING:
-                shift = gx * (o[0] - start_x) + gy * (o[1] - start_y) + gz * (o[2] - start_z)
-                t_occluder = (offset + shift) / denom
+            t_occluder = distance[v, rr, cc]
+            if abs(denom) > _GRAZING:  # where the tap's ray meets the plane of the tap's triangle
+                t_occluder = (planes[t, 3] - gx * start_x - gy * start_y - gz * start_z) / denom
             if t_receiver <= t_occluder + bias * footprint:
                 lit += w
     return lit / (taps * taps)
@@ -98,7 +97,7 @@ def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, dis
 def direct_irradiance(position, normal, geometric_normal,
                       kind, light_position, light_direction, radiant, light_range,
                       spot_scale, spot_offset, light_views, view_count,
-                      projection, origin, right, up, forward, half, distance, plane,
+                      projection, origin, right, up, forward, half, distance, triangle, planes,
                       pcf_radius, normal_offset, bias, min_d2, out):
     """Fill out (N, 3) float64 with the direct irradiance of N receivers from L lights.
 
@@ -107,7 +106,8 @@ def direct_irradiance(position, normal, geometric_normal,
     none), spot_scale / spot_offset (L,), and their views: light_views (L, 6) view indices,
     view_count (L,) of 0 (unshadowed), 1 (light_views[l, 0]) or 6 (cube faces +x -x +y -y +z
     -z, chosen by the dominant axis; -1 for a face left out, which no receiver can be in).
-    Views as in light_raster, with distance (V, R, R) and plane (V, R, R, 4) images.
+    Views as in light_raster, with distance (V, R, R) and triangle (V, R, R) images, and
+    planes (T, 4): each triangle's unit geometric normal and its dot with a corner.
     """
     n_receivers = position.shape[0]
     n_lights = kind.shape[0]
@@ -165,7 +165,7 @@ def direct_irradiance(position, normal, geometric_normal,
                     push = normal_offset * footprint
                     visible = _visibility(v, px + gx * push, py + gy * push, pz + gz * push,
                                           projection, origin, right, up, forward, half,
-                                          distance, plane, pcf_radius, bias)
+                                          distance, triangle, planes, pcf_radius, bias)
             scale = falloff * cos_receiver * visible
             e0 += radiant[l, 0] * scale
             e1 += radiant[l, 1] * scale
