@@ -6,6 +6,7 @@ them in order, times them, reports progress through a callback, and gathers the 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import dataclass, field
@@ -17,6 +18,7 @@ import numpy as np
 from . import __version__
 from .dilate import dilate
 from .direct import direct_light
+from .atomic import atomic_path
 from .errors import BakeError, ExportError
 from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_preview_png, write_report
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
@@ -103,29 +105,30 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
                   half: bool = True) -> dict:
     """Write the lightmap EXR and, where asked, the baked GLB, a preview PNG and the report.
 
-    Returns the report, completed with what was written. Each file is written atomically.
+    All or nothing: every file is written under a temporary name first, and only when all of
+    them are written are they renamed into place. Returns the report, completed with what
+    was written.
     """
     out = Path(out)
     started = time.perf_counter()
     pixel_format, why = choose_exr_format(result.lightmap, result.texels.covered, half)
-    attributes = dict(EXR_ATTRIBUTES)
-    attributes["baker:version"] = __version__
-    attributes["baker:asset"] = result.scene.source.name
-    write_exr(out, result.lightmap, pixel_format, attributes)
+    attributes = dict(EXR_ATTRIBUTES, **{"baker:version": __version__, "baker:asset": result.scene.source.name})
     written = {"lightmap": str(out), "lightmap_format": pixel_format, "lightmap_format_reason": why}
-    if out_mesh is not None:
-        out_mesh = Path(out_mesh)
-        uri = os.path.relpath(out.resolve(), out_mesh.resolve().parent).replace(os.sep, "/")
-        baked_gltf(result.scene, result.atlas, uri).write(out_mesh)
-        written["mesh"] = str(out_mesh)
-    if preview is not None:
-        written["preview"] = str(preview)
-        written["preview_exposure"] = write_preview_png(preview, result.lightmap, result.texels.covered)
-    full = dict(result.report)
-    full["outputs"] = written
-    full["timings_s"] = dict(full["timings_s"], write=round(time.perf_counter() - started, 4))
-    if report is not None:
-        write_report(report, full)
+    full = dict(result.report, outputs=written)
+    with contextlib.ExitStack() as outputs:
+        write_exr(outputs.enter_context(atomic_path(out)), result.lightmap, pixel_format, attributes)
+        if out_mesh is not None:
+            out_mesh = Path(out_mesh)
+            uri = os.path.relpath(out.resolve(), out_mesh.resolve().parent).replace(os.sep, "/")
+            baked_gltf(result.scene, result.atlas, uri).write(outputs.enter_context(atomic_path(out_mesh)))
+            written["mesh"] = str(out_mesh)
+        if preview is not None:
+            tmp = outputs.enter_context(atomic_path(preview))
+            written["preview"] = str(preview)
+            written["preview_exposure"] = write_preview_png(tmp, result.lightmap, result.texels.covered)
+        full["timings_s"] = dict(full["timings_s"], write=round(time.perf_counter() - started, 4))
+        if report is not None:
+            write_report(outputs.enter_context(atomic_path(report)), full)
     return full
 
 

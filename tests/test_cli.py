@@ -167,3 +167,20 @@ def test_help_lists_the_options_with_defaults(argv, capsys):
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "--light-resolution" in text and "default 512" in text and "exit codes" in text
+
+
+def test_a_failing_output_leaves_no_other_output_behind(tmp_path, monkeypatch):
+    import baker
+    import baker.pipeline
+    from baker.errors import ExportError
+
+    result = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(resolution=32, light_resolution=32))
+
+    def broken_png(*args, **kwargs):
+        raise ExportError("disk full")
+
+    monkeypatch.setattr(baker.pipeline, "write_preview_png", broken_png)
+    with pytest.raises(ExportError):
+        baker.write_outputs(result, tmp_path / "lm.exr", out_mesh=tmp_path / "lm.glb",
+                            preview=tmp_path / "lm.png", report=tmp_path / "r.json")
+    assert list(tmp_path.iterdir()) == []
