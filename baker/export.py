@@ -15,7 +15,9 @@ from .atomic import atomic_path, atomic_write_bytes
 from .errors import ExportError
 
 HALF_MAX = 65504.0
-HALF_SMALLEST = 5.96e-8  # smallest positive half (subnormal); below half of it rounds to zero
+HALF_NORMAL_MIN = 6.104e-5  # below this half floats are subnormal and lose relative precision
+# Half float is kept while at most this share of the lit texels would fall below its normal range.
+MAX_SUBNORMAL_SHARE = 0.01
 
 EXR_ATTRIBUTES = {
     "baker:quantity": "irradiance E",
@@ -26,15 +28,18 @@ EXR_ATTRIBUTES = {
 
 
 def choose_exr_format(image: np.ndarray, covered: np.ndarray, prefer_half: bool) -> tuple[str, str]:
-    """("half" | "float", why): half unless its range would turn baked values into Inf or 0."""
+    """("half" | "float", why): half unless its range would overflow baked values to Inf, or
+    leave many of them with a few bits of precision (or none)."""
     if not prefer_half:
         return "float", "--float was given"
     values = image[covered]
     if values.size and values.max() > HALF_MAX:
         return "float", f"the largest value {values.max():.3g} overflows half float (max {HALF_MAX})"
     positive = values[values > 0]
-    if positive.size and positive.min() < HALF_SMALLEST:
-        return "float", f"the smallest value {positive.min():.3g} would round to zero in half float"
+    share = float((positive < HALF_NORMAL_MIN).mean()) if positive.size else 0.0
+    if share > MAX_SUBNORMAL_SHARE:
+        return "float", (f"{share:.0%} of the lit values are below half float's normal range "
+                         f"({HALF_NORMAL_MIN:.3g}) and would lose precision")
     return "half", "default"
 
 

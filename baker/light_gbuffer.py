@@ -120,7 +120,7 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
         )
     # A view that sees no triangle holds no VPL and no occluder, and no receiver can lie in
     # its frustum: drop it (a shadow lookup into a missing view finds the receiver unshadowed).
-    seen = (triangle >= 0).reshape(count, -1).any(axis=1)
+    seen = (triangle >= 0).reshape(count, res * res).any(axis=1)
     for view, was_seen in zip(views, seen):
         if not was_seen:
             info = per_light[view.light]
@@ -133,7 +133,7 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
              for vi, view in enumerate(views)]
     for view, (hits, _) in zip(views, parts):
         per_light[view.light]["pixels_hit"] += hits
-    columns = [arrays for _, arrays in parts] or [_view_vpls(0, None, None, res, None, None, None, soup)[1]]
+    columns = [arrays for _, arrays in parts] or [_NO_VPLS]
     view_ids, pixels, tris, barys, flux, area = (np.concatenate(col) for col in zip(*columns))
     surface = surface_at(soup, tris, barys)
     vpls = VPLs(view=view_ids, pixel=pixels, position=surface.position, normal=surface.normal,
@@ -208,14 +208,14 @@ def _plane_coords(view: LightView, res: int):
     return centres[None, :], -centres[:, None] * np.ones((1, res))
 
 
-def _view_vpls(vi, view: LightView | None, light: Light, res, distance, triangle, bary, soup: TriangleSoup):
+_NO_VPLS = (np.zeros(0, np.int32), np.zeros((0, 2), np.int32), np.zeros(0, np.int32),
+            np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0))
+
+
+def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary, soup: TriangleSoup):
     """The VPLs of one view: (pixels hit, ((K,) view ids, (K, 2) pixels, triangles,
     barycentrics, (K, 3) flux reaching each patch, (K,) patch areas)) for the K hit pixels that
-    are VPLs: inside the view's own domain, facing the light, with non-zero flux. With no view,
-    empty arrays of those shapes."""
-    if view is None:
-        return 0, (np.zeros(0, np.int32), np.zeros((0, 2), np.int32), np.zeros(0, np.int32),
-                   np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0))
+    are VPLs: inside the view's own domain, facing the light, with non-zero flux."""
     rows, cols = np.nonzero(triangle >= 0)
     tri = triangle[rows, cols]
     d = distance[rows, cols]

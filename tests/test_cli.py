@@ -184,3 +184,15 @@ def test_a_failing_output_leaves_no_other_output_behind(tmp_path, monkeypatch):
         baker.write_outputs(result, tmp_path / "lm.exr", out_mesh=tmp_path / "lm.glb",
                             preview=tmp_path / "lm.png", report=tmp_path / "r.json")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_dim_values_switch_the_exr_to_float_rather_than_lose_precision(tmp_path):
+    write_scene(tmp_path / "dim.glb", [part("ground", quad((-1, 0, 1), (2, 0, 0), (0, 0, -2)))],
+                [point_light((0, 1, 0), intensity=1e-6)])
+    import baker
+
+    result = baker.bake(tmp_path / "dim.glb", baker.BakeOptions(resolution=64, light_resolution=64))
+    baker.write_outputs(result, tmp_path / "lm.exr")
+    pixels, header = read_exr(tmp_path / "lm.exr")
+    assert header["format"] == "float"
+    np.testing.assert_allclose(pixels, result.lightmap, rtol=1e-6)  # float32 keeps 1e-6 W/m² exact

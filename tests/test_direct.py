@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import unshadowed_direct
 
 import baker
 from baker.scene_builder import directional_light, part, point_light, quad, spot_light, write_scene
@@ -123,3 +122,10 @@ def test_range_window_cuts_light_off(tmp_path):
     near = d < 2.5
     expected = (1 / d**3) * np.clip(1 - (d / 3) ** 4, 0, 1) ** 2
     np.testing.assert_allclose(result.direct[near, 0], expected[near], rtol=1e-9)
+
+
+def test_a_light_of_zero_intensity_is_skipped_and_said_so(tmp_path):
+    result = _bake(tmp_path, [GROUND], [point_light((0, 1, 0), intensity=0.0)], resolution=32, light_resolution=32)
+    assert np.all(result.lightmap == 0)
+    assert result.report["skipped"][0] == {"what": "light light0", "why": "zero intensity or black colour"}
+    assert result.light_gbuffers.views == ()
