@@ -112,18 +112,28 @@ def _atlas_from_xatlas(scene: Scene, options: BakeOptions, reason: str) -> Atlas
     # xatlas works in float32 with absolute epsilons: give it the scene at unit size, so
     # charting does not change with the asset's scale.
     origin, extent = scene.bounds[0], max(scene.extent, 1e-300)
-    meshes = []
-    for inst in scene.instances:
+    # All instances go to xatlas as one mesh: with one add_mesh per instance, xatlas 0.0.11
+    # crashes now and then (a race in its threaded mesh import). Each instance is moved to a
+    # cell of its own in a grid, so no vertex of one is colocated with another's and every
+    # chart stays within one instance.
+    grid = max(1, math.ceil(len(scene.instances) ** (1 / 3)))
+    used_vertices, positions, triangles, face_counts, offset = [], [], [], [], 0
+    for index, inst in enumerate(scene.instances):
         used = np.unique(inst.triangles)
         remap = np.full(len(inst.positions), -1, dtype=np.int64)
-        remap[used] = np.arange(len(used))
-        local = ((inst.positions[used] - origin) / extent).astype(np.float32)
-        meshes.append((used, local, remap[inst.triangles].astype(np.uint32)))
+        remap[used] = np.arange(len(used)) + offset
+        cell = np.array([index % grid, index // grid % grid, index // (grid * grid)], dtype=np.float64)
+        positions.append((inst.positions[used] - origin) / extent + 2.0 * cell)
+        triangles.append(remap[inst.triangles])
+        used_vertices.append(used)
+        face_counts.append(len(inst.triangles))
+        offset += len(used)
+    merged_positions = np.ascontiguousarray(np.concatenate(positions), dtype=np.float32)
+    merged_triangles = np.ascontiguousarray(np.concatenate(triangles), dtype=np.uint32)
 
     def generate(resolution: int, texels_per_unit: float):
         atlas = xatlas.Atlas()
-        for _, local, tris in meshes:
-            atlas.add_mesh(local, tris)
+        atlas.add_mesh(merged_positions, merged_triangles)
         pack = xatlas.PackOptions()
         pack.resolution = resolution
         pack.texels_per_unit = texels_per_unit
@@ -156,16 +166,21 @@ def _atlas_from_xatlas(scene: Scene, options: BakeOptions, reason: str) -> Atlas
                 f"{scene.source.name}: the charts do not fit one {width}x{height} atlas with "
                 f"padding {options.padding}; raise --resolution or lower --padding"
             )
-    charted = []
-    for i, (used, _, _) in enumerate(meshes):
-        vmapping, tris, uv = atlas[i]
-        charted.append(
-            ChartedInstance(
-                vertex_source=used[np.asarray(vmapping, dtype=np.int64)],
-                uv=np.asarray(uv, dtype=np.float64) * [atlas.width / width, atlas.height / height],
-                triangles=np.asarray(tris, dtype=np.int64),
-            )
-        )
+    vmapping, tris, uv = atlas[0]
+    vmapping = np.asarray(vmapping, dtype=np.int64)
+    tris = np.asarray(tris, dtype=np.int64)
+    uv = np.asarray(uv, dtype=np.float64) * [atlas.width / width, atlas.height / height]
+    # Split the merged result back per instance: faces keep their order, and xatlas emits
+    # each output vertex for the faces of one input vertex, so vertices follow faces.
+    all_used = np.concatenate(used_vertices)
+    charted, first_face = [], 0
+    for used, faces in zip(used_vertices, face_counts):
+        inst_tris = tris[first_face:first_face + faces]
+        own = np.unique(inst_tris)
+        local = np.full(len(vmapping), -1, dtype=np.int64)
+        local[own] = np.arange(len(own))
+        charted.append(ChartedInstance(vertex_source=all_used[vmapping[own]], uv=uv[own], triangles=local[inst_tris]))
+        first_face += faces
     return Atlas(
         width=width,
         height=height,
