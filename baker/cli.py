@@ -51,9 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
         if isinstance(f.default, bool):
             parser.add_argument(flag, dest=f.name, action="store_true", help=help_text)
         else:
-            kind = float if f.type in ("float", "float | None") else int
+            kind = {"float": float, "float | None": float, "str": str}.get(f.type, int)
             default = "" if f.default is None else f" (default {f.default})"
-            parser.add_argument(flag, dest=f.name, type=kind, default=f.default, help=help_text + default)
+            parser.add_argument(flag, dest=f.name, type=kind, default=f.default, help=help_text + default,
+                                choices=f.metadata.get("choices"))
     return parser
 
 

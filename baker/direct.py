@@ -1,7 +1,8 @@
 """Stage 5, direct light: every texel projected into the light G-buffers (report step 3).
 
 E = I * spot(ω) * window(d) * max(0, cos θp) / d² for point and spot lights, E0 * max(0, cos θp)
-for directional ones (DESIGN.md), times a percentage-closer-filtered shadow-map visibility.
+for directional ones (DESIGN.md), times a percentage-closer-filtered shadow-map visibility;
+in seed mode the report's equation 1.1, falloff 1 / (1 + d^exp).
 The irradiance itself is evaluated at the texel's exact position, so only the visibility
 carries the light image's discretization.
 """
@@ -68,6 +69,7 @@ def direct_light(texels: TexelGBuffer, lights, light_gbuffers: LightGBuffers, op
         # A receiver touching a point light: irradiance there is I/d² with d -> 0; floor d at
         # 1e-9 of the scene so the value stays finite (it is inside one texel of the light).
         (1e-9 * scene_extent) ** 2,
+        float(options.exp) if options.falloff == "seed" else 0.0,
         out,
     )
     return out

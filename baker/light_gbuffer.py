@@ -71,15 +71,20 @@ class VPLs:
 class LightGBuffers:
     resolution: int  # every view is resolution x resolution
     views: tuple[LightView, ...]
-    distance: np.ndarray  # (V, R, R) float32 distance to the nearest surface (inf: none)
+    distance: np.ndarray  # (V, R, R) float64 distance to the nearest surface (inf: none)
     triangle: np.ndarray  # (V, R, R) int32 soup triangle of that surface (-1: none)
     planes: np.ndarray  # (T, 4) float64 per soup triangle: unit geometric normal g, dot(g, corner)
-    vpls: VPLs
+    vpls: VPLs | None  # None where the bake needs no second bounce
     per_light: tuple[dict, ...]  # per light: views made, skipped and why, VPL counts
 
 
-def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options: BakeOptions) -> LightGBuffers:
-    """Rasterize `soup` from every light in `lights` at options.light_resolution."""
+def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options: BakeOptions,
+                         with_vpls: bool = True) -> LightGBuffers:
+    """Rasterize `soup` from every light in `lights` at options.light_resolution.
+
+    The VPLs (position, normal, albedo, flux and area of every lit pixel) are only built
+    `with_vpls`: the direct light needs no more than the depth and triangle images.
+    """
     res = options.light_resolution
     guard_pixels = options.pcf_radius + 2
     centre = 0.5 * (bounds[0] + bounds[1])
@@ -87,7 +92,8 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
     views: list[LightView] = []
     per_light = []
     for index, light in enumerate(lights):
-        info = {"name": light.name, "kind": light.kind, "views": [], "skipped_views": {}, "pixels_hit": 0, "vpls": 0}
+        info = {"name": light.name, "kind": light.kind, "views": [], "skipped_views": {}, "pixels_hit": 0, "vpls": 0,
+                "pixels_not_vpls": {}}
         per_light.append(info)
         if not np.any(light.radiant > 0):
             info["skipped"] = "zero intensity or black colour"
@@ -129,21 +135,27 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
     views = [view for view, was_seen in zip(views, seen) if was_seen]
     distance, triangle, bary = distance[seen], triangle[seen], bary[seen]
 
-    parts = [_view_vpls(vi, view, lights[view.light], res, distance[vi], triangle[vi], bary[vi], soup)
-             for vi, view in enumerate(views)]
-    for view, (hits, _) in zip(views, parts):
-        per_light[view.light]["pixels_hit"] += hits
-    columns = [arrays for _, arrays in parts] or [_NO_VPLS]
-    view_ids, pixels, tris, barys, flux, area = (np.concatenate(col) for col in zip(*columns))
-    surface = surface_at(soup, tris, barys)
-    vpls = VPLs(view=view_ids, pixel=pixels, position=surface.position, normal=surface.normal,
-                albedo=surface.albedo, flux=flux, area=area)
     for vi, view in enumerate(views):
-        per_light[view.light]["vpls"] += int((view_ids == vi).sum())
+        per_light[view.light]["pixels_hit"] += int((triangle[vi] >= 0).sum())
+    vpls = None
+    if with_vpls:
+        parts = [_view_vpls(vi, view, lights[view.light], res, distance[vi], triangle[vi], bary[vi], soup)
+                 for vi, view in enumerate(views)]
+        for view, (not_vpls, _) in zip(views, parts):
+            skipped = per_light[view.light]["pixels_not_vpls"]
+            for reason, n in not_vpls.items():
+                skipped[reason] = skipped.get(reason, 0) + n
+        columns = [arrays for _, arrays in parts] or [_NO_VPLS]
+        view_ids, pixels, tris, barys, flux, area = (np.concatenate(col) for col in zip(*columns))
+        surface = surface_at(soup, tris, barys)
+        vpls = VPLs(view=view_ids, pixel=pixels, position=surface.position, normal=surface.normal,
+                    albedo=surface.albedo, flux=flux, area=area)
+        for vi, view in enumerate(views):
+            per_light[view.light]["vpls"] += int((view_ids == vi).sum())
     return LightGBuffers(
         resolution=res,
         views=tuple(views),
-        distance=distance.astype(np.float32),
+        distance=distance,
         triangle=triangle,
         planes=triangle_planes(soup),
         vpls=vpls,
@@ -213,9 +225,10 @@ _NO_VPLS = (np.zeros(0, np.int32), np.zeros((0, 2), np.int32), np.zeros(0, np.in
 
 
 def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary, soup: TriangleSoup):
-    """The VPLs of one view: (pixels hit, ((K,) view ids, (K, 2) pixels, triangles,
-    barycentrics, (K, 3) flux reaching each patch, (K,) patch areas)) for the K hit pixels that
-    are VPLs: inside the view's own domain, facing the light, with non-zero flux."""
+    """The VPLs of one view: ({why: count} of hit pixels that are no VPL, ((K,) view ids,
+    (K, 2) pixels, triangles, barycentrics, (K, 3) flux reaching each patch, (K,) patch areas))
+    for the K hit pixels that are VPLs: inside the view's own domain, facing the light, with
+    non-zero flux."""
     rows, cols = np.nonzero(triangle >= 0)
     tri = triangle[rows, cols]
     d = distance[rows, cols]
@@ -239,9 +252,15 @@ def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary,
         cos_patch = -np.einsum("nc,nc->n", geo, to_patch)
         omega_d2 = omega * d * d
         base = weight[:, None] * light.radiant[None, :]
-    ok = inside & (cos_patch > 0.0) & (weight > 0)  # a back face casts shadow but reflects nothing forward
+    facing = cos_patch > 0.0  # a back face casts shadow but reflects nothing forward
+    ok = inside & facing & (weight > 0)
+    not_vpls = {
+        "guard band (another view's directions)": int((~inside).sum()),
+        "back face seen by the light": int((inside & ~facing).sum()),
+        "no flux (outside the spot cone or range)": int((inside & facing & ~(weight > 0)).sum()),
+    }
     flux = np.broadcast_to(base, (len(rows), 3))[ok]
     area = omega_d2[ok] / np.maximum(cos_patch[ok], _MIN_COS_VPL)
     pixels = np.stack([rows[ok], cols[ok]], axis=1).astype(np.int32)
-    return len(rows), (np.full(int(ok.sum()), vi, dtype=np.int32), pixels, tri[ok],
+    return not_vpls, (np.full(int(ok.sum()), vi, dtype=np.int32), pixels, tri[ok],
                        bary[rows[ok], cols[ok]], np.ascontiguousarray(flux), area)

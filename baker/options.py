@@ -56,6 +56,30 @@ class BakeOptions:
         default=0.5,
         metadata={"help": "depth tolerance of the shadow test, in light-pixel footprints"},
     )
+    bounces: int = field(
+        default=2,
+        metadata={"help": "1: direct light only; 2: plus the second bounce (the indirect gather)",
+                  "choices": (1, 2)},
+    )
+    gather: str = field(
+        default="exact",
+        metadata={"help": "second-bounce method: naive (the plain double loop, the reference) or "
+                  "exact (precomputed, culled VPLs; same answer, fast)", "choices": ("naive", "exact")},
+    )
+    falloff: str = field(
+        default="physical",
+        metadata={"help": "physical (DESIGN.md's radiometry) or seed (the report's equations 1.1 and "
+                  "1.2: falloff 1 / (1 + d^exp), normalization nc)", "choices": ("physical", "seed")},
+    )
+    exp: float = field(
+        default=2.0,
+        metadata={"help": "seed mode: the falloff exponent of 1 / (1 + d^exp)"},
+    )
+    nc: float | None = field(
+        default=None,
+        metadata={"help": "seed mode: the normalization constant; default 200 / |Pc|, |Pc| the "
+                  "pixels a light's images see"},
+    )
     max_resolution: int = field(
         default=8192,
         metadata={"help": "largest lightmap side --texel-density may lead to"},
@@ -92,6 +116,12 @@ class BakeOptions:
         _require(
             0 <= self.shadow_bias <= 16, f"--shadow-bias must be 0 to 16, got {self.shadow_bias}"
         )
+        _require(self.bounces in (1, 2), f"--bounces must be 1 or 2, got {self.bounces}")
+        _require(self.gather in ("naive", "exact"), f"--gather must be naive or exact, got {self.gather!r}")
+        _require(self.falloff in ("physical", "seed"), f"--falloff must be physical or seed, got {self.falloff!r}")
+        _require(0 < self.exp <= 16, f"--exp must be above 0 and at most 16, got {self.exp}")
+        if self.nc is not None:
+            _require(0 < self.nc < float("inf"), f"--nc must be a positive number, got {self.nc}")
         return self
 
     def as_dict(self) -> dict:

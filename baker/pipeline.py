@@ -21,6 +21,7 @@ from .direct import direct_light
 from .atomic import atomic_path
 from .errors import BakeError, ExportError
 from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_preview_png, write_report
+from .gather import indirect_light
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
 from .gltf_export import baked_gltf
@@ -40,13 +41,14 @@ class BakeResult:
     texels: TexelGBuffer
     light_gbuffers: LightGBuffers
     direct: np.ndarray  # (N, 3) float64 direct irradiance per covered texel
-    lightmap: np.ndarray  # (H, W, 3) float64 irradiance, dilated into the padding
+    indirect: np.ndarray  # (N, 3) float64 second-bounce irradiance per covered texel
+    lightmap: np.ndarray  # (H, W, 3) float64 direct + indirect irradiance, dilated into the padding
     report: dict = field(default_factory=dict)
 
 
 # Share of the bake's run time each stage usually takes, for the progress fraction.
-_STAGES = (("load", 0.05), ("unwrap", 0.15), ("texel_gbuffer", 0.2), ("light_gbuffers", 0.25),
-           ("direct", 0.3), ("dilate", 0.05))
+_STAGES = (("load", 0.02), ("unwrap", 0.05), ("texel_gbuffer", 0.05), ("light_gbuffers", 0.08),
+           ("direct", 0.05), ("indirect", 0.7), ("dilate", 0.05))
 
 
 class _Timer:
@@ -76,7 +78,7 @@ class _Timer:
 
 def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
          progress: Progress | None = None) -> BakeResult:
-    """Bake the asset at `path` into a direct-light lightmap (issue 2: bounce one)."""
+    """Bake the asset at `path` into a lightmap of direct plus (bounces 2) indirect irradiance."""
     options = options.validated()
     timer = _Timer(progress)
     with timer.stage("load"):
@@ -88,16 +90,24 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
         texels = build_texel_gbuffer(soup, atlas.width, atlas.height)
     if texels.count == 0:
         raise BakeError(f"{scene.source.name}: no lightmap texel is covered by any triangle")
+    second_bounce = options.bounces == 2
     with timer.stage("light_gbuffers"):
-        light_gbuffers = build_light_gbuffers(scene.lights, soup, scene.bounds, options)
+        light_gbuffers = build_light_gbuffers(scene.lights, soup, scene.bounds, options, with_vpls=second_bounce)
     with timer.stage("direct"):
         direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent)
-    if not np.all(np.isfinite(direct)) or np.any(direct < 0):
+    indirect = np.zeros_like(direct)
+    gather_info = {"skipped": "--bounces 1: no VPLs built, no gather"}
+    if second_bounce:
+        with timer.stage("indirect"):
+            indirect, gather_info = indirect_light(texels, light_gbuffers, scene.lights, options, scene.bounds)
+    total = direct + indirect
+    if not np.all(np.isfinite(total)) or np.any(total < 0):
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
     with timer.stage("dilate"):
-        lightmap, dilated = dilate(texels.to_image(direct), texels.covered)
-    report = _report(path, options, scene, atlas, texels, light_gbuffers, direct, dilated, timer.timings)
-    return BakeResult(scene, atlas, texels, light_gbuffers, direct, lightmap, report)
+        lightmap, dilated = dilate(texels.to_image(total), texels.covered)
+    report = _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
+                     dilated, timer.timings)
+    return BakeResult(scene, atlas, texels, light_gbuffers, direct, indirect, lightmap, report)
 
 
 def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | None = None,
@@ -144,9 +154,19 @@ def check_output_paths(*paths: str | Path | None) -> None:
             raise ExportError(f"{path}: the folder {path.parent} does not exist")
 
 
-def _report(path, options, scene, atlas, texels, light_gbuffers, direct, dilated, timings) -> dict:
-    lit = direct.max(axis=1) > 0
+def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
+            dilated, timings) -> dict:
+    total = direct + indirect
+    lit = total.max(axis=1) > 0
     skipped = []
+    if "skipped" in gather_info:
+        skipped.append({"what": "second bounce", "why": gather_info["skipped"]})
+    for why, count in gather_info.get("vpls_skipped", {}).items():
+        if count:
+            skipped.append({"what": f"{count} VPLs", "why": why})
+    for why, count in gather_info.get("pixels_not_vpls", {}).items():
+        if count:
+            skipped.append({"what": f"{count} light-image pixels that see a surface", "why": f"no VPL: {why}"})
     for info in light_gbuffers.per_light:
         if "skipped" in info:
             skipped.append({"what": f"light {info['name']}", "why": info["skipped"]})
@@ -162,7 +182,8 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, dilated
         "asset": str(path),
         "options": options.as_dict(),
         "options_digest": options.digest(),
-        "bounces": 1,
+        "bounces": options.bounces,
+        "second_bounce": dict(gather_info, seconds=timings.get("indirect", 0.0)),
         "scene": {
             "triangles": scene.triangle_count,
             "triangles_read": scene.stats["triangles_read"],
@@ -188,11 +209,11 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, dilated
         },
         "lights": [dict(info) for info in light_gbuffers.per_light],
         "light_resolution": light_gbuffers.resolution,
-        "vpls": int(len(light_gbuffers.vpls.view)),
+        "vpls": int(len(light_gbuffers.vpls.view)) if light_gbuffers.vpls is not None else 0,
         "irradiance": {
-            "min": float(direct.min()),
-            "max": float(direct.max()),
-            "mean": [float(v) for v in direct.mean(axis=0)],
+            name: {"min": float(values.min()), "max": float(values.max()),
+                   "mean": [float(v) for v in values.mean(axis=0)]}
+            for name, values in (("total", total), ("direct", direct), ("indirect", indirect))
         },
         "skipped": skipped,
         "timings_s": dict(timings),

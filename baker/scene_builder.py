@@ -49,6 +49,36 @@ def box(lo, hi, inward: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return merge([quad(c, v, u) if inward else quad(c, u, v) for c, u, v in faces])
 
 
+def icosphere(radius: float, subdivisions: int = 3, inward: bool = False):
+    """A sphere of 20 * 4^subdivisions triangles, vertex normals radial (inward for a room)."""
+    t = (1 + 5**0.5) / 2
+    vertices = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t),
+                (0, -1, -t), (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
+    faces = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4),
+             (11, 10, 2), (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8),
+             (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    points = [np.array(v, float) / np.linalg.norm(v) for v in vertices]
+    for _ in range(subdivisions):
+        midpoints: dict = {}
+
+        def middle(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in midpoints:
+                m = points[a] + points[b]
+                points.append(m / np.linalg.norm(m))
+                midpoints[key] = len(points) - 1
+            return midpoints[key]
+
+        faces = [f for a, b, c in faces for f in (
+            (a, middle(a, b), middle(c, a)), (b, middle(b, c), middle(a, b)),
+            (c, middle(c, a), middle(b, c)), (middle(a, b), middle(b, c), middle(c, a)))]
+    unit = np.array(points)
+    triangles = np.array(faces)
+    if inward:
+        triangles = triangles[:, [0, 2, 1]]
+    return unit * radius, triangles, -unit if inward else unit
+
+
 def merge(pieces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Concatenate (positions, triangles, normals) triples into one."""
     positions, triangles, normals, offset = [], [], [], 0

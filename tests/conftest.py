@@ -92,3 +92,27 @@ def direct_against_rays(result, samples: int = 600, seed: int = 1):
         visible = ray_visible(position, triangles, target, offset=1e-6 * result.scene.extent)
         expected += unshadowed_direct(light, position, normal) * visible[:, None]
     return result.direct[pick], expected
+
+
+def scaled_asset(source: Path, target: Path, scale: float, intensity_factor: float) -> Path:
+    """Write `source` again with every root placed under a node scaled by `scale`, and every
+    light's intensity multiplied by `intensity_factor`."""
+    import copy
+
+    from baker.gltf_document import read_gltf
+    from baker.gltf_export import _copy_buffers
+    from baker.gltf_write import GlbBuilder
+
+    doc = read_gltf(source)
+    gltf = copy.deepcopy(doc.gltf)
+    builder = GlbBuilder(gltf)
+    _copy_buffers(doc, gltf, builder)
+    scene = gltf["scenes"][gltf.get("scene", 0)]
+    gltf["nodes"].append({"name": "scaled_root", "scale": [scale] * 3, "children": scene["nodes"]})
+    scene["nodes"] = [len(gltf["nodes"]) - 1]
+    for light in gltf.get("extensions", {}).get("KHR_lights_punctual", {}).get("lights", []):
+        light["intensity"] = light.get("intensity", 1.0) * intensity_factor
+        if "range" in light:
+            light["range"] *= scale
+    builder.write(target)
+    return target

@@ -13,7 +13,8 @@ GROUND = part("ground", quad((-10, 0, 10), (20, 0, 0), (0, 0, -20)))
 
 def _bake(tmp_path, parts, lights, name="scene.glb", **options):
     path = write_scene(tmp_path / name, parts, lights)
-    return baker.bake(path, baker.BakeOptions(**{"resolution": 256, "light_resolution": 256, **options}))
+    # Direct light only: the second bounce has tests of its own.
+    return baker.bake(path, baker.BakeOptions(**{"resolution": 256, "light_resolution": 256, "bounces": 1, **options}))
 
 
 def test_point_light_over_a_plane_gives_i_h_over_d_cubed(tmp_path):
@@ -91,7 +92,7 @@ def test_blocker_gives_zero_in_its_umbra_and_full_light_outside_its_penumbra(tmp
 def test_shadows_agree_with_brute_force_rays(asset):
     from conftest import ASSETS, direct_against_rays
 
-    result = baker.bake(ASSETS / asset, baker.BakeOptions(resolution=128, light_resolution=512))
+    result = baker.bake(ASSETS / asset, baker.BakeOptions(resolution=128, light_resolution=512, bounces=1))
     got, expected = direct_against_rays(result)
     lit_ref, lit_bake = expected.max(1) > 0, got.max(1) > 0
     # Shadow maps disagree with exact rays only along shadow borders (the PCF penumbra).
@@ -127,5 +128,5 @@ def test_range_window_cuts_light_off(tmp_path):
 def test_a_light_of_zero_intensity_is_skipped_and_said_so(tmp_path):
     result = _bake(tmp_path, [GROUND], [point_light((0, 1, 0), intensity=0.0)], resolution=32, light_resolution=32)
     assert np.all(result.lightmap == 0)
-    assert result.report["skipped"][0] == {"what": "light light0", "why": "zero intensity or black colour"}
+    assert {"what": "light light0", "why": "zero intensity or black colour"} in result.report["skipped"]
     assert result.light_gbuffers.views == ()

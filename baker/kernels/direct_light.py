@@ -3,7 +3,8 @@
 Per receiver p (normal n) and light (DESIGN.md, physical mode):
   point / spot:  E = I * spot(ω) * window(d) * max(0, cos θp) / d²
   directional:   E = E0 * max(0, cos θp)
-times the filtered shadow-map visibility.
+times the filtered shadow-map visibility. Seed mode (report equation 1.1) uses 1 / (1 + d^exp)
+for point and spot lights instead of window(d) / d².
 
 Shadow test, free of scale: the receiver is pushed along its geometric normal by
 `normal_offset` light-pixel footprints, then compared with each filter tap's surface. The
@@ -98,7 +99,7 @@ def direct_irradiance(position, normal, geometric_normal,
                       kind, light_position, light_direction, radiant, light_range,
                       spot_scale, spot_offset, light_views, view_count,
                       projection, origin, right, up, forward, half, distance, triangle, planes,
-                      pcf_radius, normal_offset, bias, min_d2, out):
+                      pcf_radius, normal_offset, bias, min_d2, seed_exponent, out):
     """Fill out (N, 3) float64 with the direct irradiance of N receivers from L lights.
 
     Receivers: position (N, 3) float64, normal and geometric_normal (N, 3) unit. Lights:
@@ -108,6 +109,7 @@ def direct_irradiance(position, normal, geometric_normal,
     -z, chosen by the dominant axis; -1 for a face left out, which no receiver can be in).
     Views as in light_raster, with distance (V, R, R) and triangle (V, R, R) images, and
     planes (T, 4): each triangle's unit geometric normal and its dot with a corner.
+    seed_exponent > 0 replaces 1/d² and the range window by the report's 1 / (1 + d^exp).
     """
     n_receivers = position.shape[0]
     n_lights = kind.shape[0]
@@ -130,8 +132,11 @@ def direct_irradiance(position, normal, geometric_normal,
                 d2 = max(vx * vx + vy * vy + vz * vz, min_d2)
                 d = np.sqrt(d2)
                 lx, ly, lz = vx / d, vy / d, vz / d
-                falloff = 1.0 / d2
-                if np.isfinite(light_range[l]):
+                if seed_exponent > 0.0:  # the report's equation 1.1: 1 / (1 + d^exp), no range
+                    falloff = 1.0 / (1.0 + d**seed_exponent)
+                else:
+                    falloff = 1.0 / d2
+                if np.isfinite(light_range[l]) and seed_exponent <= 0.0:
                     ratio = d / light_range[l]
                     window = min(1.0, max(0.0, 1.0 - ratio * ratio * ratio * ratio))
                     falloff *= window * window

@@ -12,6 +12,9 @@ from numba import njit, prange
 PERSPECTIVE = 0
 ORTHOGRAPHIC = 1
 BANDS_PER_VIEW = 16
+# Edges are widened by this much (in barycentrics), so a ray through an edge that two
+# triangles share hits at least one of them whatever the rounding: no cracks between them.
+_EDGE_EPS = 1e-9
 
 
 @njit(cache=True)
@@ -70,7 +73,9 @@ def _row_range(tri, projection, origin, right, up, forward, half, res, near):
 
 @njit(cache=True)
 def _intersect(ox, oy, oz, dx, dy, dz, tri):
-    """Möller-Trumbore: (t, u, v) of the ray o + t d with the triangle, t = -1 on a miss."""
+    """Möller-Trumbore: (t, u, v) of the ray o + t d with the triangle, t = -1 on a miss.
+
+    u and v may be out of [0, 1] by _EDGE_EPS; callers clamp where they interpolate."""
     e1x, e1y, e1z = tri[1, 0] - tri[0, 0], tri[1, 1] - tri[0, 1], tri[1, 2] - tri[0, 2]
     e2x, e2y, e2z = tri[2, 0] - tri[0, 0], tri[2, 1] - tri[0, 1], tri[2, 2] - tri[0, 2]
     px, py, pz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
@@ -80,11 +85,11 @@ def _intersect(ox, oy, oz, dx, dy, dz, tri):
     inv = 1.0 / det
     sx, sy, sz = ox - tri[0, 0], oy - tri[0, 1], oz - tri[0, 2]
     u = (sx * px + sy * py + sz * pz) * inv
-    if u < 0.0 or u > 1.0:
+    if u < -_EDGE_EPS or u > 1.0 + _EDGE_EPS:
         return -1.0, 0.0, 0.0
     qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
     v = (dx * qx + dy * qy + dz * qz) * inv
-    if v < 0.0 or u + v > 1.0:
+    if v < -_EDGE_EPS or u + v > 1.0 + _EDGE_EPS:
         return -1.0, 0.0, 0.0
     t = (e2x * qx + e2y * qy + e2z * qz) * inv
     return t, u, v

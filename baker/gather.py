@@ -1,0 +1,183 @@
+"""Stage 6, the second bounce: every texel gathers the light its VPLs reflect (report step 4).
+
+Each lit pixel of every light image is a virtual point light (light_gbuffer.py). Physical mode
+(DESIGN.md), receiver p, VPL k with reflected flux Φr,k = albedo_k Φk and patch area A_k:
+
+    E_p = Σ_k Φr,k max(0, cos θc) max(0, cos θp) / (pi (d² + A_k / pi))
+
+Seed mode (the report's equation 1.2): E_p = Σ_l nc_l Σ_pc I_pc cos θp cos θc pc_color /
+(1 + d^exp), with I_pc the light arriving at the pixel by equation 1.1 and nc_l = 200 / |Pc_l|
+(|Pc_l| the pixels light l's images see) unless --nc gives it.
+
+Methods: `exact` (default) sums precomputed VPL arrays, culled of VPLs that reflect nothing,
+in a blocked float32 kernel; `naive` is the report's straightforward double loop over every
+pixel of every light image in float64, kept as the reference. No visibility between texel and
+VPL: indirect light passes through walls, as in the report (Embree visibility is issue 5).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .gbuffer import TexelGBuffer
+from .kernels.gather import BLOCK, gather_naive, gather_physical, gather_seed
+from .light_gbuffer import LightGBuffers
+from .lights import spot_attenuation
+from .options import BakeOptions
+
+SEED_NC_PIXELS = 200.0  # the report's captions: nc = |Pc| / 200, read as "divide by |Pc| / 200"
+
+
+def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
+                   bounds: np.ndarray) -> tuple[np.ndarray, dict]:
+    """(N, 3) float64 second-bounce irradiance of every covered texel, and a report of the work."""
+    vpls = light_gbuffers.vpls
+    weight = vpl_weights(light_gbuffers, lights, options)
+    reflects = weight.max(axis=1) > 0
+    info = {
+        "method": options.gather,
+        "falloff": options.falloff,
+        "vpls": int(len(weight)),
+        "vpls_used": int(reflects.sum()),
+        "vpls_skipped": {"black albedo: reflects nothing": int((~reflects).sum())},
+        "pixels_not_vpls": _merged_not_vpls(light_gbuffers),
+    }
+    out = np.zeros((texels.count, 3))
+    if not reflects.any():
+        info["skipped"] = "no VPL reflects any light (black albedo everywhere it is lit)"
+        info["pairs_evaluated"] = 0
+        return out, info
+    if options.gather == "naive":
+        info["pairs_evaluated"] = int(texels.count) * int(light_gbuffers.triangle.size)
+        _naive(texels, light_gbuffers, weight, options, out)
+    else:
+        info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
+        _exact(texels, vpls, weight[reflects], reflects, options, bounds, out)
+    if not np.all(np.isfinite(out)):
+        raise FloatingPointError("the gather produced NaN or Inf")  # a bug, never an input
+    return out, info
+
+
+def vpl_weights(light_gbuffers: LightGBuffers, lights, options: BakeOptions) -> np.ndarray:
+    """(K, 3) float64 per VPL: reflected flux albedo * Φ (physical) or I_pc pc_color nc (seed)."""
+    vpls = light_gbuffers.vpls
+    if options.falloff == "physical":
+        return vpls.albedo * vpls.flux
+    light_of_view = np.array([view.light for view in light_gbuffers.views], dtype=np.int64)
+    light_index = light_of_view[vpls.view] if len(vpls.view) else np.zeros(0, np.int64)
+    weight = np.zeros((len(vpls.view), 3))
+    for index, light in enumerate(lights):
+        rows = light_index == index
+        if not rows.any():
+            continue
+        pixels_seen = light_gbuffers.per_light[index]["pixels_hit"]
+        nc = options.nc if options.nc is not None else SEED_NC_PIXELS / max(pixels_seen, 1)
+        intensity = seed_direct(light, vpls.position[rows], vpls.normal[rows], options.exp)
+        weight[rows] = intensity * vpls.albedo[rows] * nc
+    return weight
+
+
+def seed_direct(light, position: np.ndarray, normal: np.ndarray, exponent: float) -> np.ndarray:
+    """The report's equation 1.1 for one light, unshadowed: I_l f(N_p, L) / (1 + d^exp). (n, 3)
+
+    f is the clamped cosine between the normal and the direction to the light. A spot keeps
+    its cone (KHR_lights_punctual); a directional light has no distance and no falloff.
+    """
+    if light.kind == "directional":
+        cos = np.clip(normal @ -light.direction, 0.0, None)
+        return cos[:, None] * light.radiant[None, :]
+    offset = light.position - position
+    d = np.linalg.norm(offset, axis=1)
+    to_light = offset / np.maximum(d, 1e-300)[:, None]
+    cos = np.clip(np.einsum("nc,nc->n", normal, to_light), 0.0, None)
+    falloff = 1.0 / (1.0 + d**exponent)
+    if light.kind == "spot":
+        falloff = falloff * spot_attenuation(-to_light @ light.direction, light.inner_cone, light.outer_cone)
+    return (cos * falloff)[:, None] * light.radiant[None, :]
+
+
+def _exact(texels, vpls, weight, reflects, options, bounds, out) -> None:
+    """Blocked float32 gather over the VPLs that reflect light."""
+    centre = 0.5 * (bounds[0] + bounds[1])
+    args = (texels.position, texels.normal, vpls.position[reflects], vpls.normal[reflects], weight)
+    if options.falloff == "physical":
+        size = max(float(np.linalg.norm(bounds[1] - bounds[0])), 1e-300)
+        out += gather_exact_physical(*args, vpls.area[reflects], centre, size)
+    else:
+        out += gather_exact_seed(*args, options.exp, centre)
+
+
+def gather_exact_physical(receiver_position, receiver_normal, vpl_position, vpl_normal, vpl_weight,
+                          vpl_area, centre, size) -> np.ndarray:
+    """(N, 3) float64 Σ_k w_k max(0, cos θc) max(0, cos θp) / (pi (d² + A_k / pi)), exact kernel.
+
+    Positions (N, 3) / (K, 3) world, normals unit, weights (K, 3) reflected flux, areas (K,).
+    Physical mode is scale-free: coordinates are centred on `centre` and divided by `size`
+    (the scene's), so float32 carries the same relative precision at every scale; E scales
+    back by 1 / size².
+    """
+    padded = -len(vpl_position) % BLOCK  # zero-weight VPLs round the count up to whole blocks
+    receivers = _soa((receiver_position - centre) / size) + _soa(receiver_normal)
+    emitters = _soa((vpl_position - centre) / size, padded) + _soa(vpl_normal, padded) + _soa(vpl_weight, padded)
+    out = np.zeros((len(receiver_position), 3))
+    gather_physical(*receivers, *emitters, _pad(vpl_area / (math.pi * size * size), padded), out)
+    return out / (size * size)
+
+
+def gather_exact_seed(receiver_position, receiver_normal, vpl_position, vpl_normal, vpl_weight,
+                      exponent, centre) -> np.ndarray:
+    """(N, 3) float64 Σ_k w_k max(0, cos θp) max(0, cos θc) / (1 + d^exp), exact kernel.
+
+    The report's falloff is not scale-free, so coordinates are only centred, not scaled.
+    """
+    padded = -len(vpl_position) % BLOCK
+    receivers = _soa(receiver_position - centre) + _soa(receiver_normal)
+    emitters = _soa(vpl_position - centre, padded) + _soa(vpl_normal, padded) + _soa(vpl_weight, padded)
+    out = np.zeros((len(receiver_position), 3))
+    gather_seed(*receivers, *emitters, float(exponent), out)
+    return out
+
+
+def _naive(texels, light_gbuffers, weight, options, out) -> None:
+    """The plain double loop over every pixel of every light image, in float64."""
+    vpls = light_gbuffers.vpls
+    views = light_gbuffers.views
+    shape = light_gbuffers.triangle.shape
+    rows, cols = vpls.pixel[:, 0], vpls.pixel[:, 1]
+    pixel_normal = np.zeros(shape + (3,))
+    pixel_weight = np.zeros(shape + (3,))
+    pixel_area = np.zeros(shape)
+    pixel_normal[vpls.view, rows, cols] = vpls.normal
+    pixel_weight[vpls.view, rows, cols] = weight
+    pixel_area[vpls.view, rows, cols] = vpls.area
+    gather_naive(
+        texels.position, texels.normal,
+        np.array([v.projection for v in views], dtype=np.int64),
+        np.array([v.origin for v in views]).reshape(-1, 3),
+        np.array([v.right for v in views]).reshape(-1, 3),
+        np.array([v.up for v in views]).reshape(-1, 3),
+        np.array([v.forward for v in views]).reshape(-1, 3),
+        np.array([v.half for v in views], dtype=np.float64),
+        light_gbuffers.distance, pixel_normal, pixel_weight, pixel_area,
+        float(options.exp) if options.falloff == "seed" else 0.0,
+        out,
+    )
+
+
+def _merged_not_vpls(light_gbuffers: LightGBuffers) -> dict:
+    merged: dict[str, int] = {}
+    for info in light_gbuffers.per_light:
+        for reason, n in info["pixels_not_vpls"].items():
+            merged[reason] = merged.get(reason, 0) + n
+    return merged
+
+
+def _pad(values: np.ndarray, extra: int) -> np.ndarray:
+    return np.ascontiguousarray(np.concatenate([values, np.zeros(extra)]), dtype=np.float32)
+
+
+def _soa(values: np.ndarray, extra: int = 0) -> tuple[np.ndarray, ...]:
+    """(n, c) float64 rows to c contiguous float32 columns, each padded with `extra` zeros."""
+    return tuple(_pad(values[:, c], extra) for c in range(values.shape[1]))
