@@ -39,7 +39,6 @@ def direct_light(texels: TexelGBuffer, lights, light_gbuffers: LightGBuffers, op
     # Lights skipped for zero intensity have no views and contribute exactly zero.
     scale = np.array([1.0 / max(0.001, math.cos(l.inner_cone) - math.cos(l.outer_cone)) for l in lights])
     offset = np.array([-math.cos(l.outer_cone) for l in lights]) * scale
-    views = light_gbuffers.views
     out = np.zeros((texels.count, 3))
     direct_irradiance(
         texels.position,
@@ -54,12 +53,7 @@ def direct_light(texels: TexelGBuffer, lights, light_gbuffers: LightGBuffers, op
         offset,
         light_views,
         view_count,
-        np.array([v.projection for v in views], dtype=np.int64),
-        np.array([v.origin for v in views]).reshape(-1, 3),
-        np.array([v.right for v in views]).reshape(-1, 3),
-        np.array([v.up for v in views]).reshape(-1, 3),
-        np.array([v.forward for v in views]).reshape(-1, 3),
-        np.array([v.half for v in views], dtype=np.float64),
+        *light_gbuffers.view_arrays(),
         light_gbuffers.distance,
         light_gbuffers.triangle,
         light_gbuffers.planes,

@@ -143,7 +143,6 @@ def gather_exact_seed(receiver_position, receiver_normal, vpl_position, vpl_norm
 def _naive(texels, light_gbuffers, weight, options, out) -> None:
     """The plain double loop over every pixel of every light image, in float64."""
     vpls = light_gbuffers.vpls
-    views = light_gbuffers.views
     shape = light_gbuffers.triangle.shape
     rows, cols = vpls.pixel[:, 0], vpls.pixel[:, 1]
     pixel_normal = np.zeros(shape + (3,))
@@ -153,14 +152,7 @@ def _naive(texels, light_gbuffers, weight, options, out) -> None:
     pixel_weight[vpls.view, rows, cols] = weight
     pixel_area[vpls.view, rows, cols] = vpls.area
     gather_naive(
-        texels.position, texels.normal,
-        np.array([v.projection for v in views], dtype=np.int64),
-        np.array([v.origin for v in views]).reshape(-1, 3),
-        np.array([v.right for v in views]).reshape(-1, 3),
-        np.array([v.up for v in views]).reshape(-1, 3),
-        np.array([v.forward for v in views]).reshape(-1, 3),
-        np.array([v.half for v in views], dtype=np.float64),
-        light_gbuffers.distance, pixel_normal, pixel_weight, pixel_area,
+        texels.position, texels.normal, *light_gbuffers.view_arrays(), light_gbuffers.distance, pixel_normal, pixel_weight, pixel_area,
         float(options.exp) if options.falloff == "seed" else 0.0,
         out,
     )

@@ -77,6 +77,17 @@ class LightGBuffers:
     vpls: VPLs | None  # None where the bake needs no second bounce
     per_light: tuple[dict, ...]  # per light: views made, skipped and why, VPL counts
 
+    def view_arrays(self) -> tuple[np.ndarray, ...]:
+        """The views as kernels take them: projection (V,) int64, origin, right, up,
+        forward (V, 3) float64 and half (V,) float64."""
+        views = self.views
+        return (np.array([v.projection for v in views], dtype=np.int64),
+                np.array([v.origin for v in views], dtype=np.float64).reshape(-1, 3),
+                np.array([v.right for v in views], dtype=np.float64).reshape(-1, 3),
+                np.array([v.up for v in views], dtype=np.float64).reshape(-1, 3),
+                np.array([v.forward for v in views], dtype=np.float64).reshape(-1, 3),
+                np.array([v.half for v in views], dtype=np.float64))
+
 
 def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options: BakeOptions,
                          with_vpls: bool = True) -> LightGBuffers:

@@ -7,7 +7,7 @@ import pytest
 from conftest import ASSETS, scaled_asset
 
 import baker
-from baker.gather import gather_exact_physical, gather_exact_seed, indirect_light, seed_direct
+from baker.gather import gather_exact_physical, gather_exact_seed, seed_direct
 from baker.scene_builder import box, icosphere, part, point_light, write_scene
 
 

@@ -1,6 +1,9 @@
 """Time every stage of a bake for every bundled asset, with the direct light's error beside it.
 
-    python tools/bench_bake.py [--resolution 1024] [--light-resolution 512] [--assets a.glb ...]
+    python tools/bench_bake.py [--resolution 1024] [--light-resolution 512] [--bounces 1] [--assets a.glb ...]
+
+Bounce one by default: the second bounce's cost is texels x VPLs, measured by bench_gather.py
+(with --bounces 2 this table gains the `indirect` column).
 
 Per asset: seconds per stage (a warm run: numba kernels already compiled), the G-buffer +
 direct total the target speaks of, and the direct light's error against a brute-force
@@ -29,7 +32,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import baker  # noqa: E402
 from conftest import direct_against_rays  # noqa: E402  (the tests' slow reference)
 
-STAGES = ("load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "dilate")
+STAGES = ("load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "indirect", "dilate")
 
 
 def direct_error(result):
@@ -64,27 +67,31 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--resolution", type=int, default=1024)
     parser.add_argument("--light-resolution", type=int, default=512)
+    parser.add_argument("--bounces", type=int, default=1, choices=(1, 2))
     parser.add_argument("--assets", nargs="*", default=None)
     args = parser.parse_args()
     assets = [Path(a) for a in args.assets] if args.assets else sorted((ROOT / "assets").glob("*.glb"))
-    options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution)
-    print(f"cores: {os.cpu_count()}  lightmap {args.resolution}^2  light images {args.light_resolution}^2 (per view)")
+    options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution,
+                                bounces=args.bounces)
+    print(f"cores: {os.cpu_count()}  lightmap {args.resolution}^2  light images {args.light_resolution}^2 (per view)"
+          f"  bounces {args.bounces}")
     print("stage times in seconds, warm run (kernels compiled)")
     header = f"{'asset':18s} " + " ".join(f"{s:>14s}" for s in STAGES) + f" {'gbuf+direct':>12s} {'views':>5s}"
     header += f" {'direct L1 err':>13s} {'lit/shadow flips':>16s}"
     print(header)
-    baker.bake(assets[0], baker.BakeOptions(resolution=64, light_resolution=64))  # compile or load kernels
+    baker.bake(assets[0], baker.BakeOptions(resolution=64, light_resolution=64, bounces=args.bounces))  # warm up
     for asset in assets:
         result = baker.bake(asset, options)
         t = result.report["timings_s"]
         l1, flipped = direct_error(result)
         views = len(result.light_gbuffers.views)
-        row = f"{asset.name:18s} " + " ".join(f"{t[s]:14.3f}" for s in STAGES)
+        row = f"{asset.name:18s} " + " ".join(f"{t.get(s, 0.0):14.3f}" for s in STAGES)
         row += f" {t['texel_gbuffer'] + t['light_gbuffers'] + t['direct']:12.3f} {views:5d} {l1:13.2e} {flipped:16.2%}"
         print(row, flush=True)
     print()
     print("whole `bake` process, wall seconds: first after clearing the kernel cache (compiles), then cached")
-    cli = ["--resolution", str(args.resolution), "--light-resolution", str(args.light_resolution)]
+    cli = ["--resolution", str(args.resolution), "--light-resolution", str(args.light_resolution),
+           "--bounces", str(args.bounces)]
     first, second = process_times(assets[0], cli)
     print(f"{assets[0].name:18s} first {first:7.2f}  second {second:7.2f}")
 

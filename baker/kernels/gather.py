@@ -9,7 +9,9 @@ square root. The disk term keeps it finite as d -> 0 (at most Φr,k / A_k).
 Seed mode (report equation 1.2), VPL weight w_k = I_pc * pc_color * nc:
     E_p += w_k * max(0, cos θp) * max(0, cos θc) / (1 + d^exp)
 
-The exact kernels take float32 structure-of-arrays, coordinates already centred and divided
+Physical and seed mode have a kernel each, although their loops match line for line: a mode
+switch inside the inner loop cost 8% of the speed in a side-by-side run. The exact kernels
+take float32 structure-of-arrays, coordinates already centred and divided
 by the scene size so that float32 is equally precise at every scale; terms are summed in
 float32 over blocks of BLOCK VPLs (vectorized) and the block sums in float64, so a texel's
 error stays near float32 rounding of one block however many VPLs there are. The VPL arrays'
