@@ -196,3 +196,23 @@ def test_dim_values_switch_the_exr_to_float_rather_than_lose_precision(tmp_path)
     pixels, header = read_exr(tmp_path / "lm.exr")
     assert header["format"] == "float"
     np.testing.assert_allclose(pixels, result.lightmap, rtol=1e-6)  # float32 keeps 1e-6 W/m² exact
+
+
+@pytest.mark.parametrize("flags", [["--falloff", "seed", "--exp", "3", "--nc", "5"], ["--gather", "naive"],
+                                   ["--bounces", "1"]])
+def test_bake_modes_run_from_the_command_line(tmp_path, flags):
+    assert main([str(ASSETS / "cornell_box.glb"), "--out", str(tmp_path / "lm.exr"), "--report",
+                 str(tmp_path / "r.json"), "--resolution", "32", "--light-resolution", "32", *flags]) == 0
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["options"]["bounces"] == (1 if "--bounces" in flags else 2)
+    if "--gather" in flags:
+        assert report["second_bounce"]["method"] == "naive"
+    if "--falloff" in flags:
+        assert report["options"]["nc"] == 5.0 and report["second_bounce"]["falloff"] == "seed"
+
+
+def test_bad_mode_options_are_one_line_errors(tmp_path, capsys):
+    for flags in (["--gather", "fast"], ["--bounces", "3"], ["--exp", "0"], ["--nc", "-1"]):
+        assert main([str(ASSETS / "cornell_box.glb"), "--out", str(tmp_path / "lm.exr"), *flags]) == 2
+        assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []

@@ -130,3 +130,10 @@ def test_a_light_of_zero_intensity_is_skipped_and_said_so(tmp_path):
     assert np.all(result.lightmap == 0)
     assert {"what": "light light0", "why": "zero intensity or black colour"} in result.report["skipped"]
     assert result.light_gbuffers.views == ()
+
+
+def test_seed_mode_direct_light_is_equation_1_1(tmp_path):
+    intensity, h, exponent = 3.0, 1.5, 3.0
+    result = _bake(tmp_path, [GROUND], [point_light((0, h, 0), intensity=intensity)], falloff="seed", exp=exponent)
+    d = np.linalg.norm(result.texels.position - [0, h, 0], axis=1)
+    np.testing.assert_allclose(result.direct[:, 0], intensity * (h / d) / (1 + d**exponent), rtol=1e-9)
