@@ -1,4 +1,4 @@
-"""Stage 6, dilation: baked values pushed out of the charts into every uncovered texel.
+"""Stage 7, dilation: baked values pushed out of the charts into every uncovered texel.
 
 Bilinear filtering at a chart border mixes in texels outside the chart, and mip-mapping mixes
 in texels far from it; filling every uncovered texel with its nearest covered texel's value

@@ -1,4 +1,4 @@
-"""Stage 7, write: the lightmap as HDR EXR (OpenImageIO), a preview PNG, the JSON report.
+"""Stage 8, write: the lightmap as HDR EXR (OpenImageIO), a preview PNG, the JSON report.
 
 Every file is written beside its target under a temporary name and renamed into place, so a
 failed bake never leaves a half-written output.
