@@ -96,7 +96,7 @@ def _run(argv) -> int:
     if not args.quiet and sys.stderr.isatty():
         def progress(stage: str, fraction: float, message: str) -> None:
             # A terminal: the start of a stage is overwritten by its end, one line per stage.
-            end = "" if message == "started" else "\n"
+            end = "\n" if message.startswith("done") else ""
             print(f"\rbake: [{fraction * 100:3.0f}%] {stage}: {message}\033[K", end=end, file=sys.stderr, flush=True)
 
     result = bake(args.asset, options, lights_file=args.lights, progress=progress)

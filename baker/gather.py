@@ -31,8 +31,11 @@ SEED_NC_PIXELS = 200.0  # the report's captions: nc = |Pc| / 200, read as "divid
 
 
 def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
-                   bounds: np.ndarray) -> tuple[np.ndarray, dict]:
-    """(N, 3) float64 second-bounce irradiance of every covered texel, and a report of the work."""
+                   bounds: np.ndarray, progress=None) -> tuple[np.ndarray, dict]:
+    """(N, 3) float64 second-bounce irradiance of every covered texel, and a report of the work.
+
+    progress, if given, is called with the fraction of texels done (exact method).
+    """
     vpls = light_gbuffers.vpls
     weight = vpl_weights(light_gbuffers, lights, options)
     reflects = weight.max(axis=1) > 0
@@ -54,7 +57,7 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
         _naive(texels, light_gbuffers, weight, options, out)
     else:
         info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
-        _exact(texels, vpls, weight[reflects], reflects, options, bounds, out)
+        _exact(texels, vpls, weight[reflects], reflects, options, bounds, out, progress)
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the gather produced NaN or Inf")  # a bug, never an input
     return out, info
@@ -98,19 +101,31 @@ def seed_direct(light, position: np.ndarray, normal: np.ndarray, exponent: float
     return (cos * falloff)[:, None] * light.radiant[None, :]
 
 
-def _exact(texels, vpls, weight, reflects, options, bounds, out) -> None:
+def _exact(texels, vpls, weight, reflects, options, bounds, out, progress=None) -> None:
     """Blocked float32 gather over the VPLs that reflect light."""
     centre = 0.5 * (bounds[0] + bounds[1])
     args = (texels.position, texels.normal, vpls.position[reflects], vpls.normal[reflects], weight)
     if options.falloff == "physical":
         size = max(float(np.linalg.norm(bounds[1] - bounds[0])), 1e-300)
-        out += gather_exact_physical(*args, vpls.area[reflects], centre, size)
+        out += gather_exact_physical(*args, vpls.area[reflects], centre, size, progress)
     else:
-        out += gather_exact_seed(*args, options.exp, centre)
+        out += gather_exact_seed(*args, options.exp, centre, progress)
+
+
+def _in_chunks(kernel, receivers, emitters, out, progress) -> None:
+    """Run `kernel` over slices of the receivers so progress can be told between them."""
+    n = len(out)
+    chunks = 1 if progress is None else int(np.clip(n // 8192, 1, 100))
+    edges = np.linspace(0, n, chunks + 1).astype(np.int64)
+    for i in range(chunks):
+        a, b = edges[i], edges[i + 1]
+        kernel(*(r[a:b] for r in receivers), *emitters, out[a:b])
+        if progress is not None:
+            progress(b / n)
 
 
 def gather_exact_physical(receiver_position, receiver_normal, vpl_position, vpl_normal, vpl_weight,
-                          vpl_area, centre, size) -> np.ndarray:
+                          vpl_area, centre, size, progress=None) -> np.ndarray:
     """(N, 3) float64 Σ_k w_k max(0, cos θc) max(0, cos θp) / (pi (d² + A_k / pi)), exact kernel.
 
     Positions (N, 3) / (K, 3) world, normals unit, weights (K, 3) reflected flux, areas (K,).
@@ -122,12 +137,13 @@ def gather_exact_physical(receiver_position, receiver_normal, vpl_position, vpl_
     receivers = _soa((receiver_position - centre) / size) + _soa(receiver_normal)
     emitters = _soa((vpl_position - centre) / size, padded) + _soa(vpl_normal, padded) + _soa(vpl_weight, padded)
     out = np.zeros((len(receiver_position), 3))
-    gather_physical(*receivers, *emitters, _pad(vpl_area / (math.pi * size * size), padded), out)
+    area = _pad(vpl_area / (math.pi * size * size), padded)
+    _in_chunks(gather_physical, receivers, emitters + (area,), out, progress)
     return out / (size * size)
 
 
 def gather_exact_seed(receiver_position, receiver_normal, vpl_position, vpl_normal, vpl_weight,
-                      exponent, centre) -> np.ndarray:
+                      exponent, centre, progress=None) -> np.ndarray:
     """(N, 3) float64 Σ_k w_k max(0, cos θp) max(0, cos θc) / (1 + d^exp), exact kernel.
 
     The report's falloff is not scale-free, so coordinates are only centred, not scaled.
@@ -136,7 +152,7 @@ def gather_exact_seed(receiver_position, receiver_normal, vpl_position, vpl_norm
     receivers = _soa(receiver_position - centre) + _soa(receiver_normal)
     emitters = _soa(vpl_position - centre, padded) + _soa(vpl_normal, padded) + _soa(vpl_weight, padded)
     out = np.zeros((len(receiver_position), 3))
-    gather_seed(*receivers, *emitters, float(exponent), out)
+    _in_chunks(gather_seed, receivers, emitters + (float(exponent),), out, progress)
     return out
 
 

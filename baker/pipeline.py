@@ -52,35 +52,37 @@ _STAGES = (("load", 0.02), ("unwrap", 0.05), ("texel_gbuffer", 0.05), ("light_gb
 
 
 class _Timer:
-    def __init__(self, progress: Progress | None):
+    """Times the stages and turns their progress into fractions of the whole bake."""
+
+    def __init__(self, progress: Progress | None, skipped: tuple[str, ...] = ()):
         self.progress = progress
         self.timings: dict[str, float] = {}
         self.done = 0.0
+        weights = {name: w for name, w in _STAGES if name not in skipped}
+        self.weights = {name: w / sum(weights.values()) for name, w in weights.items()}
 
+    @contextlib.contextmanager
     def stage(self, name: str):
-        timer = self
+        """Time the stage `name`; yields a callable taking the stage's own fraction done."""
+        start = time.perf_counter()
+        weight = self.weights.get(name, 0.0)
+        self._say(name, self.done, "started")
+        yield lambda fraction: self._say(name, self.done + weight * fraction, f"{fraction:.0%}")
+        elapsed = time.perf_counter() - start
+        self.timings[name] = round(elapsed, 4)
+        self.done += weight
+        self._say(name, min(self.done, 1.0), f"done in {elapsed:.2f} s")
 
-        class _Stage:
-            def __enter__(self):
-                self.start = time.perf_counter()
-                if timer.progress:
-                    timer.progress(name, timer.done, "started")
-
-            def __exit__(self, *exc):
-                elapsed = time.perf_counter() - self.start
-                timer.timings[name] = round(elapsed, 4)
-                timer.done += dict(_STAGES).get(name, 0.0)
-                if timer.progress and exc[0] is None:
-                    timer.progress(name, min(timer.done, 1.0), f"done in {elapsed:.2f} s")
-
-        return _Stage()
+    def _say(self, name: str, fraction: float, message: str) -> None:
+        if self.progress:
+            self.progress(name, fraction, message)
 
 
 def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
          progress: Progress | None = None) -> BakeResult:
     """Bake the asset at `path` into a lightmap of direct plus (bounces 2) indirect irradiance."""
     options = options.validated()
-    timer = _Timer(progress)
+    timer = _Timer(progress, skipped=("indirect",) if options.bounces == 1 else ())
     with timer.stage("load"):
         scene = load_scene(path, lights_file)
     with timer.stage("unwrap"):
@@ -98,8 +100,9 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     indirect = np.zeros_like(direct)
     gather_info = {"skipped": "--bounces 1: no VPLs built, no gather"}
     if second_bounce:
-        with timer.stage("indirect"):
-            indirect, gather_info = indirect_light(texels, light_gbuffers, scene.lights, options, scene.bounds)
+        with timer.stage("indirect") as stage_progress:
+            indirect, gather_info = indirect_light(texels, light_gbuffers, scene.lights, options, scene.bounds,
+                                                   progress=stage_progress)
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")

@@ -216,3 +216,17 @@ def test_bad_mode_options_are_one_line_errors(tmp_path, capsys):
         assert main([str(ASSETS / "cornell_box.glb"), "--out", str(tmp_path / "lm.exr"), *flags]) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("bounces", [1, 2])
+def test_progress_reports_every_stage_in_order(bounces):
+    import baker
+
+    calls = []
+    baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(resolution=32, light_resolution=32, bounces=bounces),
+               progress=lambda stage, fraction, message: calls.append((stage, fraction, message)))
+    fractions = [fraction for _, fraction, _ in calls]
+    assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
+    done = [stage for stage, _, message in calls if message.startswith("done")]
+    expected = ["load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "indirect", "dilate"]
+    assert done == [s for s in expected if bounces == 2 or s != "indirect"]
