@@ -125,8 +125,9 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None) -> Scene
             f"{doc.path.name}: the asset has no light (KHR_lights_punctual); "
             "add some with --lights FILE"
         )
-    mins = np.min([inst.positions[inst.triangles].reshape(-1, 3).min(0) for inst in instances], 0)
-    maxs = np.max([inst.positions[inst.triangles].reshape(-1, 3).max(0) for inst in instances], 0)
+    used = [inst.positions[np.unique(inst.triangles)] for inst in instances]
+    mins = np.min([points.min(0) for points in used], 0)
+    maxs = np.max([points.max(0) for points in used], 0)
     stats["mesh_instances"] = len(instances)
     stats["lights"] = len(lights)
     return Scene(
