@@ -134,8 +134,9 @@ def gather_exact_physical(receiver_position, receiver_normal, vpl_position, vpl_
     back by 1 / size².
     """
     padded = -len(vpl_position) % BLOCK  # zero-weight VPLs round the count up to whole blocks
-    receivers = _soa((receiver_position - centre) / size) + _soa(receiver_normal)
-    emitters = _soa((vpl_position - centre) / size, padded) + _soa(vpl_normal, padded) + _soa(vpl_weight, padded)
+    receivers = _soa_split((receiver_position - centre) / size) + _soa(receiver_normal)
+    emitters = (_soa_split((vpl_position - centre) / size, padded) + _soa(vpl_normal, padded)
+                + _soa(vpl_weight, padded))
     out = np.zeros((len(receiver_position), 3))
     area = _pad(vpl_area / (math.pi * size * size), padded)
     _in_chunks(gather_physical, receivers, emitters + (area,), out, progress)
@@ -149,10 +150,10 @@ def gather_exact_seed(receiver_position, receiver_normal, vpl_position, vpl_norm
     The report's falloff is not scale-free, so coordinates are only centred, not scaled.
     """
     padded = -len(vpl_position) % BLOCK
-    receivers = _soa(receiver_position - centre) + _soa(receiver_normal)
-    emitters = _soa(vpl_position - centre, padded) + _soa(vpl_normal, padded) + _soa(vpl_weight, padded)
+    receivers = _soa_split(receiver_position - centre) + _soa(receiver_normal)
+    emitters = _soa_split(vpl_position - centre, padded) + _soa(vpl_normal, padded) + _soa(vpl_weight, padded)
     out = np.zeros((len(receiver_position), 3))
-    _in_chunks(gather_seed, receivers, emitters + (float(exponent),), out, progress)
+    _in_chunks(gather_seed, receivers, emitters + (np.array([0.5 * exponent], dtype=np.float32),), out, progress)
     return out
 
 
@@ -184,6 +185,13 @@ def _merged_not_vpls(light_gbuffers: LightGBuffers) -> dict:
 
 def _pad(values: np.ndarray, extra: int) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([values, np.zeros(extra)]), dtype=np.float32)
+
+
+def _soa_split(values: np.ndarray, extra: int = 0) -> tuple[np.ndarray, ...]:
+    """(n, 3) float64 positions to float32 columns: x, y, z high parts, then their remainders."""
+    high = values.astype(np.float32)
+    low = (values - high.astype(np.float64)).astype(np.float32)
+    return _soa(high.astype(np.float64), extra) + _soa(low.astype(np.float64), extra)
 
 
 def _soa(values: np.ndarray, extra: int = 0) -> tuple[np.ndarray, ...]:

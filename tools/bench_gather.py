@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import baker  # noqa: E402
-from baker.gather import _naive, _pad, _soa, vpl_weights  # noqa: E402
+from baker.gather import _naive, _pad, _soa, _soa_split, vpl_weights  # noqa: E402
 from baker.kernels.gather import BLOCK, gather_physical, yardstick_float32  # noqa: E402
 
 
@@ -64,6 +64,9 @@ def run_case(name, p, n, q, m, w, a, repeats, naive=None):
     padded = -len(q) % BLOCK
     receivers = _soa(p) + _soa(n)
     emitters = _soa(q, padded) + _soa(m, padded) + _soa(w, padded)
+    # The exact kernel takes each coordinate as two floats (high part, remainder).
+    split_receivers = _soa_split(p) + _soa(n)
+    split_emitters = _soa_split(q, padded) + _soa(m, padded) + _soa(w, padded)
     area = _pad(a / math.pi, padded)
     pairs = len(p) * len(q)
     out32 = np.zeros((len(p), 3), np.float32)
@@ -74,7 +77,7 @@ def run_case(name, p, n, q, m, w, a, repeats, naive=None):
 
     def exact():
         out64[:] = 0
-        gather_physical(*receivers, *emitters, area, out64)
+        gather_physical(*split_receivers, *split_emitters, area, out64)
 
     t_yard, t_exact = best_times([yard, exact], repeats)
     rows = np.linspace(0, len(p) - 1, 16).astype(int)

@@ -9,10 +9,11 @@ square root. The disk term keeps it finite as d -> 0 (at most Φr,k / A_k).
 Seed mode (report equation 1.2), VPL weight w_k = I_pc * pc_color * nc:
     E_p += w_k * max(0, cos θp) * max(0, cos θc) / (1 + d^exp)
 
-Physical and seed mode have a kernel each, although their loops match line for line: a mode
-switch inside the inner loop cost 8% of the speed in a side-by-side run. The exact kernels
+Physical and seed mode are one kernel each, made from one loop over their term (a mode switch
+inside the inner loop cost 8% of the speed in a side-by-side run). The exact kernels
 take float32 structure-of-arrays, coordinates already centred and divided
-by the scene size so that float32 is equally precise at every scale; terms are summed in
+by the scene size so that float32 is equally precise at every scale, and each coordinate as
+two floats (high part and remainder) so that the differences of nearby points stay exact; terms are summed in
 float32 over blocks of BLOCK VPLs (vectorized) and the block sums in float64, so a texel's
 error stays near float32 rounding of one block however many VPLs there are. The VPL arrays'
 length must be a multiple of BLOCK: the caller pads them with zero-weight VPLs. The naive kernel
@@ -29,89 +30,101 @@ BLOCK = 128
 _INV_PI = 1.0 / math.pi
 
 
-@njit(parallel=True, fastmath=True, cache=True)
-def gather_physical(rx, ry, rz, rnx, rny, rnz, vx, vy, vz, vnx, vny, vnz, wr, wg, wb, va, out):
-    """out[i] += sum_k of the physical term; all inputs float32 (N,) or (K,), out (N, 3) float64.
-
-    Coordinates in scene units divided by the scene size L (so out is E * L²).
-    """
-    n = rx.shape[0]
-    k = vx.shape[0]
+@njit(cache=True, fastmath=True, inline="always")
+def _pair(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz):
+    """(d², c_p, c_c) of a texel and a VPL in two-float coordinates (see the module); the
+    unnormalized cosines are clamped at 0."""
     zero = np.float32(0.0)
-    tiny = np.float32(1e-30)
-    for i in prange(n):
-        px, py, pz = rx[i], ry[i], rz[i]
-        nx, ny, nz = rnx[i], rny[i], rnz[i]
-        acc_r = 0.0
-        acc_g = 0.0
-        acc_b = 0.0
-        for block in range(k // BLOCK):
-            base = block * BLOCK
-            br = zero
-            bg = zero
-            bb = zero
-            for jj in range(BLOCK):  # a constant trip count: LLVM vectorizes this loop
-                j = base + jj
-                dx = vx[j] - px
-                dy = vy[j] - py
-                dz = vz[j] - pz
-                d2 = dx * dx + dy * dy + dz * dz
-                cp = max(nx * dx + ny * dy + nz * dz, zero)
-                cc = max(-(vnx[j] * dx + vny[j] * dy + vnz[j] * dz), zero)
-                t = cp * cc / (d2 * (d2 + va[j]) + tiny)
-                br += wr[j] * t
-                bg += wg[j] * t
-                bb += wb[j] * t
-            acc_r += br
-            acc_g += bg
-            acc_b += bb
-        out[i, 0] += acc_r * _INV_PI
-        out[i, 1] += acc_g * _INV_PI
-        out[i, 2] += acc_b * _INV_PI
+    # The high parts of nearby points subtract exactly, so close pairs keep their digits.
+    dx = (qx - px) + (qxl - pxl)
+    dy = (qy - py) + (qyl - pyl)
+    dz = (qz - pz) + (qzl - pzl)
+    d2 = dx * dx + dy * dy + dz * dz
+    cp = max(nx * dx + ny * dy + nz * dz, zero)
+    cc = max(-(mx * dx + my * dy + mz * dz), zero)
+    return d2, cp, cc
 
 
-@njit(parallel=True, fastmath=True, cache=True)
-def gather_seed(rx, ry, rz, rnx, rny, rnz, vx, vy, vz, vnx, vny, vnz, wr, wg, wb, exponent, out):
-    """out[i] += sum_k w_k max(0, cos θp) max(0, cos θc) / (1 + d^exp); float32 in, float64 out.
+@njit(cache=True, fastmath=True, inline="always")
+def _physical_term(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz, a):
+    """cp cc / (d² (d² + a)): pi times the physical term."""
+    d2, cp, cc = _pair(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz)
+    return cp * cc / (d2 * (d2 + a) + np.float32(1e-30))
 
-    Coordinates in scene units (the report's falloff is not scale-free: no normalization).
-    """
-    n = rx.shape[0]
-    k = vx.shape[0]
-    zero = np.float32(0.0)
-    one = np.float32(1.0)
-    half_exp = np.float32(0.5 * exponent)
-    tiny = np.float32(1e-30)
-    for i in prange(n):
-        px, py, pz = rx[i], ry[i], rz[i]
-        nx, ny, nz = rnx[i], rny[i], rnz[i]
-        acc_r = 0.0
-        acc_g = 0.0
-        acc_b = 0.0
-        for block in range(k // BLOCK):
-            base = block * BLOCK
-            br = zero
-            bg = zero
-            bb = zero
-            for jj in range(BLOCK):  # a constant trip count: LLVM vectorizes this loop
-                j = base + jj
-                dx = vx[j] - px
-                dy = vy[j] - py
-                dz = vz[j] - pz
-                d2 = dx * dx + dy * dy + dz * dz
-                cp = max(nx * dx + ny * dy + nz * dz, zero)
-                cc = max(-(vnx[j] * dx + vny[j] * dy + vnz[j] * dz), zero)
-                # cos θp cos θc = cp cc / d²; d^exp = (d²)^(exp/2)
-                t = cp * cc / ((d2 + tiny) * (one + d2**half_exp))
-                br += wr[j] * t
-                bg += wg[j] * t
-                bb += wb[j] * t
-            acc_r += br
-            acc_g += bg
-            acc_b += bb
-        out[i, 0] += acc_r
-        out[i, 1] += acc_g
-        out[i, 2] += acc_b
+
+@njit(cache=True, fastmath=True, inline="always")
+def _seed_term(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz, half_exp):
+    """cos θp cos θc / (1 + d^exp) = cp cc / (d² (1 + (d²)^(exp/2)))."""
+    d2, cp, cc = _pair(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz)
+    return cp * cc / ((d2 + np.float32(1e-30)) * (np.float32(1.0) + d2**half_exp))
+
+
+def _make_gather(term, physical):
+    """A blocked gather kernel over `term`. Each thread takes two texels at a time, so every VPL
+    read from memory serves both (the kernel is bound by memory traffic, not arithmetic)."""
+
+    @njit(parallel=True, fastmath=True, cache=True)
+    def kernel(rx, ry, rz, rxl, ryl, rzl, rnx, rny, rnz, vx, vy, vz, vxl, vyl, vzl, vnx, vny, vnz,
+               wr, wg, wb, extra, out):
+        n = rx.shape[0]
+        k = vx.shape[0]
+        zero = np.float32(0.0)
+        for pair in prange((n + 1) // 2):
+            i0 = 2 * pair
+            i1 = min(i0 + 1, n - 1)
+            ax, ay, az, axl, ayl, azl = rx[i0], ry[i0], rz[i0], rxl[i0], ryl[i0], rzl[i0]
+            anx, any_, anz = rnx[i0], rny[i0], rnz[i0]
+            bx, by, bz, bxl, byl, bzl = rx[i1], ry[i1], rz[i1], rxl[i1], ryl[i1], rzl[i1]
+            bnx, bny, bnz = rnx[i1], rny[i1], rnz[i1]
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            b0 = 0.0
+            b1 = 0.0
+            b2 = 0.0
+            for block in range(k // BLOCK):
+                base = block * BLOCK
+                s0 = zero
+                s1 = zero
+                s2 = zero
+                t0 = zero
+                t1 = zero
+                t2 = zero
+                for jj in range(BLOCK):  # a constant trip count: LLVM vectorizes this loop
+                    j = base + jj
+                    e = extra[j] if physical else extra[0]
+                    ta = term(ax, ay, az, axl, ayl, azl, anx, any_, anz, vx[j], vy[j], vz[j], vxl[j], vyl[j],
+                              vzl[j], vnx[j], vny[j], vnz[j], e)
+                    tb = term(bx, by, bz, bxl, byl, bzl, bnx, bny, bnz, vx[j], vy[j], vz[j], vxl[j], vyl[j],
+                              vzl[j], vnx[j], vny[j], vnz[j], e)
+                    s0 += wr[j] * ta
+                    s1 += wg[j] * ta
+                    s2 += wb[j] * ta
+                    t0 += wr[j] * tb
+                    t1 += wg[j] * tb
+                    t2 += wb[j] * tb
+                a0 += s0
+                a1 += s1
+                a2 += s2
+                b0 += t0
+                b1 += t1
+                b2 += t2
+            scale = _INV_PI if physical else 1.0
+            out[i0, 0] += a0 * scale
+            out[i0, 1] += a1 * scale
+            out[i0, 2] += a2 * scale
+            if i1 != i0:
+                out[i1, 0] += b0 * scale
+                out[i1, 1] += b1 * scale
+                out[i1, 2] += b2 * scale
+
+    return kernel
+
+
+# Physical: extra = a (K,) float32, a = A / (pi L²) in local units; out gains E L² per texel.
+gather_physical = _make_gather(_physical_term, True)
+# Seed: extra = [exp / 2] (1,) float32, coordinates in scene units.
+gather_seed = _make_gather(_seed_term, False)
 
 
 @njit(parallel=True, cache=True)
