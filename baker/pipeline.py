@@ -19,7 +19,7 @@ from . import __version__
 from .dilate import dilate
 from .direct import direct_light
 from .atomic import atomic_path
-from .errors import BakeError, ExportError
+from .errors import BakeError, ExportError, UnwrapError
 from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_preview_png, write_report
 from .gather import indirect_light
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
@@ -91,7 +91,7 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     with timer.stage("texel_gbuffer"):
         texels = build_texel_gbuffer(soup, atlas.width, atlas.height)
     if texels.count == 0:
-        raise BakeError(f"{scene.source.name}: no lightmap texel is covered by any triangle")
+        raise UnwrapError(f"{scene.source.name}: no lightmap texel is covered by any triangle (degenerate UVs)")
     second_bounce = options.bounces == 2
     with timer.stage("light_gbuffers"):
         light_gbuffers = build_light_gbuffers(scene.lights, soup, scene.bounds, options, with_vpls=second_bounce)
