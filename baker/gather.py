@@ -18,12 +18,15 @@ VPL: indirect light passes through walls, as in the report (Embree visibility is
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from .gbuffer import TexelGBuffer
 from .kernels.gather import BLOCK, gather_naive, gather_physical, gather_seed
+from .kernels.tree_gather import MODE_DISTANCE, MODE_INTENSITY, MODE_TREE, tree_gather
 from .light_gbuffer import LightGBuffers
+from .light_tree import LEAF_PIXELS, TILE_TEXELS, build_light_tree, build_texel_tiles
 from .lights import spot_attenuation
 from .options import BakeOptions
 
@@ -31,8 +34,9 @@ SEED_NC_PIXELS = 200.0  # the report's captions: nc = |Pc| / 200, read as "divid
 
 
 def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
-                   bounds: np.ndarray, progress=None) -> tuple[np.ndarray, dict]:
-    """(N, 3) float64 second-bounce irradiance of every covered texel, and a report of the work.
+                   bounds: np.ndarray, progress=None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Second-bounce irradiance (N, 3) float64 of every covered texel, its certified error
+    bound (N,) (of the channel sum; zero where nothing was approximated), and a report.
 
     progress, if given, is called with the fraction of texels done (exact method).
     """
@@ -48,19 +52,118 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
         "pixels_not_vpls": _merged_not_vpls(light_gbuffers),
     }
     out = np.zeros((texels.count, 3))
+    error_bound = np.zeros(texels.count)
     if not reflects.any():
         info["skipped"] = "no VPL reflects any light (black albedo everywhere it is lit)"
         info["pairs_evaluated"] = 0
-        return out, info
-    if options.gather == "naive":
+        return out, error_bound, info
+    method = options.gather
+    frame = _Frame.of(bounds, options)
+    tree = tiles = None
+    if method in ("intensity", "distance", "tree", "auto"):
+        tree = build_light_tree(frame.to_local(vpls.position[reflects]), vpls.normal[reflects], weight[reflects],
+                                frame.area(vpls.area[reflects]), vpls.view[reflects], vpls.pixel[reflects])
+        tiles = build_texel_tiles(frame.to_local(texels.position), texels.normal)
+        info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1,
+                        "leaf_pixels": LEAF_PIXELS, "tiles": int(len(tiles.radius)), "tile_texels": TILE_TEXELS}
+    if method == "auto":
+        method, info["auto"] = _choose(texels, tree, tiles, frame, options, int(reflects.sum()))
+    info["method"] = method
+    if method == "naive":
         info["pairs_evaluated"] = int(texels.count) * int(light_gbuffers.triangle.size)
         _naive(texels, light_gbuffers, weight, options, out)
-    else:
+    elif method == "exact":
         info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
         _exact(texels, vpls, weight[reflects], reflects, options, bounds, out, progress)
+    else:
+        stats = _traverse(texels, tree, tiles, frame, options, method, out, error_bound)
+        info.update(stats)
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the gather produced NaN or Inf")  # a bug, never an input
-    return out, info
+    return out, error_bound, info
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """The gather's coordinates: centred on the scene and, in physical mode (scale-free),
+    divided by its size L; irradiance computed there is scaled back by 1 / L²."""
+
+    centre: np.ndarray
+    size: float
+
+    @staticmethod
+    def of(bounds, options) -> "_Frame":
+        size = max(float(np.linalg.norm(bounds[1] - bounds[0])), 1e-300) if options.falloff == "physical" else 1.0
+        return _Frame(0.5 * (bounds[0] + bounds[1]), size)
+
+    def to_local(self, position):
+        return (position - self.centre) / self.size
+
+    def area(self, area):
+        """A / pi in local units (the disk term of the form factor)."""
+        return area / (math.pi * self.size * self.size)
+
+
+_MODES = {"tree": MODE_TREE, "intensity": MODE_INTENSITY, "distance": MODE_DISTANCE}
+
+
+def _traverse(texels, tree, tiles, frame, options, method, out, error_bound, tile_subset=None) -> dict:
+    """Run the tree gather over all tiles (or `tile_subset`), filling out and error_bound."""
+    position = frame.to_local(texels.position)
+    tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
+    seed = float(options.exp) if options.falloff == "seed" else 0.0
+    tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
+                                                          tiles.cone_axis, tiles.cone_angle, tiles.thickness)
+    if tile_subset is not None:
+        counts = np.diff(tiles.tile_start)[tile_subset]
+        order = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]] for t in tile_subset])
+        tile_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
+        centre, radius, axis = centre[tile_subset], radius[tile_subset], axis[tile_subset]
+        angle, thickness = angle[tile_subset], thickness[tile_subset]
+    else:
+        order = tiles.texel_order
+    stats = np.zeros((len(radius), 5), dtype=np.int64)
+    local_out = np.zeros_like(out)
+    local_bound = np.zeros_like(error_bound)
+    tree_gather(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness,
+                tree.position, tree.normal, tree.weight, tree.area,
+                tree.vpl_start, tree.vpl_stop, tree.child_start, tree.child_count, tree.weight_sum, tree.weight_max,
+                tree.box_min, tree.box_max, tree.sphere_centre, tree.sphere_radius, tree.cone_axis, tree.cone_angle,
+                tree.area_min, tree.area_max, tree.rep_position, tree.rep_area, tree.roots,
+                _MODES[method], float(tolerance), seed, local_out, local_bound, stats)
+    scale = 1.0 / frame.size**2
+    out += local_out * scale
+    error_bound += local_bound * scale
+    texel_count = int(np.diff(tile_start).sum())
+    return {
+        "nodes_bounded": int(stats[:, 0].sum()),
+        "nodes_discarded": int(stats[:, 1].sum()),
+        "nodes_approximated": int(stats[:, 2].sum()),
+        "pairs_evaluated": int(stats[:, 4].sum()),
+        "texels_approximated": int(np.repeat(stats[:, 2] > 0, np.diff(tile_start)).sum()),
+        "texels": texel_count,
+        # Work per texel in units of one exact pair: a bounded node costs about 20 pairs,
+        # an approximated one about 2 (measured side by side; see tools/error_vs_time.py).
+        "cost_pairs": float(stats[:, 4].sum() + 20 * (stats[:, 0] * np.diff(tile_start) / np.maximum(np.diff(tile_start), 1)).sum()
+                            + 2 * (stats[:, 2] * np.diff(tile_start)).sum()),
+    }
+
+
+def _choose(texels, tree, tiles, frame, options, vpl_count) -> tuple[str, dict]:
+    """Cost model: run the tree on a sample of tiles and compare its work with the exact sum's."""
+    rng = np.random.default_rng(0)
+    sample = np.sort(rng.choice(len(tiles.radius), size=min(len(tiles.radius), max(16, len(tiles.radius) // 50)),
+                                replace=False))
+    scratch_out = np.zeros((texels.count, 3))
+    scratch_bound = np.zeros(texels.count)
+    stats = _traverse(texels, tree, tiles, frame, options, "tree", scratch_out, scratch_bound, tile_subset=sample)
+    tree_cost = stats["cost_pairs"] / max(stats["texels"], 1)
+    exact_cost = float(vpl_count)
+    choice = "tree" if tree_cost < 0.5 * exact_cost else "exact"
+    why = (f"a sample of {len(sample)} tiles costs {tree_cost:.3g} pair-equivalents per texel with the tree "
+           f"against {exact_cost:.3g} exact: {choice}")
+    return choice, {"chosen": choice, "why": why, "sampled_tiles": int(len(sample)),
+                    "tree_cost_per_texel": tree_cost, "exact_cost_per_texel": exact_cost}
 
 
 def vpl_weights(light_gbuffers: LightGBuffers, lights, options: BakeOptions) -> np.ndarray:

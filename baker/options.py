@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 from .errors import OptionsError
 
+GATHERS = ("naive", "exact", "intensity", "distance", "tree", "auto")
+
 
 @dataclass(frozen=True)
 class BakeOptions:
@@ -63,8 +65,20 @@ class BakeOptions:
     )
     gather: str = field(
         default="exact",
-        metadata={"help": "second-bounce method: naive (the plain double loop, the reference) or "
-                  "exact (precomputed, culled VPLs; same answer, fast)", "choices": ("naive", "exact")},
+        metadata={"help": "second-bounce method: naive (the plain double loop, the reference), exact "
+                  "(precomputed, culled VPLs), intensity / distance (the report's quad-tree discards, "
+                  "lossless), tree (all discards, texel tiles and approximation within --tolerance), "
+                  "auto (tree or exact, whichever a sample says is cheaper)", "choices": GATHERS},
+    )
+    tolerance: float = field(
+        default=0.01,
+        metadata={"help": "tree: a node of the light tree stands for its VPLs when its certified error "
+                  "bound is below this fraction of the texels' running estimate"},
+    )
+    discard_threshold: float = field(
+        default=1e-7,
+        metadata={"help": "distance: what the discarded nodes may add up to at most, relative to a "
+                  "texel's indirect irradiance"},
     )
     falloff: str = field(
         default="physical",
@@ -117,7 +131,9 @@ class BakeOptions:
             0 <= self.shadow_bias <= 16, f"--shadow-bias must be 0 to 16, got {self.shadow_bias}"
         )
         _require(self.bounces in (1, 2), f"--bounces must be 1 or 2, got {self.bounces}")
-        _require(self.gather in ("naive", "exact"), f"--gather must be naive or exact, got {self.gather!r}")
+        _require(self.gather in GATHERS, f"--gather must be one of {', '.join(GATHERS)}, got {self.gather!r}")
+        _require(0 <= self.tolerance <= 1, f"--tolerance must be 0 to 1, got {self.tolerance}")
+        _require(0 <= self.discard_threshold <= 1, f"--discard-threshold must be 0 to 1, got {self.discard_threshold}")
         _require(self.falloff in ("physical", "seed"), f"--falloff must be physical or seed, got {self.falloff!r}")
         _require(0 < self.exp <= 16, f"--exp must be above 0 and at most 16, got {self.exp}")
         if self.nc is not None:

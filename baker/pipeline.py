@@ -42,6 +42,7 @@ class BakeResult:
     light_gbuffers: LightGBuffers
     direct: np.ndarray  # (N, 3) float64 direct irradiance per covered texel
     indirect: np.ndarray  # (N, 3) float64 second-bounce irradiance per covered texel
+    indirect_bound: np.ndarray  # (N,) float64 certified bound of the gather's error (channel sum)
     lightmap: np.ndarray  # (H, W, 3) float64 direct + indirect irradiance, dilated into the padding
     report: dict = field(default_factory=dict)
 
@@ -98,19 +99,22 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     with timer.stage("direct"):
         direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent)
     indirect = np.zeros_like(direct)
+    indirect_bound = np.zeros(texels.count)
     gather_info = {"skipped": "--bounces 1: no VPLs built, no gather"}
     if second_bounce:
         with timer.stage("indirect") as stage_progress:
-            indirect, gather_info = indirect_light(texels, light_gbuffers, scene.lights, options, scene.bounds,
-                                                   progress=stage_progress)
+            indirect, indirect_bound, gather_info = indirect_light(texels, light_gbuffers, scene.lights, options,
+                                                                   scene.bounds, progress=stage_progress)
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
     with timer.stage("dilate"):
         lightmap, dilated = dilate(texels.to_image(total), texels.covered)
+    if second_bounce:
+        gather_info["error_bound"] = _relative_bound(indirect, indirect_bound)
     report = _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
                      dilated, timer.timings)
-    return BakeResult(scene, atlas, texels, light_gbuffers, direct, indirect, lightmap, report)
+    return BakeResult(scene, atlas, texels, light_gbuffers, direct, indirect, indirect_bound, lightmap, report)
 
 
 def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | None = None,
@@ -155,6 +159,16 @@ def check_output_paths(*paths: str | Path | None) -> None:
             raise ExportError(f"{path}: is a folder, not a file")
         if not path.parent.is_dir():
             raise ExportError(f"{path}: the folder {path.parent} does not exist")
+
+
+def _relative_bound(indirect: np.ndarray, bound: np.ndarray) -> dict:
+    """Max and mean of each texel's error bound relative to its indirect irradiance."""
+    value = indirect.sum(axis=1)
+    lit = value > 0
+    relative = bound[lit] / value[lit]
+    return {"max_relative": float(relative.max()) if relative.size else 0.0,
+            "mean_relative": float(relative.mean()) if relative.size else 0.0,
+            "texels_with_approximation": int((bound > 0).sum())}
 
 
 def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,

@@ -1,0 +1,362 @@
+"""Traversal of the light quad-trees by tiles of texels, with certified error bounds (numba).
+
+For a tile (bounding sphere, normal cone) and a node (box, sphere, normal cone, area range),
+every factor of a VPL's contribution G to any texel of the tile has an interval:
+  d in [d_min, d_max]                       (box against the tile's sphere)
+  cos θp, cos θc from the angle between each normal cone and the cone of directions between
+  the two spheres (half-angle asin((r + s) / distance)), clamped at 0
+so the node's contribution to every texel lies in [W lo, W hi], W its weight sum, and
+  physical: G = cos θp cos θc / (pi (d² + a)),    seed: G = cos θp cos θc / (1 + d^exp).
+A node with hi = 0 contributes exactly nothing to the tile (normal discard: lossless).
+
+Modes:
+  MODE_TREE       refine the node of largest error bound W (hi - lo) until no node's bound
+                  is above tolerance x the running estimate (every cut node's representative
+                  seen from the tile's centre, or the tile's certified lower bound where that
+                  is larger): Lightcuts' per-node rule, the issue's "a node may stand for its
+                  VPLs when the bound of the error it introduces is below the tolerance". An
+                  approximated node adds W G(texel, representative), which lies in
+                  [W lo, W hi], so every texel's error is at most the sum of its nodes' bounds,
+                  which is reported per texel (certified; it may exceed the tolerance, the
+                  measured error is far smaller). Requiring the sum itself under the tolerance
+                  (DESIGN.md's sketch) made the cut cover almost every VPL: slower than exact.
+  MODE_INTENSITY  the report's intensity discard: skip nodes whose largest weight is 0,
+                  evaluate every other VPL exactly (lossless);
+  MODE_DISTANCE   the report's distance discard, certified: skip nodes whose upper bounds
+                  sum to at most `tolerance` x the tile's lower bound, and the normal
+                  discard; evaluate the rest exactly.
+Nodes are evaluated exactly at leaves, or when the heap is full.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+MODE_TREE = 0
+MODE_INTENSITY = 1
+MODE_DISTANCE = 2
+HEAP_CAPACITY = 1 << 16
+_HALF_PI = 0.5 * math.pi
+_FLAT = 1e-6  # a normal cone this narrow (radians) is a plane
+
+
+@njit(cache=True)
+def _angle(ax, ay, az, bx, by, bz):
+    c = ax * bx + ay * by + az * bz
+    return math.acos(min(1.0, max(-1.0, c)))
+
+
+@njit(cache=True)
+def _cos_range(theta_min, theta_max):
+    """(lowest, highest) of max(0, cos θ) for θ in [theta_min, theta_max]."""
+    hi = math.cos(theta_min) if theta_min < _HALF_PI else 0.0
+    lo = math.cos(theta_max) if theta_max < _HALF_PI else 0.0
+    return lo, hi
+
+
+@njit(cache=True)
+def _box_cos_bound(lx, ly, lz, hx, hy, hz, ax, ay, az, spread):
+    """Upper bound of axis . v / |v| over the vectors v of the box [l, h], for unit vectors
+    within `spread` of the axis (Lightcuts' bound: the box in a frame whose z is the axis)."""
+    if ax * ax + ay * ay + az * az == 0.0 or spread >= _HALF_PI:
+        return 1.0
+    if abs(ay) < 0.9:
+        e1x, e1y, e1z = az, 0.0, -ax  # cross((0,1,0), axis)
+    else:
+        e1x, e1y, e1z = 0.0, -az, ay  # cross((1,0,0), axis)
+    norm = math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+    e1x, e1y, e1z = e1x / norm, e1y / norm, e1z / norm
+    e2x, e2y, e2z = ay * e1z - az * e1y, az * e1x - ax * e1z, ax * e1y - ay * e1x
+    x0, x1, y0, y1, z0, z1 = math.inf, -math.inf, math.inf, -math.inf, math.inf, -math.inf
+    for k in range(8):
+        vx = hx if k & 1 else lx
+        vy = hy if k & 2 else ly
+        vz = hz if k & 4 else lz
+        x = e1x * vx + e1y * vy + e1z * vz
+        y = e2x * vx + e2y * vy + e2z * vz
+        z = ax * vx + ay * vy + az * vz
+        x0, x1, y0, y1, z0, z1 = min(x0, x), max(x1, x), min(y0, y), max(y1, y), min(z0, z), max(z1, z)
+    if z1 <= 0.0:
+        return min(1.0, math.sin(spread))
+    xm = 0.0 if x0 <= 0.0 <= x1 else min(abs(x0), abs(x1))
+    ym = 0.0 if y0 <= 0.0 <= y1 else min(abs(y0), abs(y1))
+    return min(1.0, z1 / math.sqrt(xm * xm + ym * ym + z1 * z1) + math.sin(spread))
+
+
+@njit(cache=True)
+def _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle, area_min, area_max,
+            tc, ts, ta, tangle, tthick, seed_exponent):
+    """(lo, hi) of G over every (texel of the tile, VPL of node m)."""
+    d2_min = 0.0
+    d2_max = 0.0
+    for c in range(3):
+        below = box_min[m, c] - tc[c]
+        above = tc[c] - box_max[m, c]
+        gap = max(0.0, below, above)
+        d2_min += gap * gap
+        far = max(abs(tc[c] - box_min[m, c]), abs(tc[c] - box_max[m, c]))
+        d2_max += far * far
+    d_min = max(0.0, math.sqrt(d2_min) - ts)
+    d_max = math.sqrt(d2_max) + ts
+    ux = sphere_centre[m, 0] - tc[0]
+    uy = sphere_centre[m, 1] - tc[1]
+    uz = sphere_centre[m, 2] - tc[2]
+    dist = math.sqrt(ux * ux + uy * uy + uz * uz)
+    reach = sphere_radius[m] + ts
+    if dist <= reach or dist == 0.0:
+        cp_lo, cp_hi, cc_lo, cc_hi = 0.0, 1.0, 0.0, 1.0
+    else:
+        alpha = math.asin(reach / dist)
+        ux, uy, uz = ux / dist, uy / dist, uz / dist
+        if tangle >= math.pi:
+            cp_lo, cp_hi = 0.0, 1.0
+        else:
+            beta = _angle(ta[0], ta[1], ta[2], ux, uy, uz)
+            cp_lo, cp_hi = _cos_range(max(0.0, beta - alpha - tangle), beta + alpha + tangle)
+        if cone_angle[m] >= math.pi:
+            cc_lo, cc_hi = 0.0, 1.0
+        else:
+            delta = _angle(cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], -ux, -uy, -uz)
+            cc_lo, cc_hi = _cos_range(max(0.0, delta - alpha - cone_angle[m]), delta + alpha + cone_angle[m])
+    # Lightcuts' box bounds on both cosines, from the box of all texel-to-VPL vectors.
+    lx, ly, lz = box_min[m, 0] - tc[0] - ts, box_min[m, 1] - tc[1] - ts, box_min[m, 2] - tc[2] - ts
+    hx, hy, hz = box_max[m, 0] - tc[0] + ts, box_max[m, 1] - tc[1] + ts, box_max[m, 2] - tc[2] + ts
+    cp_hi = min(cp_hi, _box_cos_bound(lx, ly, lz, hx, hy, hz, ta[0], ta[1], ta[2], tangle))
+    if cone_angle[m] < math.pi:
+        cc_hi = min(cc_hi, _box_cos_bound(-hx, -hy, -hz, -lx, -ly, -lz, cone_axis[m, 0], cone_axis[m, 1],
+                                          cone_axis[m, 2], cone_angle[m]))
+    if cp_hi <= 0.0 or cc_hi <= 0.0:
+        return 0.0, 0.0
+    # Heights above the planes, for flat tiles and flat nodes: cos θp <= h / d with h the
+    # highest any VPL of the node rises above the tile's plane (and alike for cos θc). This
+    # proves coplanar and behind-the-plane nodes worthless, which the cones cannot.
+    if tangle <= _FLAT:
+        h = -math.inf
+        for k in range(8):
+            cx = box_max[m, 0] if k & 1 else box_min[m, 0]
+            cy = box_max[m, 1] if k & 2 else box_min[m, 1]
+            cz = box_max[m, 2] if k & 4 else box_min[m, 2]
+            h = max(h, ta[0] * (cx - tc[0]) + ta[1] * (cy - tc[1]) + ta[2] * (cz - tc[2]))
+        h += tthick
+        if h <= 0.0 and tangle == 0.0:
+            return 0.0, 0.0
+        if d_min > 0.0:  # the texel normals lean from the axis by at most tangle
+            cp_hi = min(cp_hi, h / d_min + math.sin(tangle))
+    if cone_angle[m] <= _FLAT:
+        lowest = math.inf
+        for k in range(8):
+            cx = box_max[m, 0] if k & 1 else box_min[m, 0]
+            cy = box_max[m, 1] if k & 2 else box_min[m, 1]
+            cz = box_max[m, 2] if k & 4 else box_min[m, 2]
+            lowest = min(lowest, cone_axis[m, 0] * cx + cone_axis[m, 1] * cy + cone_axis[m, 2] * cz)
+        h = cone_axis[m, 0] * tc[0] + cone_axis[m, 1] * tc[1] + cone_axis[m, 2] * tc[2] + ts - lowest
+        if h <= 0.0 and cone_angle[m] == 0.0:
+            return 0.0, 0.0
+        if d_min > 0.0:
+            cc_hi = min(cc_hi, h / d_min + math.sin(cone_angle[m]))
+    if seed_exponent > 0.0:
+        hi = cp_hi * cc_hi / (1.0 + d_min**seed_exponent)
+        lo = cp_lo * cc_lo / (1.0 + d_max**seed_exponent)
+    else:
+        hi = cp_hi * cc_hi / (math.pi * (d_min * d_min + area_min[m]))
+        lo = cp_lo * cc_lo / (math.pi * (d_max * d_max + area_max[m]))
+    return lo, hi
+
+
+@njit(cache=True)
+def _term(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz, a, seed_exponent):
+    """G of one texel (p, n) and one VPL (q, m, a = A / pi): the exact gather's formula."""
+    dx, dy, dz = qx - px, qy - py, qz - pz
+    d2 = dx * dx + dy * dy + dz * dz
+    if d2 == 0.0:
+        return 0.0
+    d = math.sqrt(d2)
+    cp = (nx * dx + ny * dy + nz * dz) / d
+    cc = -(mx * dx + my * dy + mz * dz) / d
+    if cp <= 0.0 or cc <= 0.0:
+        return 0.0
+    if seed_exponent > 0.0:
+        return cp * cc / (1.0 + d**seed_exponent)
+    return cp * cc / (math.pi * (d2 + a))
+
+
+@njit(cache=True)
+def _heap_push(keys, items, lows, highs, size, key, item, lo, hi):
+    """Push onto a max-heap of `key`s, kept in four parallel arrays; return the new size."""
+    i = size
+    keys[i], items[i], lows[i], highs[i] = key, item, lo, hi
+    while i > 0:
+        parent = (i - 1) // 2
+        if keys[parent] >= keys[i]:
+            break
+        keys[parent], keys[i] = keys[i], keys[parent]
+        items[parent], items[i] = items[i], items[parent]
+        lows[parent], lows[i] = lows[i], lows[parent]
+        highs[parent], highs[i] = highs[i], highs[parent]
+        i = parent
+    return size + 1
+
+
+@njit(cache=True)
+def _heap_pop(keys, items, lows, highs, size):
+    """Pop the largest key: (item, lo, hi, new size)."""
+    item, lo, hi = items[0], lows[0], highs[0]
+    size -= 1
+    keys[0], items[0], lows[0], highs[0] = keys[size], items[size], lows[size], highs[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        largest = i
+        if left < size and keys[left] > keys[largest]:
+            largest = left
+        if left + 1 < size and keys[left + 1] > keys[largest]:
+            largest = left + 1
+        if largest == i:
+            break
+        keys[largest], keys[i] = keys[i], keys[largest]
+        items[largest], items[i] = items[i], items[largest]
+        lows[largest], lows[i] = lows[i], lows[largest]
+        highs[largest], highs[i] = highs[i], highs[largest]
+        i = largest
+    return item, lo, hi, size
+
+
+@njit(parallel=True, cache=True)
+def tree_gather(texel_position, texel_normal, texel_order, tile_start, tile_centre, tile_radius,
+                tile_axis, tile_angle, tile_thickness,
+                vpl_position, vpl_normal, vpl_weight, vpl_area,
+                vpl_start, vpl_stop, child_start, child_count, weight_sum, weight_max,
+                box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle, area_min, area_max,
+                rep_position, rep_area, roots,
+                mode, tolerance, seed_exponent, out, bound, stats):
+    """Fill out (N, 3) irradiance, bound (N,) certified error bound of the channel sum, and
+    stats (T, 5) per tile: nodes bounded, nodes discarded, nodes approximated, VPLs evaluated
+    exactly, exact VPL-texel pairs. Coordinates as the caller chose (see the module)."""
+    n_tiles = tile_radius.shape[0]
+    for t in prange(n_tiles):
+        first = tile_start[t]
+        count = tile_start[t + 1] - first
+        keys = np.empty(HEAP_CAPACITY)
+        items = np.empty(HEAP_CAPACITY, dtype=np.int64)
+        lows = np.empty(HEAP_CAPACITY)
+        highs = np.empty(HEAP_CAPACITY)
+        acc = np.zeros((count, 3))
+        size = 0
+        total_lo = 0.0  # a lower bound of every texel's sum (channels added)
+        total_est = 0.0  # the running estimate: every cut node's representative seen from the tile centre
+        total_err = 0.0  # the approximated nodes' error bounds, summed
+        discarded_hi = 0.0  # upper bounds of what the distance discard left out
+        n_bounded = 0
+        n_discarded = 0
+        n_exact = 0
+        tc, ts, ta, tangle, tthick = tile_centre[t], tile_radius[t], tile_axis[t], tile_angle[t], tile_thickness[t]
+        expand = -1  # -1: the roots; m >= 0: node m's children; -2: nothing
+        while True:
+            if expand == -1:
+                c0, c1 = 0, roots.shape[0]
+            elif expand >= 0:
+                c0, c1 = child_start[expand], child_start[expand] + child_count[expand]
+            else:
+                c0, c1 = 0, 0
+            for ci in range(c0, c1):
+                m = roots[ci] if expand == -1 else ci
+                w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
+                lo, hi = 0.0, 0.0
+                if mode == MODE_INTENSITY:
+                    if weight_max[m] <= 0.0:
+                        n_discarded += 1
+                        continue
+                    key = float(vpl_stop[m] - vpl_start[m])
+                else:
+                    lo, hi = _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle,
+                                     area_min, area_max, tc, ts, ta, tangle, tthick, seed_exponent)
+                    n_bounded += 1
+                    if hi <= 0.0:  # faces away, or out of reach: contributes exactly nothing
+                        n_discarded += 1
+                        continue
+                    if mode == MODE_DISTANCE and discarded_hi + w * hi <= tolerance * total_lo:
+                        discarded_hi += w * hi
+                        n_discarded += 1
+                        continue
+                    key = w * (hi - lo)
+                    total_lo += w * lo
+                    if mode == MODE_TREE:
+                        total_err += key
+                        total_est += w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
+                                               rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
+                                               cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+                if size < HEAP_CAPACITY:
+                    size = _heap_push(keys, items, lows, highs, size, key, m, lo, hi)
+                else:  # no room left: evaluate it exactly, which is always allowed
+                    n_exact += _exact_node(m, texel_position, texel_normal, texel_order, first, count,
+                                           vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop,
+                                           seed_exponent, acc)
+                    if mode == MODE_TREE:
+                        total_err -= key
+            if size == 0:
+                break
+            if mode == MODE_TREE and keys[0] <= tolerance * max(total_lo, total_est):
+                break
+            m, lo, hi, size = _heap_pop(keys, items, lows, highs, size)
+            w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
+            if mode == MODE_TREE:
+                total_err -= w * (hi - lo)
+            if child_count[m] == 0:
+                n_exact += _exact_node(m, texel_position, texel_normal, texel_order, first, count,
+                                       vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop,
+                                       seed_exponent, acc)
+                expand = -2  # its lower bound stays in total_lo: the exact sum is above it
+            else:
+                total_lo -= w * lo  # its children's lower bounds replace it
+                if mode == MODE_TREE:
+                    total_est -= w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
+                                           rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
+                                           cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+                expand = m
+        # What is left in the heap is approximated by its representatives.
+        for j in range(count):
+            i = texel_order[first + j]
+            px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
+            nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
+            err = discarded_hi
+            for h in range(size):
+                m = items[h]
+                g = _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
+                          cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+                acc[j, 0] += weight_sum[m, 0] * g
+                acc[j, 1] += weight_sum[m, 1] * g
+                acc[j, 2] += weight_sum[m, 2] * g
+                err += (weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]) * (highs[h] - lows[h])
+            out[i, 0] = acc[j, 0]
+            out[i, 1] = acc[j, 1]
+            out[i, 2] = acc[j, 2]
+            bound[i] = err
+        stats[t, 0] = n_bounded
+        stats[t, 1] = n_discarded
+        stats[t, 2] = size
+        stats[t, 3] = n_exact
+        stats[t, 4] = n_exact * count
+
+
+@njit(cache=True)
+def _exact_node(m, texel_position, texel_normal, texel_order, first, count, vpl_position, vpl_normal,
+                vpl_weight, vpl_area, vpl_start, vpl_stop, seed_exponent, acc):
+    """Add node m's VPLs exactly to every texel of the tile; return how many VPLs that was."""
+    for j in range(count):
+        i = texel_order[first + j]
+        px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
+        nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
+        e0 = 0.0
+        e1 = 0.0
+        e2 = 0.0
+        for k in range(vpl_start[m], vpl_stop[m]):
+            g = _term(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
+                      vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2], vpl_area[k], seed_exponent)
+            e0 += vpl_weight[k, 0] * g
+            e1 += vpl_weight[k, 1] * g
+            e2 += vpl_weight[k, 2] * g
+        acc[j, 0] += e0
+        acc[j, 1] += e1
+        acc[j, 2] += e2
+    return vpl_stop[m] - vpl_start[m]

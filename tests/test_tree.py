@@ -1,0 +1,91 @@
+"""Quad-trees over the light images and the tree gather: structure, lossless modes, bounds."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import ASSETS
+
+import baker
+from baker.gather import indirect_light
+from baker.light_tree import build_light_tree
+
+BUNDLED = sorted(p.name for p in ASSETS.glob("*.glb"))
+SMALL = baker.BakeOptions(resolution=48, light_resolution=64)
+
+
+@pytest.fixture(scope="module")
+def exact_bakes():
+    """Bakes whose indirect light is the float64 double loop: the tree gather sums in float64
+    too, so it is compared with the exact sum without the float32 kernel's rounding (which is
+    ~1e-8 of the brightest texel, and so large relative to nearly unlit texels)."""
+    return {asset: baker.bake(ASSETS / asset, dataclasses.replace(SMALL, gather="naive")) for asset in BUNDLED}
+
+
+def test_every_node_bounds_its_vpls(exact_bakes):
+    result = exact_bakes["cornell_box.glb"]
+    vpls = result.light_gbuffers.vpls
+    weight = vpls.albedo * vpls.flux
+    tree = build_light_tree(vpls.position, vpls.normal, weight, vpls.area / np.pi, vpls.view, vpls.pixel)
+    assert len(tree.roots) == len(result.light_gbuffers.views)
+    for m in range(len(tree.vpl_start)):
+        a, b = tree.vpl_start[m], tree.vpl_stop[m]
+        p = tree.position[a:b]
+        assert np.all(p >= tree.box_min[m] - 1e-12) and np.all(p <= tree.box_max[m] + 1e-12)
+        assert np.all(np.linalg.norm(p - tree.sphere_centre[m], axis=1) <= tree.sphere_radius[m] + 1e-12)
+        angle = np.arccos(np.clip(tree.normal[a:b] @ tree.cone_axis[m], -1, 1))
+        assert tree.cone_angle[m] >= np.pi or np.all(angle <= tree.cone_angle[m] + 1e-9)
+        np.testing.assert_allclose(tree.weight[a:b].sum(0), tree.weight_sum[m], rtol=1e-12)
+        if tree.child_count[m]:
+            kids = range(tree.child_start[m], tree.child_start[m] + tree.child_count[m])
+            assert tree.vpl_start[kids[0]] == a and tree.vpl_stop[kids[-1]] == b
+            assert all(tree.vpl_stop[k] == tree.vpl_start[k + 1] for k in kids[:-1])
+
+
+@pytest.mark.parametrize("method", ["intensity", "distance"])
+@pytest.mark.parametrize("asset", BUNDLED)
+def test_lossless_modes_match_the_exact_gather(exact_bakes, asset, method):
+    result = exact_bakes[asset]
+    options = dataclasses.replace(SMALL, gather=method)
+    got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
+                                      result.scene.bounds)
+    np.testing.assert_allclose(got, result.indirect, rtol=1e-5, atol=1e-12 * result.indirect.max())
+    assert info["method"] == method and info["nodes_approximated"] == 0
+
+
+@pytest.mark.parametrize("tolerance", [0.1, 0.03, 0.01])
+@pytest.mark.parametrize("asset", BUNDLED)
+def test_approximation_error_stays_within_its_bound(exact_bakes, asset, tolerance):
+    result = exact_bakes[asset]
+    options = dataclasses.replace(SMALL, gather="tree", tolerance=tolerance)
+    got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
+                                      result.scene.bounds)
+    error = np.abs(got.sum(1) - result.indirect.sum(1))
+    # The bound is certified: the measured error of every texel is within it (up to float rounding).
+    assert np.all(error <= bound * (1 + 1e-9) + 1e-9 * result.indirect.sum(1).max())
+    if tolerance == 0.1:
+        assert info["nodes_approximated"] > 0  # the approximation does happen
+
+
+def test_auto_chooses_exact_where_the_tree_cannot_prune_and_says_so():
+    # The report's second scene: one small spot of direct light, so few VPLs and nothing to prune.
+    result = baker.bake(ASSETS / "spot_room.glb", dataclasses.replace(SMALL, gather="auto"))
+    info = result.report["second_bounce"]
+    assert info["method"] == "exact" and info["auto"]["chosen"] == "exact"
+    assert "exact" in info["auto"]["why"]
+
+
+def test_auto_never_loses_accuracy_against_the_tolerance(exact_bakes):
+    for asset in ("cornell_box.glb", "cube_lights.glb"):
+        result = exact_bakes[asset]
+        options = dataclasses.replace(SMALL, gather="auto", tolerance=0.01)
+        got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
+                                          result.scene.bounds)
+        value = result.indirect.sum(1)
+        error = np.abs(got.sum(1) - value)
+        # Where auto picks the exact kernel its bound is 0: allow that kernel's float32
+        # rounding (measured below 4e-7 of a texel's value on the bundled assets).
+        assert np.all(error <= bound * (1 + 1e-9) + 1e-6 * value + 1e-12 * value.max())
+        if info["method"] == "tree":
+            lit = value > 1e-3 * value.max()
+            assert np.sqrt(np.mean((error[lit] / value[lit]) ** 2)) < 0.03
