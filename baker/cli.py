@@ -40,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--lights", type=Path,
                         help='JSON file of extra lights: {"lights": [KHR_lights_punctual light + '
                         '"translation", "direction" or "rotation"]}')
+    parser.add_argument("--error-images", action="store_true",
+                        help="also write <out>.bound.exr (each texel's certified second-bounce error bound, "
+                        "relative) and <out>.approximated.png (texels the tree gather approximated)")
     parser.add_argument("--float", action="store_true",
                         help="write 32-bit float instead of half float")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -89,6 +92,8 @@ def _run(argv) -> int:
     if args.preview is not None and args.preview.suffix.lower() != ".png":
         raise OptionsError(f"--preview must name a .png file, got {args.preview}")
     check_output_paths(args.out, out_mesh, args.report, args.preview)
+    if args.error_images and options.bounces == 1:
+        raise OptionsError("--error-images needs the second bounce (--bounces 2)")
     if out_mesh is not None and out_mesh.resolve() == args.asset.resolve():
         raise OptionsError(f"--out-mesh {out_mesh} would overwrite the input asset")
 
@@ -101,7 +106,7 @@ def _run(argv) -> int:
 
     result = bake(args.asset, options, lights_file=args.lights, progress=progress)
     report = write_outputs(result, args.out, out_mesh=out_mesh, report=args.report,
-                           preview=args.preview, half=not args.float)
+                           preview=args.preview, half=not args.float, error_images=args.error_images)
     if progress:
         lm = report["lightmap"]
         print(f"bake: wrote {args.out} ({lm['width']}x{lm['height']}, {report['outputs']['lightmap_format']}, "

@@ -102,6 +102,17 @@ def write_preview_png(path: str | Path, image: np.ndarray, covered: np.ndarray) 
     return exposure
 
 
+def write_mask_png(path: str | Path, mask: np.ndarray) -> None:
+    """An (H, W) bool mask as a black-and-white PNG."""
+    from io import BytesIO
+
+    from PIL import Image
+
+    buffer = BytesIO()
+    Image.fromarray(np.where(mask, 255, 0).astype(np.uint8)).save(buffer, format="PNG")
+    atomic_write_bytes(path, buffer.getvalue())
+
+
 def write_report(path: str | Path, report: dict) -> None:
     atomic_write_bytes(path, (json.dumps(_plain(report), indent=2, sort_keys=False) + "\n").encode())
 

@@ -105,6 +105,7 @@ class _Frame:
 
 
 _MODES = {"tree": MODE_TREE, "intensity": MODE_INTENSITY, "distance": MODE_DISTANCE}
+_LEAF_PAIR_COST, _BOUND_COST, _APPROX_COST = 10.0, 200.0, 10.0
 
 
 def _traverse(texels, tree, tiles, frame, options, method, out, error_bound, tile_subset=None) -> dict:
@@ -142,10 +143,11 @@ def _traverse(texels, tree, tiles, frame, options, method, out, error_bound, til
         "pairs_evaluated": int(stats[:, 4].sum()),
         "texels_approximated": int(np.repeat(stats[:, 2] > 0, np.diff(tile_start)).sum()),
         "texels": texel_count,
-        # Work per texel in units of one exact pair: a bounded node costs about 20 pairs,
-        # an approximated one about 2 (measured side by side; see tools/error_vs_time.py).
-        "cost_pairs": float(stats[:, 4].sum() + 20 * (stats[:, 0] * np.diff(tile_start) / np.maximum(np.diff(tile_start), 1)).sum()
-                            + 2 * (stats[:, 2] * np.diff(tile_start)).sum()),
+        # Work in units of one pair of the vectorized exact kernel (~0.4 ns): a pair summed in
+        # the tree's scalar float64 leaf loop costs ~10, a node bounded for a tile ~200, an
+        # approximated node ~10 per texel (from tools/error_vs_time.py timings side by side).
+        "cost_pairs": float(_LEAF_PAIR_COST * stats[:, 4].sum() + _BOUND_COST * stats[:, 0].sum()
+                            + _APPROX_COST * (stats[:, 2] * np.diff(tile_start)).sum()),
     }
 
 

@@ -20,7 +20,7 @@ from .dilate import dilate
 from .direct import direct_light
 from .atomic import atomic_path
 from .errors import BakeError, ExportError, UnwrapError
-from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_preview_png, write_report
+from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_mask_png, write_preview_png, write_report
 from .gather import indirect_light
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
@@ -119,8 +119,12 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
 
 def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | None = None,
                   report: str | Path | None = None, preview: str | Path | None = None,
-                  half: bool = True) -> dict:
+                  half: bool = True, error_images: bool = False) -> dict:
     """Write the lightmap EXR and, where asked, the baked GLB, a preview PNG and the report.
+
+    error_images: also `<out>.bound.exr`, every texel's certified error bound of the second
+    bounce relative to its indirect irradiance (one channel), and `<out>.approximated.png`,
+    white where the tree gather approximated part of a texel's light.
 
     All or nothing: every file is written under a temporary name first, and only when all of
     them are written are they renamed into place. Returns the report, completed with what
@@ -143,10 +147,25 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
             tmp = outputs.enter_context(atomic_path(preview))
             written["preview"] = str(preview)
             written["preview_exposure"] = write_preview_png(tmp, result.lightmap, result.texels.covered)
+        if error_images:
+            value = result.indirect.sum(axis=1)
+            relative = np.where(value > 0, result.indirect_bound / np.where(value > 0, value, 1.0), 0.0)
+            bound_path, mask_path = error_image_paths(out)
+            write_exr(outputs.enter_context(atomic_path(bound_path)), result.texels.to_image(relative[:, None]),
+                      "float", {"baker:quantity": "second-bounce error bound / indirect irradiance"})
+            mask = result.texels.to_image((result.indirect_bound > 0)[:, None].astype(np.float64))
+            write_mask_png(outputs.enter_context(atomic_path(mask_path)), mask[:, :, 0] > 0)
+            written["error_images"] = [str(bound_path), str(mask_path)]
         full["timings_s"] = dict(full["timings_s"], write=round(time.perf_counter() - started, 4))
         if report is not None:
             write_report(outputs.enter_context(atomic_path(report)), full)
     return full
+
+
+def error_image_paths(out: str | Path) -> tuple[Path, Path]:
+    """Where --error-images writes, beside the lightmap: (bound EXR, approximated-texels PNG)."""
+    out = Path(out)
+    return out.with_suffix(".bound.exr"), out.with_suffix(".approximated.png")
 
 
 def check_output_paths(*paths: str | Path | None) -> None:

@@ -89,3 +89,19 @@ def test_auto_never_loses_accuracy_against_the_tolerance(exact_bakes):
         if info["method"] == "tree":
             lit = value > 1e-3 * value.max()
             assert np.sqrt(np.mean((error[lit] / value[lit]) ** 2)) < 0.03
+
+
+def test_error_images_show_the_bound_and_the_approximated_texels(tmp_path):
+    from baker.cli import main
+    from baker.export import read_exr
+
+    assert main([str(ASSETS / "cube_lights.glb"), "--out", str(tmp_path / "lm.exr"), "--resolution", "48",
+                 "--light-resolution", "64", "--gather", "tree", "--tolerance", "0.1", "--error-images",
+                 "--no-mesh"]) == 0
+    bound, header = read_exr(tmp_path / "lm.bound.exr")
+    assert header["format"] == "float" and bound.shape[2] == 1 and bound.max() > 0
+    from PIL import Image
+
+    mask = np.asarray(Image.open(tmp_path / "lm.approximated.png"))
+    assert mask.shape == bound.shape[:2] and mask.max() == 255
+    assert np.all(mask[bound[:, :, 0] > 0] == 255)  # a texel with a bound was approximated

@@ -1,0 +1,156 @@
+"""Error against run time of every second-bounce method, like the report's Table 2.1.
+
+    python tools/error_vs_time.py [--resolution 128] [--light-resolution 128] [--assets a.glb ...]
+                                  [--methods naive exact ...] [--out out/error_vs_time]
+
+Per bundled asset, one bake builds the G-buffers; then every method gathers the same VPLs
+(`baker.gather.indirect_light`), timed alone, and its indirect light is compared with the
+exact gather's over the texels that receive any (value above 1e-3 of the brightest): relative
+RMSE, maximum relative error, and the largest certified bound relative to the value. Writes
+`table.md`, `results.json` and `error_vs_time.png` (error against time, one panel per asset)
+into --out, and prints the table. A last table times the tree at 1% with the light images
+doubled in size (4x the VPLs) on the first asset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import baker  # noqa: E402
+from baker.gather import indirect_light  # noqa: E402
+
+METHODS = {
+    "naive": {"gather": "naive"},
+    "exact": {"gather": "exact"},
+    "intensity": {"gather": "intensity"},
+    "distance": {"gather": "distance"},
+    "tree 10%": {"gather": "tree", "tolerance": 0.1},
+    "tree 3%": {"gather": "tree", "tolerance": 0.03},
+    "tree 1%": {"gather": "tree", "tolerance": 0.01},
+    "tree 0.3%": {"gather": "tree", "tolerance": 0.003},
+    "auto": {"gather": "auto", "tolerance": 0.01},
+}
+
+
+def measure(result, options, reference):
+    """Run one method on a bake's G-buffers: (seconds, metrics dict)."""
+    indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options, result.scene.bounds)  # warm
+    start = time.perf_counter()
+    got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
+                                      result.scene.bounds)
+    seconds = time.perf_counter() - start
+    value = reference.sum(1)
+    lit = value > 1e-3 * value.max()
+    relative = np.abs(got.sum(1) - value)[lit] / value[lit]
+    return seconds, {
+        "rmse": float(np.sqrt(np.mean(relative**2))),
+        "max": float(relative.max()),
+        "max_bound": float((bound[lit] / value[lit]).max()),
+        "chosen": info["method"],
+    }
+
+
+def run_asset(path, args):
+    options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution)
+    result = baker.bake(path, options)
+    rows = []
+    for name in args.methods:
+        seconds, metrics = measure(result, dataclasses.replace(options, **METHODS[name]), result.indirect)
+        rows.append({"asset": path.name, "method": name, "seconds": seconds, **metrics})
+        print(f"  {path.name:18s} {name:10s} {seconds:9.3f} s  rmse {metrics['rmse']:9.2e}  "
+              f"max {metrics['max']:9.2e}", file=sys.stderr, flush=True)
+    return rows, len(result.light_gbuffers.vpls.view), result.texels.count
+
+
+def scaling(path, args):
+    """Tree at 1% with light images of R and 2R (4x the VPLs): seconds of each."""
+    out = []
+    for light_resolution in (args.light_resolution, 2 * args.light_resolution):
+        options = baker.BakeOptions(resolution=args.resolution, light_resolution=light_resolution)
+        result = baker.bake(path, options)
+        seconds, metrics = measure(result, dataclasses.replace(options, gather="tree", tolerance=0.01),
+                                   result.indirect)
+        exact_seconds, _ = measure(result, dataclasses.replace(options, gather="exact"), result.indirect)
+        out.append({"light_resolution": light_resolution, "vpls": int(len(result.light_gbuffers.vpls.view)),
+                    "tree_seconds": seconds, "exact_seconds": exact_seconds, "rmse": metrics["rmse"]})
+    return out
+
+
+def markdown(rows, sizes, scaling_rows, args) -> str:
+    exact = {r["asset"]: r["seconds"] for r in rows if r["method"] == "exact"}
+    lines = [f"lightmap {args.resolution}², light images {args.light_resolution}² per view; error vs the exact "
+             "gather over texels with indirect light", "",
+             "| asset | texels x VPLs | method | seconds | x exact | rel. RMSE | max rel. err | max bound | chose |",
+             "|---|---|---|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        speed = exact[r["asset"]] / r["seconds"] if r["asset"] in exact else float("nan")
+        texels, vpls = sizes[r["asset"]]
+        lines.append(f"| {r['asset']} | {texels} x {vpls} | {r['method']} | {r['seconds']:.3f} | {speed:.1f} | "
+                     f"{r['rmse']:.2e} | {r['max']:.2e} | {r['max_bound']:.2e} | {r['chosen']} |")
+    if scaling_rows:
+        a, b = scaling_rows
+        lines += ["", f"tree 1% with 4x the VPLs ({a['vpls']} -> {b['vpls']}): time x "
+                  f"{b['tree_seconds'] / a['tree_seconds']:.2f} (exact x {b['exact_seconds'] / a['exact_seconds']:.2f}); "
+                  f"RMSE {a['rmse']:.2e} -> {b['rmse']:.2e}"]
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    assets = sorted({r["asset"] for r in rows})
+    fig, axes = plt.subplots(1, len(assets), figsize=(4.5 * len(assets), 4), squeeze=False)
+    for ax, asset in zip(axes[0], assets):
+        mine = [r for r in rows if r["asset"] == asset]
+        for r in mine:
+            y = max(r["rmse"], 1e-9)
+            ax.loglog(r["seconds"], y, "o")
+            ax.annotate(r["method"], (r["seconds"], y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        ax.set_title(asset)
+        ax.set_xlabel("gather seconds")
+        ax.set_ylabel("relative RMSE vs exact (floor 1e-9)")
+        ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--resolution", type=int, default=128)
+    parser.add_argument("--light-resolution", type=int, default=128)
+    parser.add_argument("--assets", nargs="*", default=None)
+    parser.add_argument("--methods", nargs="*", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--no-scaling", action="store_true", help="skip the 4x-VPL timing")
+    parser.add_argument("--out", type=Path, default=ROOT / "out" / "error_vs_time")
+    args = parser.parse_args()
+    assets = [Path(a) for a in args.assets] if args.assets else sorted((ROOT / "assets").glob("*.glb"))
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows, sizes = [], {}
+    for asset in assets:
+        asset_rows, vpls, texels = run_asset(asset, args)
+        rows += asset_rows
+        sizes[asset.name] = (texels, vpls)
+    scaling_rows = [] if args.no_scaling else scaling(assets[0], args)
+    table = markdown(rows, sizes, scaling_rows, args)
+    (args.out / "table.md").write_text(table)
+    (args.out / "results.json").write_text(json.dumps({"rows": rows, "scaling": scaling_rows}, indent=2))
+    plot(rows, args.out / "error_vs_time.png")
+    print(table)
+    print(f"wrote {args.out / 'table.md'}, results.json, error_vs_time.png")
+
+
+if __name__ == "__main__":
+    main()
