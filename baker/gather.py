@@ -74,7 +74,7 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
         _naive(texels, light_gbuffers, weight, options, out)
     elif method == "exact":
         info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
-        _exact(texels, vpls, weight[reflects], reflects, options, bounds, out, progress)
+        _exact(texels, vpls, weight[reflects], reflects, options, frame, out, progress)
     else:
         stats = _traverse(texels, tree, tiles, frame, options, method, out, error_bound)
         info.update(stats)
@@ -206,15 +206,13 @@ def seed_direct(light, position: np.ndarray, normal: np.ndarray, exponent: float
     return (cos * falloff)[:, None] * light.radiant[None, :]
 
 
-def _exact(texels, vpls, weight, reflects, options, bounds, out, progress=None) -> None:
+def _exact(texels, vpls, weight, reflects, options, frame, out, progress=None) -> None:
     """Blocked float32 gather over the VPLs that reflect light."""
-    centre = 0.5 * (bounds[0] + bounds[1])
     args = (texels.position, texels.normal, vpls.position[reflects], vpls.normal[reflects], weight)
     if options.falloff == "physical":
-        size = max(float(np.linalg.norm(bounds[1] - bounds[0])), 1e-300)
-        out += gather_exact_physical(*args, vpls.area[reflects], centre, size, progress)
+        out += gather_exact_physical(*args, vpls.area[reflects], frame.centre, frame.size, progress)
     else:
-        out += gather_exact_seed(*args, options.exp, centre, progress)
+        out += gather_exact_seed(*args, options.exp, frame.centre, progress)
 
 
 def _in_chunks(kernel, receivers, emitters, out, progress) -> None:

@@ -19,6 +19,7 @@ import numpy as np
 
 from .gltf_write import ELEMENT_ARRAY_BUFFER, GlbBuilder
 from .scene import Scene, gpu_instance_matrices, primitive_attributes
+from .transforms import frame_around
 from .unwrap import Atlas
 
 _IMAGE_MIME = {b"\x89PNG": "image/png", b"\xff\xd8\xff": "image/jpeg", b"RIFF": "image/webp"}
@@ -206,11 +207,9 @@ def _add_lights(gltf: dict, lights) -> None:
             spec["spot"] = {"innerConeAngle": light.inner_cone, "outerConeAngle": light.outer_cone}
         khr["lights"].append(spec)
         matrix = np.eye(4)
-        z = -light.direction
-        helper = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        x = np.cross(helper, z)
-        x /= np.linalg.norm(x)
-        matrix[:3, 0], matrix[:3, 1], matrix[:3, 2], matrix[:3, 3] = x, np.cross(z, x), z, light.position
+        z = -light.direction  # a light shines along its node's -Z
+        y, x = frame_around(z)
+        matrix[:3, 0], matrix[:3, 1], matrix[:3, 2], matrix[:3, 3] = x, y, z, light.position
         gltf["nodes"].append({"name": light.name, "matrix": matrix.T.reshape(-1).tolist(),
                               "extensions": {"KHR_lights_punctual": {"light": len(khr["lights"]) - 1}}})
         scene_nodes.append(len(gltf["nodes"]) - 1)

@@ -25,6 +25,7 @@ from .geometry import TriangleSoup, surface_at
 from .kernels.light_raster import ORTHOGRAPHIC, PERSPECTIVE, rasterize_views
 from .lights import Light, range_window, spot_attenuation
 from .options import BakeOptions
+from .transforms import frame_around
 
 # Cube faces: (name, forward, up). Right = forward x up would flip handedness per face;
 # the projection only needs an orthonormal frame, so right = up x forward throughout.
@@ -187,14 +188,14 @@ def _views_for(index: int, light: Light, centre, radius, res, guard_pixels):
     guard = res / (res - 2.0 * guard_pixels)
     if light.kind == "directional":
         forward = light.direction
-        up, right = _frame(forward)
+        up, right = frame_around(forward)
         half = radius * guard
         yield LightView(index, "sun", ORTHOGRAPHIC, centre - forward * radius * 1.01, right, up,
                         forward, half, half, near)
         return
     if light.kind == "spot" and light.outer_cone <= SINGLE_SPOT_VIEW_MAX_CONE:
         forward = light.direction
-        up, right = _frame(forward)
+        up, right = frame_around(forward)
         domain = math.tan(light.outer_cone)
         yield LightView(index, "spot", PERSPECTIVE, light.position, right, up, forward,
                         domain * guard, domain, near)
@@ -203,14 +204,6 @@ def _views_for(index: int, light: Light, centre, radius, res, guard_pixels):
         forward, up = np.array(forward, float), np.array(up, float)
         yield LightView(index, name, PERSPECTIVE, light.position, np.cross(up, forward), up,
                         forward, guard, 1.0, near)
-
-
-def _frame(forward: np.ndarray):
-    """An (up, right) pair orthonormal to `forward`."""
-    helper = np.array([0.0, 1.0, 0.0]) if abs(forward[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    right = np.cross(helper, forward)
-    right /= np.linalg.norm(right)
-    return np.cross(forward, right), right
 
 
 def _view_skip_reason(view: LightView, light: Light, res: int) -> str | None:

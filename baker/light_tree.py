@@ -118,9 +118,7 @@ def _leaf_level(starts, stops, position, normal, weight, scalar, area) -> dict:
     n = len(starts)
 
     def reduce(values, ufunc, fill):
-        out = np.full((n,) + values.shape[1:], fill, dtype=np.float64)
-        ufunc.at(out, groups, values)
-        return out
+        return _grouped(values, groups, n, ufunc, fill)
 
     weight_sum = reduce(weight, np.add, 0.0)
     scalar_sum = weight_sum.sum(axis=1)
@@ -148,9 +146,7 @@ def _parent_level(first, child: dict) -> dict:
     groups = np.repeat(np.arange(n), counts)
 
     def reduce(values, ufunc, fill):
-        out = np.full((n,) + values.shape[1:], fill, dtype=np.float64)
-        ufunc.at(out, groups, values)
-        return out
+        return _grouped(values, groups, n, ufunc, fill)
 
     weight_sum = reduce(child["weight_sum"], np.add, 0.0)
     scalar_child = child["weight_sum"].sum(axis=1)
@@ -182,6 +178,13 @@ def _parent_level(first, child: dict) -> dict:
         "rep_area": reduce(child["rep_area"] * scalar_child, np.add, 0.0) / scalar_sum,
         "first_child": first.astype(np.int64), "children": counts.astype(np.int64),
     }
+
+
+def _grouped(values, groups, n, ufunc, fill):
+    """Reduce rows of `values` into n groups (ufunc.at over `groups`), starting from `fill`."""
+    out = np.full((n,) + values.shape[1:], fill, dtype=np.float64)
+    ufunc.at(out, groups, values)
+    return out
 
 
 def _cone_of(weighted_sum, normal, groups, n):
@@ -236,18 +239,13 @@ def build_texel_tiles(position: np.ndarray, normal: np.ndarray, tile_texels: int
     groups = np.repeat(np.arange(len(starts)), np.diff(tile_start))
     p, n = position[order], normal[order]
     count = len(starts)
-    box_min = np.full((count, 3), np.inf)
-    box_max = np.full((count, 3), -np.inf)
-    np.minimum.at(box_min, groups, p)
-    np.maximum.at(box_max, groups, p)
+    box_min = _grouped(p, groups, count, np.minimum, np.inf)
+    box_max = _grouped(p, groups, count, np.maximum, -np.inf)
     centre = 0.5 * (box_min + box_max)
-    radius = np.zeros(count)
-    np.maximum.at(radius, groups, np.linalg.norm(p - centre[groups], axis=1))
-    axis_sum = np.zeros((count, 3))
-    np.add.at(axis_sum, groups, n)
-    axis, angle = _cone_of(axis_sum, n, groups, count)
-    thickness = np.zeros(count)
-    np.maximum.at(thickness, groups, np.abs(np.einsum("nc,nc->n", p - centre[groups], axis[groups])))
+    radius = _grouped(np.linalg.norm(p - centre[groups], axis=1), groups, count, np.maximum, 0.0)
+    axis, angle = _cone_of(_grouped(n, groups, count, np.add, 0.0), n, groups, count)
+    thickness = _grouped(np.abs(np.einsum("nc,nc->n", p - centre[groups], axis[groups])), groups, count,
+                         np.maximum, 0.0)
     return TexelTiles(order, tile_start, centre, radius * (1 + 1e-9) + 1e-15, axis, angle,
                       thickness * (1 + 1e-9) + 1e-12)
 

@@ -52,3 +52,11 @@ def node_local_matrix(node: dict, where: str) -> np.ndarray:
     if not np.all(np.isfinite(m)):
         raise SceneError(f"{where}: transform holds NaN or Inf")
     return m
+
+
+def frame_around(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(up, right): two unit vectors orthonormal to the unit `axis` and to each other."""
+    helper = np.array([0.0, 1.0, 0.0]) if abs(axis[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    right = np.cross(helper, axis)
+    right /= np.linalg.norm(right)
+    return np.cross(axis, right), right
