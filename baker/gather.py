@@ -24,21 +24,25 @@ import numpy as np
 
 from .gbuffer import TexelGBuffer
 from .kernels.gather import BLOCK, gather_naive, gather_physical, gather_seed
-from .kernels.tree_gather import MODE_DISTANCE, MODE_INTENSITY, MODE_TREE, tree_gather
 from .light_gbuffer import LightGBuffers
 from .light_tree import LEAF_PIXELS, TILE_TEXELS, build_light_tree, build_texel_tiles
 from .lights import spot_attenuation
 from .options import BakeOptions
+from .traversal import choose_method, traverse
+from .visibility import decide_indirect_visibility
 
 SEED_NC_PIXELS = 200.0  # the report's captions: nc = |Pc| / 200, read as "divide by |Pc| / 200"
 
 
 def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
-                   bounds: np.ndarray, progress=None) -> tuple[np.ndarray, np.ndarray, dict]:
+                   bounds: np.ndarray, progress=None, occluder=None,
+                   occluder_missing: str | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """Second-bounce irradiance (N, 3) float64 of every covered texel, its certified error
     bound (N,) (of the channel sum; zero where nothing was approximated), and a report.
 
-    progress, if given, is called with the fraction of texels done (exact method).
+    progress, if given, is called with the fraction of texels done (exact method). occluder
+    (visibility.Occluder), if given, lets --indirect-visibility cast rays; occluder_missing
+    says why there is none.
     """
     vpls = light_gbuffers.vpls
     weight = vpl_weights(light_gbuffers, lights, options)
@@ -59,15 +63,24 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
         return out, error_bound, info
     method = options.gather
     frame = _Frame.of(bounds, options)
+    rays_before = occluder.rays if occluder is not None else 0
+    seconds_before = occluder.seconds if occluder is not None else 0.0
+    vpl_triangle = light_gbuffers.triangle[vpls.view, vpls.pixel[:, 0], vpls.pixel[:, 1]][reflects]
+    use_rays, info["visibility"] = decide_indirect_visibility(
+        options, occluder, occluder_missing, (texels.position, texels.geometric_normal, texels.texel_triangle),
+        (vpls.position[reflects], vpls.normal[reflects], vpl_triangle), weight[reflects].sum(axis=1))
+    if use_rays and method == "auto":
+        method = "tree"
+        info["auto"] = {"chosen": "tree", "why": "visibility casts its rays along the tree's cut"}
     tree = tiles = None
     if method in ("intensity", "distance", "tree", "auto"):
         tree = build_light_tree(frame.to_local(vpls.position[reflects]), vpls.normal[reflects], weight[reflects],
                                 frame.area(vpls.area[reflects]), vpls.view[reflects], vpls.pixel[reflects])
-        tiles = build_texel_tiles(frame.to_local(texels.position), texels.normal)
+        tiles = build_texel_tiles(frame.to_local(texels.position), texels.normal, texels.instance)
         info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1,
                         "leaf_pixels": LEAF_PIXELS, "tiles": int(len(tiles.radius)), "tile_texels": TILE_TEXELS}
     if method == "auto":
-        method, info["auto"] = _choose(texels, tree, tiles, frame, options, int(reflects.sum()))
+        method, info["auto"] = choose_method(texels, tree, tiles, frame, options, int(reflects.sum()))
     info["method"] = method
     if method == "naive":
         info["pairs_evaluated"] = int(texels.count) * int(light_gbuffers.triangle.size)
@@ -76,8 +89,13 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
         info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
         _exact(texels, vpls, weight[reflects], reflects, options, frame, out, progress)
     else:
-        stats = _traverse(texels, tree, tiles, frame, options, method, out, error_bound)
+        stats = traverse(texels, tree, tiles, frame, options, method, out, error_bound,
+                         occluder=occluder if use_rays else None, vpl_triangle=vpl_triangle[tree.order])
+        info["visibility"].update(stats.pop("visibility", {}))
         info.update(stats)
+    if use_rays:
+        info["visibility"]["rays"] = occluder.rays - rays_before
+        info["visibility"]["ray_seconds"] = round(occluder.seconds - seconds_before, 4)
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the gather produced NaN or Inf")  # a bug, never an input
     return out, error_bound, info
@@ -102,70 +120,6 @@ class _Frame:
     def area(self, area):
         """A / pi in local units (the disk term of the form factor)."""
         return area / (math.pi * self.size * self.size)
-
-
-_MODES = {"tree": MODE_TREE, "intensity": MODE_INTENSITY, "distance": MODE_DISTANCE}
-_LEAF_PAIR_COST, _BOUND_COST, _APPROX_COST = 10.0, 200.0, 10.0
-
-
-def _traverse(texels, tree, tiles, frame, options, method, out, error_bound, tile_subset=None) -> dict:
-    """Run the tree gather over all tiles (or `tile_subset`), filling out and error_bound."""
-    position = frame.to_local(texels.position)
-    tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
-    seed = float(options.exp) if options.falloff == "seed" else 0.0
-    tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
-                                                          tiles.cone_axis, tiles.cone_angle, tiles.thickness)
-    if tile_subset is not None:
-        counts = np.diff(tiles.tile_start)[tile_subset]
-        order = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]] for t in tile_subset])
-        tile_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
-        centre, radius, axis = centre[tile_subset], radius[tile_subset], axis[tile_subset]
-        angle, thickness = angle[tile_subset], thickness[tile_subset]
-    else:
-        order = tiles.texel_order
-    stats = np.zeros((len(radius), 5), dtype=np.int64)
-    local_out = np.zeros_like(out)
-    local_bound = np.zeros_like(error_bound)
-    tree_gather(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness,
-                tree.position, tree.normal, tree.weight, tree.area,
-                tree.vpl_start, tree.vpl_stop, tree.child_start, tree.child_count, tree.weight_sum, tree.weight_max,
-                tree.box_min, tree.box_max, tree.sphere_centre, tree.sphere_radius, tree.cone_axis, tree.cone_angle,
-                tree.area_min, tree.area_max, tree.rep_position, tree.rep_area, tree.roots,
-                _MODES[method], float(tolerance), seed, local_out, local_bound, stats)
-    scale = 1.0 / frame.size**2
-    out += local_out * scale
-    error_bound += local_bound * scale
-    texel_count = int(np.diff(tile_start).sum())
-    return {
-        "nodes_bounded": int(stats[:, 0].sum()),
-        "nodes_discarded": int(stats[:, 1].sum()),
-        "nodes_approximated": int(stats[:, 2].sum()),
-        "pairs_evaluated": int(stats[:, 4].sum()),
-        "texels_approximated": int(np.repeat(stats[:, 2] > 0, np.diff(tile_start)).sum()),
-        "texels": texel_count,
-        # Work in units of one pair of the vectorized exact kernel (~0.4 ns): a pair summed in
-        # the tree's scalar float64 leaf loop costs ~10, a node bounded for a tile ~200, an
-        # approximated node ~10 per texel (from tools/error_vs_time.py timings side by side).
-        "cost_pairs": float(_LEAF_PAIR_COST * stats[:, 4].sum() + _BOUND_COST * stats[:, 0].sum()
-                            + _APPROX_COST * (stats[:, 2] * np.diff(tile_start)).sum()),
-    }
-
-
-def _choose(texels, tree, tiles, frame, options, vpl_count) -> tuple[str, dict]:
-    """Cost model: run the tree on a sample of tiles and compare its work with the exact sum's."""
-    rng = np.random.default_rng(0)
-    sample = np.sort(rng.choice(len(tiles.radius), size=min(len(tiles.radius), max(16, len(tiles.radius) // 50)),
-                                replace=False))
-    scratch_out = np.zeros((texels.count, 3))
-    scratch_bound = np.zeros(texels.count)
-    stats = _traverse(texels, tree, tiles, frame, options, "tree", scratch_out, scratch_bound, tile_subset=sample)
-    tree_cost = stats["cost_pairs"] / max(stats["texels"], 1)
-    exact_cost = float(vpl_count)
-    choice = "tree" if tree_cost < 0.5 * exact_cost else "exact"
-    why = (f"a sample of {len(sample)} tiles costs {tree_cost:.3g} pair-equivalents per texel with the tree "
-           f"against {exact_cost:.3g} exact: {choice}")
-    return choice, {"chosen": choice, "why": why, "sampled_tiles": int(len(sample)),
-                    "tree_cost_per_texel": tree_cost, "exact_cost_per_texel": exact_cost}
 
 
 def vpl_weights(light_gbuffers: LightGBuffers, lights, options: BakeOptions) -> np.ndarray:

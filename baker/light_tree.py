@@ -1,6 +1,7 @@
 """Quad-trees over the light images (report chapter 2), and tiles of texels to traverse them with.
 
-One quad-tree per light view, over its VPLs: a leaf holds the VPLs of a LEAF_PIXELS x
+One quad-tree per light view and facing (the axis direction closest to the normal), over
+its VPLs: a leaf holds the VPLs of a LEAF_PIXELS x
 LEAF_PIXELS block of pixels (the report's several-pixel leaves), a node the 2 x 2 blocks below
 it. Every node keeps what the discards and the error bounds need, computed from its children:
 - the sum and the maximum of its VPLs' weights (intensity discard, report 2.1.1);
@@ -31,7 +32,7 @@ _ANGLE_MARGIN = 1e-7
 
 @dataclass(frozen=True)
 class LightTree:
-    """A forest of quad-trees, one per view, flattened. M nodes, K VPLs (sorted)."""
+    """A forest of quad-trees, one per view and facing, flattened. M nodes, K VPLs (sorted)."""
 
     position: np.ndarray  # (K, 3) float64 VPL positions, sorted
     normal: np.ndarray  # (K, 3) float64
@@ -54,7 +55,10 @@ class LightTree:
     area_max: np.ndarray  # (M,)
     rep_position: np.ndarray  # (M, 3) weight-averaged position
     rep_area: np.ndarray  # (M,) weight-averaged a
-    roots: np.ndarray  # (R,) int64 the root node of every view with VPLs
+    rep_vpl: np.ndarray  # (M,) int64 the node's brightest VPL (sorted index): a point on a surface
+    central_vpl: np.ndarray  # (M,) int64 the VPL nearest the node's mean position
+    extreme_vpl: np.ndarray  # (M, 6) int64 the VPLs farthest along -x, +x, -y, +y, -z, +z
+    roots: np.ndarray  # (R,) int64 the root node of every (view, facing) with VPLs
     depth: int  # levels above the leaves
 
 
@@ -62,27 +66,36 @@ def build_light_tree(position, normal, weight, area, view, pixel) -> LightTree:
     """Build the forest from VPL arrays (positions already normalized, area = A / pi)."""
     leaf = pixel // LEAF_PIXELS
     code = _morton(leaf[:, 0], leaf[:, 1])
-    order = np.lexsort((code, view))
-    view, code = view[order].astype(np.int64), code[order]
+    # One tree per view and facing: a node never spans a crease (a wall and the floor beside
+    # it), so its representative, which has one normal, fits all of its VPLs.
+    forest = view.astype(np.int64) * _FACINGS + _facing(normal)
+    order = np.lexsort((code, forest))
+    forest, code = forest[order], code[order]
     position, normal, weight, area = position[order], normal[order], weight[order], area[order]
     scalar = weight.sum(axis=1)
 
-    # Level 0: the leaves, groups of equal (view, code).
-    key = view * (1 << 40) + code
+    # Level 0: the leaves, groups of equal (tree, code).
+    key = forest * (1 << 40) + code
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     stops = np.r_[starts[1:], len(key)]
     levels = [_leaf_level(starts, stops, position, normal, weight, scalar, area)]
     level_keys = [key[starts]]
-    views_with_vpls = len(np.unique(view))
+    trees = len(np.unique(forest))
     mask = (1 << 40) - 1
-    # Parents: nodes whose codes agree above their lowest 2 bits, per view, until one per view.
-    while len(level_keys[-1]) > views_with_vpls:
+    # Parents: nodes whose codes agree above their lowest 2 bits, per tree, until one per tree.
+    while len(level_keys[-1]) > trees:
         child_keys = level_keys[-1]
         parent_keys = (child_keys >> 40 << 40) | ((child_keys & mask) >> 2)
         first = np.flatnonzero(np.r_[True, parent_keys[1:] != parent_keys[:-1]])
         levels.append(_parent_level(first, levels[-1]))
         level_keys.append(parent_keys[first])
 
+    for lvl in levels:  # every level's nodes partition the sorted VPLs, in order
+        groups = np.repeat(np.arange(len(lvl["vpl_start"])), lvl["vpl_stop"] - lvl["vpl_start"])
+        lvl["central_vpl"] = _brightest(-np.linalg.norm(position - lvl["rep_position"][groups], axis=1), groups,
+                                        lvl["vpl_start"])
+        lvl["extreme_vpl"] = np.stack([_brightest(sign * position[:, axis], groups, lvl["vpl_start"])
+                                       for axis in range(3) for sign in (-1.0, 1.0)], axis=1)
     # Flatten: top level first, so roots come first and children after their parents.
     offsets, total = [], 0
     for lvl in reversed(levels):
@@ -107,7 +120,9 @@ def build_light_tree(position, normal, weight, area, view, pixel) -> LightTree:
         sphere_centre=flat["sphere_centre"], sphere_radius=flat["sphere_radius"],
         cone_axis=flat["cone_axis"], cone_angle=flat["cone_angle"],
         area_min=flat["area_min"], area_max=flat["area_max"],
-        rep_position=flat["rep_position"], rep_area=flat["rep_area"],
+        rep_position=flat["rep_position"], rep_area=flat["rep_area"], rep_vpl=flat["rep_vpl"].astype(np.int64),
+        central_vpl=flat["central_vpl"].astype(np.int64),
+        extreme_vpl=flat["extreme_vpl"].astype(np.int64),
         roots=np.arange(len(top["vpl_start"]), dtype=np.int64) + offsets[-1],
         depth=len(levels) - 1,
     )
@@ -117,24 +132,25 @@ def _leaf_level(starts, stops, position, normal, weight, scalar, area) -> dict:
     groups = np.repeat(np.arange(len(starts)), stops - starts)
     n = len(starts)
 
-    def reduce(values, ufunc, fill):
-        return _grouped(values, groups, n, ufunc, fill)
+    def reduce(values, ufunc):
+        return _grouped(values, starts, ufunc)
 
-    weight_sum = reduce(weight, np.add, 0.0)
+    weight_sum = reduce(weight, np.add)
     scalar_sum = weight_sum.sum(axis=1)
-    box_min = reduce(position, np.minimum, np.inf)
-    box_max = reduce(position, np.maximum, -np.inf)
+    box_min = reduce(position, np.minimum)
+    box_max = reduce(position, np.maximum)
     centre = 0.5 * (box_min + box_max)
-    radius = reduce(np.linalg.norm(position - centre[groups], axis=1), np.maximum, 0.0)
-    axis, angle = _cone_of(reduce(normal * scalar[:, None], np.add, 0.0), normal, groups, n)
+    radius = reduce(np.linalg.norm(position - centre[groups], axis=1), np.maximum)
+    axis, angle = _cone_of(reduce(normal * scalar[:, None], np.add), normal, groups, starts)
     return {
         "vpl_start": starts.astype(np.int64), "vpl_stop": stops.astype(np.int64),
-        "weight_sum": weight_sum, "weight_max": reduce(weight.max(axis=1), np.maximum, 0.0),
+        "weight_sum": weight_sum, "weight_max": reduce(weight.max(axis=1), np.maximum),
         "box_min": box_min, "box_max": box_max, "sphere_centre": centre, "sphere_radius": radius,
         "cone_axis": axis, "cone_angle": angle,
-        "area_min": reduce(area, np.minimum, np.inf), "area_max": reduce(area, np.maximum, 0.0),
-        "rep_position": reduce(position * scalar[:, None], np.add, 0.0) / scalar_sum[:, None],
-        "rep_area": reduce(area * scalar, np.add, 0.0) / scalar_sum,
+        "area_min": reduce(area, np.minimum), "area_max": reduce(area, np.maximum),
+        "rep_position": reduce(position * scalar[:, None], np.add) / scalar_sum[:, None],
+        "rep_area": reduce(area * scalar, np.add) / scalar_sum,
+        "rep_vpl": _brightest(scalar, groups, starts),
         "first_child": np.zeros(n, dtype=np.int64), "children": np.zeros(n, dtype=np.int64),
     }
 
@@ -145,56 +161,68 @@ def _parent_level(first, child: dict) -> dict:
     counts = np.diff(np.r_[first, len(child["vpl_start"])])
     groups = np.repeat(np.arange(n), counts)
 
-    def reduce(values, ufunc, fill):
-        return _grouped(values, groups, n, ufunc, fill)
+    def reduce(values, ufunc):
+        return _grouped(values, first, ufunc)
 
-    weight_sum = reduce(child["weight_sum"], np.add, 0.0)
+    weight_sum = reduce(child["weight_sum"], np.add)
     scalar_child = child["weight_sum"].sum(axis=1)
     scalar_sum = weight_sum.sum(axis=1)
-    box_min = reduce(child["box_min"], np.minimum, np.inf)
-    box_max = reduce(child["box_max"], np.maximum, -np.inf)
+    box_min = reduce(child["box_min"], np.minimum)
+    box_max = reduce(child["box_max"], np.maximum)
     centre = 0.5 * (box_min + box_max)
     # A sphere around the children's spheres, from their centres and radii (not from the VPLs).
     radius = reduce(np.linalg.norm(child["sphere_centre"] - centre[groups], axis=1) + child["sphere_radius"],
-                    np.maximum, 0.0)
+                    np.maximum)
     # The cone around the children's cones: axis along their weighted axes, angle wide enough
     # to hold each child cone.
-    axis_sum = reduce(child["cone_axis"] * scalar_child[:, None], np.add, 0.0)
+    axis_sum = reduce(child["cone_axis"] * scalar_child[:, None], np.add)
     length = np.linalg.norm(axis_sum, axis=1, keepdims=True)
     axis = np.where(length > 1e-12, axis_sum / np.where(length > 1e-12, length, 1.0), 0.0)
     cos_to_child = np.clip(np.einsum("nc,nc->n", axis[groups], child["cone_axis"]), -1.0, 1.0)
     spread = np.arccos(cos_to_child) + child["cone_angle"]
     spread = np.where(np.linalg.norm(child["cone_axis"], axis=1) > 0, spread, np.pi)
-    angle = np.minimum(reduce(spread, np.maximum, 0.0) + _ANGLE_MARGIN, np.pi)
+    angle = np.minimum(reduce(spread, np.maximum) + _ANGLE_MARGIN, np.pi)
     angle = np.where(length[:, 0] > 1e-12, angle, np.pi)
     return {
         "vpl_start": child["vpl_start"][first], "vpl_stop": child["vpl_stop"][np.r_[first[1:], len(child["vpl_start"])] - 1],
-        "weight_sum": weight_sum, "weight_max": reduce(child["weight_max"], np.maximum, 0.0),
+        "weight_sum": weight_sum, "weight_max": reduce(child["weight_max"], np.maximum),
         "box_min": box_min, "box_max": box_max, "sphere_centre": centre, "sphere_radius": radius,
         "cone_axis": axis, "cone_angle": angle,
-        "area_min": reduce(child["area_min"], np.minimum, np.inf),
-        "area_max": reduce(child["area_max"], np.maximum, 0.0),
-        "rep_position": reduce(child["rep_position"] * scalar_child[:, None], np.add, 0.0) / scalar_sum[:, None],
-        "rep_area": reduce(child["rep_area"] * scalar_child, np.add, 0.0) / scalar_sum,
+        "area_min": reduce(child["area_min"], np.minimum),
+        "area_max": reduce(child["area_max"], np.maximum),
+        "rep_position": reduce(child["rep_position"] * scalar_child[:, None], np.add) / scalar_sum[:, None],
+        "rep_area": reduce(child["rep_area"] * scalar_child, np.add) / scalar_sum,
+        "rep_vpl": child["rep_vpl"][_brightest(child["weight_max"], groups, first)],
         "first_child": first.astype(np.int64), "children": counts.astype(np.int64),
     }
 
 
-def _grouped(values, groups, n, ufunc, fill):
-    """Reduce rows of `values` into n groups (ufunc.at over `groups`), starting from `fill`."""
-    out = np.full((n,) + values.shape[1:], fill, dtype=np.float64)
-    ufunc.at(out, groups, values)
-    return out
+_FACINGS = 6  # +-x, +-y, +-z
 
 
-def _cone_of(weighted_sum, normal, groups, n):
+def _facing(normal: np.ndarray) -> np.ndarray:
+    """Which of the six axis directions each normal is closest to (0..5)."""
+    axis = np.argmax(np.abs(normal), axis=1)
+    return axis * 2 + (normal[np.arange(len(normal)), axis] > 0)
+
+
+def _grouped(values, starts, ufunc):
+    """Reduce consecutive runs of rows of `values`, run i starting at starts[i] (none empty)."""
+    return ufunc.reduceat(np.asarray(values, dtype=np.float64), starts, axis=0)
+
+
+def _brightest(values, groups, starts):
+    """Index of the largest value in each consecutive run (runs start at `starts`)."""
+    return np.lexsort((-values, groups))[starts]
+
+
+def _cone_of(weighted_sum, normal, groups, starts):
     """Unit axis and half-angle of the cone holding each group's normals."""
     length = np.linalg.norm(weighted_sum, axis=1, keepdims=True)
     ok = length[:, 0] > 1e-12
     axis = np.where(ok[:, None], weighted_sum / np.where(ok[:, None], length, 1.0), 0.0)
     cos = np.clip(np.einsum("nc,nc->n", axis[groups], normal), -1.0, 1.0)
-    angle = np.zeros(n)
-    np.maximum.at(angle, groups, np.arccos(cos))
+    angle = _grouped(np.arccos(cos), starts, np.maximum)
     return axis, np.where(ok, np.minimum(angle + _ANGLE_MARGIN, np.pi), np.pi)
 
 
@@ -222,10 +250,12 @@ class TexelTiles:
     thickness: np.ndarray  # (T,) largest |axis . (p - centre)|: how far the tile is from flat
 
 
-def build_texel_tiles(position: np.ndarray, normal: np.ndarray, tile_texels: int = TILE_TEXELS) -> TexelTiles:
-    """Tiles of texels close in space (Morton order) and in normal (one of six axis buckets)."""
-    axis_index = np.argmax(np.abs(normal), axis=1)
-    dominant = axis_index * 2 + (normal[np.arange(len(normal)), axis_index] > 0)
+def build_texel_tiles(position: np.ndarray, normal: np.ndarray, instance: np.ndarray | None = None,
+                      tile_texels: int = TILE_TEXELS) -> TexelTiles:
+    """Tiles of texels close in space (Morton order), in normal (one of six axis buckets) and
+    on one mesh instance (so a tile does not reach across a wall to a separate room, where one
+    occlusion ray for the whole tile would be wrong)."""
+    dominant = _facing(normal) + _FACINGS * (0 if instance is None else instance.astype(np.int64))
     lo, hi = position.min(0), position.max(0)
     cells = np.clip(((position - lo) / np.maximum(hi - lo, 1e-300) * 1023).astype(np.int64), 0, 1023)
     code = _morton3(cells)
@@ -238,14 +268,12 @@ def build_texel_tiles(position: np.ndarray, normal: np.ndarray, tile_texels: int
     tile_start = np.r_[starts, len(order)].astype(np.int64)
     groups = np.repeat(np.arange(len(starts)), np.diff(tile_start))
     p, n = position[order], normal[order]
-    count = len(starts)
-    box_min = _grouped(p, groups, count, np.minimum, np.inf)
-    box_max = _grouped(p, groups, count, np.maximum, -np.inf)
+    box_min = _grouped(p, starts, np.minimum)
+    box_max = _grouped(p, starts, np.maximum)
     centre = 0.5 * (box_min + box_max)
-    radius = _grouped(np.linalg.norm(p - centre[groups], axis=1), groups, count, np.maximum, 0.0)
-    axis, angle = _cone_of(_grouped(n, groups, count, np.add, 0.0), n, groups, count)
-    thickness = _grouped(np.abs(np.einsum("nc,nc->n", p - centre[groups], axis[groups])), groups, count,
-                         np.maximum, 0.0)
+    radius = _grouped(np.linalg.norm(p - centre[groups], axis=1), starts, np.maximum)
+    axis, angle = _cone_of(_grouped(n, starts, np.add), n, groups, starts)
+    thickness = _grouped(np.abs(np.einsum("nc,nc->n", p - centre[groups], axis[groups])), starts, np.maximum)
     return TexelTiles(order, tile_start, centre, radius * (1 + 1e-9) + 1e-15, axis, angle,
                       thickness * (1 + 1e-9) + 1e-12)
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from .errors import OptionsError
 
 GATHERS = ("naive", "exact", "intensity", "distance", "tree", "auto")
+VISIBILITIES = ("none", "embree", "auto")
+SHADOWS = ("shadowmap", "embree")
 
 
 @dataclass(frozen=True)
@@ -64,7 +66,7 @@ class BakeOptions:
                   "choices": (1, 2)},
     )
     gather: str = field(
-        default="exact",
+        default="auto",
         metadata={"help": "second-bounce method: naive (the plain double loop, the reference), exact "
                   "(precomputed, culled VPLs), intensity / distance (the report's quad-tree discards, "
                   "lossless), tree (all discards, texel tiles and approximation within --tolerance), "
@@ -75,10 +77,27 @@ class BakeOptions:
         metadata={"help": "tree: a node of the light tree stands for its VPLs when its certified error "
                   "bound is below this fraction of the texels' running estimate"},
     )
+    tolerance_floor: float = field(
+        default=1e-3,
+        metadata={"help": "tree: texels darker than this fraction of the scene's indirect scale (all "
+                  "reflected flux seen from one scene diagonal away) are held to --tolerance of that "
+                  "floor, absolutely, instead of to --tolerance of their own (near-zero) value"},
+    )
     discard_threshold: float = field(
         default=1e-7,
         metadata={"help": "distance: what the discarded nodes may add up to at most, relative to a "
                   "texel's indirect irradiance"},
+    )
+    indirect_visibility: str = field(
+        default="auto",
+        metadata={"help": "second bounce: embree casts an occlusion ray per texel tile and node of the "
+                  "tree's cut, so light stops at walls; none lets it pass, as in the report; auto "
+                  "turns embree on where sampled paths are blocked", "choices": VISIBILITIES},
+    )
+    direct_shadows: str = field(
+        default="shadowmap",
+        metadata={"help": "direct light's visibility: shadowmap (the light images, PCF) or embree "
+                  "(one exact ray per texel and light)", "choices": SHADOWS},
     )
     falloff: str = field(
         default="physical",
@@ -133,7 +152,15 @@ class BakeOptions:
         _require(self.bounces in (1, 2), f"--bounces must be 1 or 2, got {self.bounces}")
         _require(self.gather in GATHERS, f"--gather must be one of {', '.join(GATHERS)}, got {self.gather!r}")
         _require(0 <= self.tolerance <= 1, f"--tolerance must be 0 to 1, got {self.tolerance}")
+        _require(0 <= self.tolerance_floor <= 1, f"--tolerance-floor must be 0 to 1, got {self.tolerance_floor}")
         _require(0 <= self.discard_threshold <= 1, f"--discard-threshold must be 0 to 1, got {self.discard_threshold}")
+        _require(self.indirect_visibility in VISIBILITIES,
+                 f"--indirect-visibility must be one of {', '.join(VISIBILITIES)}, got {self.indirect_visibility!r}")
+        _require(self.direct_shadows in SHADOWS,
+                 f"--direct-shadows must be one of {', '.join(SHADOWS)}, got {self.direct_shadows!r}")
+        _require(self.indirect_visibility != "embree" or self.gather in ("tree", "auto"),
+                 f"--indirect-visibility embree casts rays along the tree's cut: it needs --gather tree or "
+                 f"auto, not {self.gather}")
         _require(self.falloff in ("physical", "seed"), f"--falloff must be physical or seed, got {self.falloff!r}")
         _require(0 < self.exp <= 16, f"--exp must be above 0 and at most 16, got {self.exp}")
         if self.nc is not None:

@@ -27,7 +27,8 @@ def test_every_node_bounds_its_vpls(exact_bakes):
     vpls = result.light_gbuffers.vpls
     weight = vpls.albedo * vpls.flux
     tree = build_light_tree(vpls.position, vpls.normal, weight, vpls.area / np.pi, vpls.view, vpls.pixel)
-    assert len(tree.roots) == len(result.light_gbuffers.views)
+    facing = np.argmax(np.abs(vpls.normal), axis=1) * 2 + (vpls.normal.max(axis=1) == np.abs(vpls.normal).max(axis=1))
+    assert len(tree.roots) == len(set(zip(vpls.view.tolist(), facing.tolist())))
     for m in range(len(tree.vpl_start)):
         a, b = tree.vpl_start[m], tree.vpl_stop[m]
         p = tree.position[a:b]
@@ -69,26 +70,28 @@ def test_approximation_error_stays_within_its_bound(exact_bakes, asset, toleranc
 
 def test_auto_chooses_exact_where_the_tree_cannot_prune_and_says_so():
     # The report's second scene: one small spot of direct light, so few VPLs and nothing to prune.
-    result = baker.bake(ASSETS / "spot_room.glb", dataclasses.replace(SMALL, gather="auto"))
+    # Visibility off: with it, the gather must follow the tree's cut (where its rays go).
+    result = baker.bake(ASSETS / "spot_room.glb", dataclasses.replace(SMALL, gather="auto", indirect_visibility="none"))
     info = result.report["second_bounce"]
     assert info["method"] == "exact" and info["auto"]["chosen"] == "exact"
     assert "exact" in info["auto"]["why"]
 
 
-def test_auto_never_loses_accuracy_against_the_tolerance(exact_bakes):
+def test_auto_never_loses_accuracy_against_the_tolerance():
+    # Large enough (192², 6x128²) that auto picks the tree; the reference is the exact kernel.
+    options = baker.BakeOptions(resolution=192, light_resolution=128, gather="exact")
     for asset in ("cornell_box.glb", "cube_lights.glb"):
-        result = exact_bakes[asset]
-        options = dataclasses.replace(SMALL, gather="auto", tolerance=0.01)
-        got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
+        result = baker.bake(ASSETS / asset, options)
+        auto = dataclasses.replace(options, gather="auto", tolerance=0.01)
+        got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, auto,
                                           result.scene.bounds)
+        assert info["method"] == "tree" and info["auto"]["chosen"] == "tree"
         value = result.indirect.sum(1)
         error = np.abs(got.sum(1) - value)
-        # Where auto picks the exact kernel its bound is 0: allow that kernel's float32
-        # rounding (measured below 4e-7 of a texel's value on the bundled assets).
+        # Certified per texel, up to the exact kernel's float32 rounding (below 4e-7 of a texel).
         assert np.all(error <= bound * (1 + 1e-9) + 1e-6 * value + 1e-12 * value.max())
-        if info["method"] == "tree":
-            lit = value > 1e-3 * value.max()
-            assert np.sqrt(np.mean((error[lit] / value[lit]) ** 2)) < 0.03
+        lit = value > 1e-3 * value.max()
+        assert np.sqrt(np.mean((error[lit] / value[lit]) ** 2)) <= auto.tolerance
 
 
 def test_error_images_show_the_bound_and_the_approximated_texels(tmp_path):

@@ -61,7 +61,7 @@ def measure(result, options, reference):
 
 
 def run_asset(path, args):
-    options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution)
+    options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution, gather="exact")
     result = baker.bake(path, options)
     rows = []
     for name in args.methods:
@@ -76,7 +76,7 @@ def scaling(path, args):
     """Tree at 1% with light images of R and 2R (4x the VPLs): seconds of each."""
     out = []
     for light_resolution in (args.light_resolution, 2 * args.light_resolution):
-        options = baker.BakeOptions(resolution=args.resolution, light_resolution=light_resolution)
+        options = baker.BakeOptions(resolution=args.resolution, light_resolution=light_resolution, gather="exact")
         result = baker.bake(path, options)
         seconds, metrics = measure(result, dataclasses.replace(options, gather="tree", tolerance=0.01),
                                    result.indirect)

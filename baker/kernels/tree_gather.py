@@ -12,8 +12,8 @@ A node with hi = 0 contributes exactly nothing to the tile (normal discard: loss
 Modes:
   MODE_TREE       refine the node of largest error bound W (hi - lo) until no node's bound
                   is above tolerance x the running estimate (every cut node's representative
-                  seen from the tile's centre, or the tile's certified lower bound where that
-                  is larger): Lightcuts' per-node rule, the issue's "a node may stand for its
+                  seen from the tile's centre, or the tile's certified lower bound, or the
+                  absolute floor, whichever is largest): Lightcuts' per-node rule, the issue's "a node may stand for its
                   VPLs when the bound of the error it introduces is below the tolerance". An
                   approximated node adds W G(texel, representative), which lies in
                   [W lo, W hi], so every texel's error is at most the sum of its nodes' bounds,
@@ -25,7 +25,10 @@ Modes:
   MODE_DISTANCE   the report's distance discard, certified: skip nodes whose upper bounds
                   sum to at most `tolerance` x the tile's lower bound, and the normal
                   discard; evaluate the rest exactly.
-Nodes are evaluated exactly at leaves, or when the heap is full.
+Nodes are evaluated exactly at leaves, or when the heap is full. The cut (representatives of
+approximated nodes, VPLs of exact ones) is queued in batches that one branch-free loop adds
+to every texel of the tile, so the compiler vectorizes the evaluation; the traversal itself
+(bounds, heap) is the scalar part.
 """
 
 import math
@@ -41,25 +44,28 @@ _HALF_PI = 0.5 * math.pi
 _FLAT = 1e-6  # a normal cone this narrow (radians) is a plane
 
 
-@njit(cache=True)
-def _angle(ax, ay, az, bx, by, bz):
-    c = ax * bx + ay * by + az * bz
-    return math.acos(min(1.0, max(-1.0, c)))
-
-
-@njit(cache=True)
-def _cos_range(theta_min, theta_max):
-    """(lowest, highest) of max(0, cos θ) for θ in [theta_min, theta_max]."""
-    hi = math.cos(theta_min) if theta_min < _HALF_PI else 0.0
-    lo = math.cos(theta_max) if theta_max < _HALF_PI else 0.0
+@njit(cache=True, error_model="numpy")
+def _cos_range(cos_b, cos_w, sin_w):
+    """(lowest, highest) of max(0, cos θ) for θ in [max(0, β - ω), β + ω], from cos β (β in
+    [0, pi]) and cos ω, sin ω (ω in [0, 1.5 pi)): angle sums by their cosines and sines,
+    which costs no inverse trigonometry."""
+    sin_b = math.sqrt(max(0.0, 1.0 - cos_b * cos_b))
+    if sin_w < 0.0 or cos_b >= cos_w:  # ω > pi, or ω >= β (both in [0, pi])
+        hi = 1.0
+    else:
+        hi = max(0.0, cos_b * cos_w + sin_b * sin_w)  # cos(β - ω), β - ω in (0, pi]
+    if cos_b > 0.0 and cos_w > 0.0:  # β and ω below pi / 2, so β + ω below pi
+        lo = max(0.0, cos_b * cos_w - sin_b * sin_w)
+    else:
+        lo = 0.0
     return lo, hi
 
 
-@njit(cache=True)
-def _box_cos_bound(lx, ly, lz, hx, hy, hz, ax, ay, az, spread):
+@njit(cache=True, error_model="numpy")
+def _box_cos_bound(lx, ly, lz, hx, hy, hz, ax, ay, az, cos_spread, sin_spread):
     """Upper bound of axis . v / |v| over the vectors v of the box [l, h], for unit vectors
-    within `spread` of the axis (Lightcuts' bound: the box in a frame whose z is the axis)."""
-    if ax * ax + ay * ay + az * az == 0.0 or spread >= _HALF_PI:
+    within a spread angle of the axis (Lightcuts' bound: the box in a frame whose z is the axis)."""
+    if ax * ax + ay * ay + az * az == 0.0 or cos_spread <= 0.0:
         return 1.0
     if abs(ay) < 0.9:
         e1x, e1y, e1z = az, 0.0, -ax  # cross((0,1,0), axis)
@@ -78,15 +84,15 @@ def _box_cos_bound(lx, ly, lz, hx, hy, hz, ax, ay, az, spread):
         z = ax * vx + ay * vy + az * vz
         x0, x1, y0, y1, z0, z1 = min(x0, x), max(x1, x), min(y0, y), max(y1, y), min(z0, z), max(z1, z)
     if z1 <= 0.0:
-        return min(1.0, math.sin(spread))
+        return min(1.0, sin_spread)
     xm = 0.0 if x0 <= 0.0 <= x1 else min(abs(x0), abs(x1))
     ym = 0.0 if y0 <= 0.0 <= y1 else min(abs(y0), abs(y1))
-    return min(1.0, z1 / math.sqrt(xm * xm + ym * ym + z1 * z1) + math.sin(spread))
+    return min(1.0, z1 / math.sqrt(xm * xm + ym * ym + z1 * z1) + sin_spread)
 
 
-@njit(cache=True)
-def _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle, area_min, area_max,
-            tc, ts, ta, tangle, tthick, seed_exponent):
+@njit(cache=True, error_model="numpy")
+def _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle, cone_cos, cone_sin,
+            area_min, area_max, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_exponent):
     """(lo, hi) of G over every (texel of the tile, VPL of node m)."""
     d2_min = 0.0
     d2_max = 0.0
@@ -107,25 +113,29 @@ def _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_a
     if dist <= reach or dist == 0.0:
         cp_lo, cp_hi, cc_lo, cc_hi = 0.0, 1.0, 0.0, 1.0
     else:
-        alpha = math.asin(reach / dist)
+        # Directions between the spheres lie within α = asin(reach / dist) of u; the normals
+        # within their cone angle γ of the axis: the cosines range over β ± (α + γ).
+        sin_a = reach / dist
+        cos_a = math.sqrt(1.0 - sin_a * sin_a)
         ux, uy, uz = ux / dist, uy / dist, uz / dist
         if tangle >= math.pi:
             cp_lo, cp_hi = 0.0, 1.0
         else:
-            beta = _angle(ta[0], ta[1], ta[2], ux, uy, uz)
-            cp_lo, cp_hi = _cos_range(max(0.0, beta - alpha - tangle), beta + alpha + tangle)
+            cos_b = min(1.0, max(-1.0, ta[0] * ux + ta[1] * uy + ta[2] * uz))
+            cp_lo, cp_hi = _cos_range(cos_b, cos_a * tile_cos - sin_a * tile_sin, sin_a * tile_cos + cos_a * tile_sin)
         if cone_angle[m] >= math.pi:
             cc_lo, cc_hi = 0.0, 1.0
         else:
-            delta = _angle(cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], -ux, -uy, -uz)
-            cc_lo, cc_hi = _cos_range(max(0.0, delta - alpha - cone_angle[m]), delta + alpha + cone_angle[m])
+            cos_b = min(1.0, max(-1.0, -(cone_axis[m, 0] * ux + cone_axis[m, 1] * uy + cone_axis[m, 2] * uz)))
+            cc_lo, cc_hi = _cos_range(cos_b, cos_a * cone_cos[m] - sin_a * cone_sin[m],
+                                      sin_a * cone_cos[m] + cos_a * cone_sin[m])
     # Lightcuts' box bounds on both cosines, from the box of all texel-to-VPL vectors.
     lx, ly, lz = box_min[m, 0] - tc[0] - ts, box_min[m, 1] - tc[1] - ts, box_min[m, 2] - tc[2] - ts
     hx, hy, hz = box_max[m, 0] - tc[0] + ts, box_max[m, 1] - tc[1] + ts, box_max[m, 2] - tc[2] + ts
-    cp_hi = min(cp_hi, _box_cos_bound(lx, ly, lz, hx, hy, hz, ta[0], ta[1], ta[2], tangle))
+    cp_hi = min(cp_hi, _box_cos_bound(lx, ly, lz, hx, hy, hz, ta[0], ta[1], ta[2], tile_cos, tile_sin))
     if cone_angle[m] < math.pi:
         cc_hi = min(cc_hi, _box_cos_bound(-hx, -hy, -hz, -lx, -ly, -lz, cone_axis[m, 0], cone_axis[m, 1],
-                                          cone_axis[m, 2], cone_angle[m]))
+                                          cone_axis[m, 2], cone_cos[m], cone_sin[m]))
     if cp_hi <= 0.0 or cc_hi <= 0.0:
         return 0.0, 0.0
     # Heights above the planes, for flat tiles and flat nodes: cos θp <= h / d with h the
@@ -142,7 +152,7 @@ def _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_a
         if h <= 0.0 and tangle == 0.0:
             return 0.0, 0.0
         if d_min > 0.0:  # the texel normals lean from the axis by at most tangle
-            cp_hi = min(cp_hi, h / d_min + math.sin(tangle))
+            cp_hi = min(cp_hi, h / d_min + tile_sin)
     if cone_angle[m] <= _FLAT:
         lowest = math.inf
         for k in range(8):
@@ -154,7 +164,7 @@ def _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_a
         if h <= 0.0 and cone_angle[m] == 0.0:
             return 0.0, 0.0
         if d_min > 0.0:
-            cc_hi = min(cc_hi, h / d_min + math.sin(cone_angle[m]))
+            cc_hi = min(cc_hi, h / d_min + cone_sin[m])
     if seed_exponent > 0.0:
         hi = cp_hi * cc_hi / (1.0 + d_min**seed_exponent)
         lo = cp_lo * cc_lo / (1.0 + d_max**seed_exponent)
@@ -164,7 +174,7 @@ def _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_a
     return lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _term(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz, a, seed_exponent):
     """G of one texel (p, n) and one VPL (q, m, a = A / pi): the exact gather's formula."""
     dx, dy, dz = qx - px, qy - py, qz - pz
@@ -181,7 +191,7 @@ def _term(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz, a, seed_exponent):
     return cp * cc / (math.pi * (d2 + a))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _heap_push(keys, items, lows, highs, size, key, item, lo, hi):
     """Push onto a max-heap of `key`s, kept in four parallel arrays; return the new size."""
     i = size
@@ -198,7 +208,7 @@ def _heap_push(keys, items, lows, highs, size, key, item, lo, hi):
     return size + 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _heap_pop(keys, items, lows, highs, size):
     """Pop the largest key: (item, lo, hi, new size)."""
     item, lo, hi = items[0], lows[0], highs[0]
@@ -222,127 +232,15 @@ def _heap_pop(keys, items, lows, highs, size):
     return item, lo, hi, size
 
 
-@njit(parallel=True, cache=True)
-def tree_gather(texel_position, texel_normal, texel_order, tile_start, tile_centre, tile_radius,
-                tile_axis, tile_angle, tile_thickness,
-                vpl_position, vpl_normal, vpl_weight, vpl_area,
-                vpl_start, vpl_stop, child_start, child_count, weight_sum, weight_max,
-                box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle, area_min, area_max,
-                rep_position, rep_area, roots,
-                mode, tolerance, seed_exponent, out, bound, stats):
-    """Fill out (N, 3) irradiance, bound (N,) certified error bound of the channel sum, and
-    stats (T, 5) per tile: nodes bounded, nodes discarded, nodes approximated, VPLs evaluated
-    exactly, exact VPL-texel pairs. Coordinates as the caller chose (see the module)."""
-    n_tiles = tile_radius.shape[0]
-    for t in prange(n_tiles):
-        first = tile_start[t]
-        count = tile_start[t + 1] - first
-        keys = np.empty(HEAP_CAPACITY)
-        items = np.empty(HEAP_CAPACITY, dtype=np.int64)
-        lows = np.empty(HEAP_CAPACITY)
-        highs = np.empty(HEAP_CAPACITY)
-        acc = np.zeros((count, 3))
-        size = 0
-        total_lo = 0.0  # a lower bound of every texel's sum (channels added)
-        total_est = 0.0  # the running estimate: every cut node's representative seen from the tile centre
-        total_err = 0.0  # the approximated nodes' error bounds, summed
-        discarded_hi = 0.0  # upper bounds of what the distance discard left out
-        n_bounded = 0
-        n_discarded = 0
-        n_exact = 0
-        tc, ts, ta, tangle, tthick = tile_centre[t], tile_radius[t], tile_axis[t], tile_angle[t], tile_thickness[t]
-        expand = -1  # -1: the roots; m >= 0: node m's children; -2: nothing
-        while True:
-            if expand == -1:
-                c0, c1 = 0, roots.shape[0]
-            elif expand >= 0:
-                c0, c1 = child_start[expand], child_start[expand] + child_count[expand]
-            else:
-                c0, c1 = 0, 0
-            for ci in range(c0, c1):
-                m = roots[ci] if expand == -1 else ci
-                w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
-                lo, hi = 0.0, 0.0
-                if mode == MODE_INTENSITY:
-                    if weight_max[m] <= 0.0:
-                        n_discarded += 1
-                        continue
-                    key = float(vpl_stop[m] - vpl_start[m])
-                else:
-                    lo, hi = _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle,
-                                     area_min, area_max, tc, ts, ta, tangle, tthick, seed_exponent)
-                    n_bounded += 1
-                    if hi <= 0.0:  # faces away, or out of reach: contributes exactly nothing
-                        n_discarded += 1
-                        continue
-                    if mode == MODE_DISTANCE and discarded_hi + w * hi <= tolerance * total_lo:
-                        discarded_hi += w * hi
-                        n_discarded += 1
-                        continue
-                    key = w * (hi - lo)
-                    total_lo += w * lo
-                    if mode == MODE_TREE:
-                        total_err += key
-                        total_est += w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
-                                               rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
-                                               cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
-                if size < HEAP_CAPACITY:
-                    size = _heap_push(keys, items, lows, highs, size, key, m, lo, hi)
-                else:  # no room left: evaluate it exactly, which is always allowed
-                    n_exact += _exact_node(m, texel_position, texel_normal, texel_order, first, count,
-                                           vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop,
-                                           seed_exponent, acc)
-                    if mode == MODE_TREE:
-                        total_err -= key
-            if size == 0:
-                break
-            if mode == MODE_TREE and keys[0] <= tolerance * max(total_lo, total_est):
-                break
-            m, lo, hi, size = _heap_pop(keys, items, lows, highs, size)
-            w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
-            if mode == MODE_TREE:
-                total_err -= w * (hi - lo)
-            if child_count[m] == 0:
-                n_exact += _exact_node(m, texel_position, texel_normal, texel_order, first, count,
-                                       vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop,
-                                       seed_exponent, acc)
-                expand = -2  # its lower bound stays in total_lo: the exact sum is above it
-            else:
-                total_lo -= w * lo  # its children's lower bounds replace it
-                if mode == MODE_TREE:
-                    total_est -= w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
-                                           rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
-                                           cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
-                expand = m
-        # What is left in the heap is approximated by its representatives.
-        for j in range(count):
-            i = texel_order[first + j]
-            px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
-            nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
-            err = discarded_hi
-            for h in range(size):
-                m = items[h]
-                g = _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
-                          cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
-                acc[j, 0] += weight_sum[m, 0] * g
-                acc[j, 1] += weight_sum[m, 1] * g
-                acc[j, 2] += weight_sum[m, 2] * g
-                err += (weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]) * (highs[h] - lows[h])
-            out[i, 0] = acc[j, 0]
-            out[i, 1] = acc[j, 1]
-            out[i, 2] = acc[j, 2]
-            bound[i] = err
-        stats[t, 0] = n_bounded
-        stats[t, 1] = n_discarded
-        stats[t, 2] = size
-        stats[t, 3] = n_exact
-        stats[t, 4] = n_exact * count
+BATCH = 2048  # cut entries (representatives or single VPLs) evaluated together
 
 
-@njit(cache=True)
-def _exact_node(m, texel_position, texel_normal, texel_order, first, count, vpl_position, vpl_normal,
-                vpl_weight, vpl_area, vpl_start, vpl_stop, seed_exponent, acc):
-    """Add node m's VPLs exactly to every texel of the tile; return how many VPLs that was."""
+@njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
+def _flush(batch, n, texel_position, texel_normal, texel_order, first, count, seed_exponent, acc):
+    """Add the n batched entries (x, y, z, nx, ny, nz, w0, w1, w2, a per row of `batch`) to
+    every texel of the tile: one branch-free loop, so the compiler vectorizes it."""
+    bx, by, bz, bnx, bny, bnz = batch[0], batch[1], batch[2], batch[3], batch[4], batch[5]
+    bw0, bw1, bw2, ba = batch[6], batch[7], batch[8], batch[9]
     for j in range(count):
         i = texel_order[first + j]
         px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
@@ -350,13 +248,313 @@ def _exact_node(m, texel_position, texel_normal, texel_order, first, count, vpl_
         e0 = 0.0
         e1 = 0.0
         e2 = 0.0
-        for k in range(vpl_start[m], vpl_stop[m]):
-            g = _term(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
-                      vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2], vpl_area[k], seed_exponent)
-            e0 += vpl_weight[k, 0] * g
-            e1 += vpl_weight[k, 1] * g
-            e2 += vpl_weight[k, 2] * g
+        for k in range(n):
+            dx, dy, dz = bx[k] - px, by[k] - py, bz[k] - pz
+            d2 = max(dx * dx + dy * dy + dz * dz, 1e-150)  # coincident points: both cosines are 0
+            cp = max(nx * dx + ny * dy + nz * dz, 0.0)
+            cc = max(-(bnx[k] * dx + bny[k] * dy + bnz[k] * dz), 0.0)
+            if seed_exponent > 0.0:
+                g = cp * cc / (d2 * (1.0 + d2 ** (0.5 * seed_exponent)))
+            else:
+                g = cp * cc / (math.pi * d2 * (d2 + ba[k]))
+            e0 += bw0[k] * g
+            e1 += bw1[k] * g
+            e2 += bw2[k] * g
         acc[j, 0] += e0
         acc[j, 1] += e1
         acc[j, 2] += e2
-    return vpl_stop[m] - vpl_start[m]
+
+
+@njit(cache=True, error_model="numpy")
+def _add_entry(batch, n, x, y, z, nx, ny, nz, w0, w1, w2, a):
+    batch[0, n], batch[1, n], batch[2, n], batch[3, n], batch[4, n] = x, y, z, nx, ny
+    batch[5, n], batch[6, n], batch[7, n], batch[8, n], batch[9, n] = nz, w0, w1, w2, a
+    return n + 1
+
+
+# The kernels take three tuples, unpacked where used:
+#   tiles  (texel_position, texel_normal, texel_order, tile_start, tile_centre, tile_radius,
+#           tile_axis, tile_angle, tile_thickness)
+#   tree   (vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop, child_start,
+#           child_count, weight_sum, weight_max, box_min, box_max, sphere_centre, sphere_radius,
+#           cone_axis, cone_angle, cone_cos, cone_sin, area_min, area_max, rep_position, rep_area,
+#           roots)
+#   params (mode, tolerance, floor, seed_exponent)
+
+
+@njit(parallel=True, cache=True)
+def tree_gather(tiles, tree, params, n_chunks, out, bound, stats):
+    """Fill out (N, 3) irradiance, bound (N,) certified error bound of the channel sum, and
+    stats (T, 5) per tile: nodes bounded, nodes discarded, nodes approximated, VPLs evaluated
+    exactly, exact VPL-texel pairs. Coordinates as the caller chose (see the module).
+
+    Tiles are split into n_chunks runs, each with its own scratch (heap, batch, accumulators)."""
+    tile_start = tiles[3]
+    n_tiles = tile_start.shape[0] - 1
+    max_count = _max_tile(tile_start)
+    for chunk in prange(n_chunks):
+        keys, items, lows, highs = _heap_scratch()
+        batch = np.empty((10, BATCH))
+        acc = np.empty((max_count, 3))
+        cut = np.empty(0, dtype=np.int64)
+        for t in range(chunk * n_tiles // n_chunks, (chunk + 1) * n_tiles // n_chunks):
+            count = tile_start[t + 1] - tile_start[t]
+            acc[:count] = 0.0
+            _, size, err, n_batch = _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs,
+                                                   cut, False, batch, acc)
+            # What is left in the heap is approximated by its representatives.
+            for h in range(size):
+                n_batch = _add_representative(items[h], tiles, tree, params, t, batch, n_batch, acc)
+            _finish_tile(t, tiles, params, batch, n_batch, acc, err, out, bound)
+
+
+@njit(parallel=True, cache=True)
+def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, tile_error, stats):
+    """The traversal alone, for the tiles `group` (G,): row g of cut_nodes (G, C) gets tile
+    group[g]'s cut, nodes to evaluate exactly (cut_exact 1) then nodes to approximate (0);
+    cut_count[g] its length, which exceeds C when the row was too short (then run again with
+    a longer one); tile_error[g] its certified bound. For visibility between the passes."""
+    n = group.shape[0]
+    capacity = cut_nodes.shape[1]
+    for chunk in prange(n_chunks):
+        keys, items, lows, highs = _heap_scratch()
+        batch = np.empty((10, 1))
+        acc = np.empty((1, 3))
+        for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
+            row = cut_nodes[g]
+            n_cut, size, err, _ = _traverse_tile(group[g], tiles, tree, params, stats, keys, items, lows, highs,
+                                                 row, True, batch, acc)
+            for k in range(min(n_cut, capacity)):
+                cut_exact[g, k] = 1
+            for h in range(size):
+                if n_cut + h < capacity:
+                    row[n_cut + h] = items[h]
+                    cut_exact[g, n_cut + h] = 0
+            cut_count[g] = n_cut + size
+            tile_error[g] = err
+
+
+@njit(parallel=True, cache=True)
+def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, visible, mask_row,
+                 texel_masks, tile_error, out, bound):
+    """Evaluate the cuts tree_cut found for `group`: node k of tile g counts for every texel
+    where visible[g, k], for none where not, except where mask_row[g, k] >= 0: then for the
+    texels j of the tile where texel_masks[mask_row[g, k], j] (visibility that differs
+    across the tile, evaluated texel by texel)."""
+    tile_start = tiles[3]
+    n = group.shape[0]
+    max_count = _max_tile(tile_start)
+    for chunk in prange(n_chunks):
+        batch = np.empty((10, BATCH))
+        acc = np.empty((max_count, 3))
+        for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
+            t = group[g]
+            acc[:tile_start[t + 1] - tile_start[t]] = 0.0
+            n_batch = 0
+            for k in range(cut_count[g]):
+                m = cut_nodes[g, k]
+                if mask_row[g, k] >= 0:
+                    _add_masked(m, cut_exact[g, k], texel_masks[mask_row[g, k]], tiles, tree, params, t, acc)
+                elif not visible[g, k]:
+                    continue
+                elif cut_exact[g, k]:
+                    n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
+                else:
+                    n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc)
+            _finish_tile(t, tiles, params, batch, n_batch, acc, tile_error[g], out, bound)
+
+
+@njit(cache=True, error_model="numpy")
+def _add_masked(m, exact, mask, tiles, tree, params, t, acc):
+    """Node m (its VPLs, or its representative) for the texels of tile t that `mask` lets see it."""
+    texel_position, texel_normal, texel_order, tile_start = tiles[0], tiles[1], tiles[2], tiles[3]
+    vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop = tree[0], tree[1], tree[2], tree[3], tree[4], tree[5]
+    weight_sum, cone_axis, rep_position, rep_area = tree[8], tree[14], tree[20], tree[21]
+    seed_exponent = params[3]
+    first = tile_start[t]
+    for j in range(tile_start[t + 1] - first):
+        if not mask[j]:
+            continue
+        i = texel_order[first + j]
+        px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
+        nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
+        if exact:
+            for k in range(vpl_start[m], vpl_stop[m]):
+                g = _term(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
+                          vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2], vpl_area[k], seed_exponent)
+                acc[j, 0] += vpl_weight[k, 0] * g
+                acc[j, 1] += vpl_weight[k, 1] * g
+                acc[j, 2] += vpl_weight[k, 2] * g
+        else:
+            g = _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
+                      cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+            acc[j, 0] += weight_sum[m, 0] * g
+            acc[j, 1] += weight_sum[m, 1] * g
+            acc[j, 2] += weight_sum[m, 2] * g
+
+
+@njit(cache=True)
+def _max_tile(tile_start):
+    longest = 1
+    for t in range(tile_start.shape[0] - 1):
+        longest = max(longest, tile_start[t + 1] - tile_start[t])
+    return longest
+
+
+@njit(cache=True)
+def _heap_scratch():
+    return (np.empty(HEAP_CAPACITY), np.empty(HEAP_CAPACITY, dtype=np.int64), np.empty(HEAP_CAPACITY),
+            np.empty(HEAP_CAPACITY))
+
+
+@njit(cache=True, error_model="numpy")
+def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc):
+    """Queue node m's VPLs for exact evaluation, flushing full batches; return the batch size."""
+    vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop = tree[0], tree[1], tree[2], tree[3], tree[4], tree[5]
+    for k in range(vpl_start[m], vpl_stop[m]):
+        if n == BATCH:
+            _flush_tile(t, tiles, params, batch, n, acc)
+            n = 0
+        n = _add_entry(batch, n, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2], vpl_normal[k, 0],
+                       vpl_normal[k, 1], vpl_normal[k, 2], vpl_weight[k, 0], vpl_weight[k, 1], vpl_weight[k, 2],
+                       vpl_area[k])
+    return n
+
+
+@njit(cache=True, error_model="numpy")
+def _add_representative(m, tiles, tree, params, t, batch, n, acc):
+    """Queue node m's representative (its weight sum at its mean position, normal the cone axis)."""
+    weight_sum, cone_axis, rep_position, rep_area = tree[8], tree[14], tree[20], tree[21]
+    if n == BATCH:
+        _flush_tile(t, tiles, params, batch, n, acc)
+        n = 0
+    return _add_entry(batch, n, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
+                      cone_axis[m, 1], cone_axis[m, 2], weight_sum[m, 0], weight_sum[m, 1], weight_sum[m, 2],
+                      rep_area[m])
+
+
+@njit(cache=True, error_model="numpy")
+def _flush_tile(t, tiles, params, batch, n, acc):
+    texel_position, texel_normal, texel_order, tile_start = tiles[0], tiles[1], tiles[2], tiles[3]
+    first = tile_start[t]
+    _flush(batch, n, texel_position, texel_normal, texel_order, first, tile_start[t + 1] - first, params[3], acc)
+
+
+@njit(cache=True, error_model="numpy")
+def _finish_tile(t, tiles, params, batch, n_batch, acc, err, out, bound):
+    """Flush what is queued and write the tile's texels and their bound."""
+    texel_order, tile_start = tiles[2], tiles[3]
+    _flush_tile(t, tiles, params, batch, n_batch, acc)
+    first = tile_start[t]
+    for j in range(tile_start[t + 1] - first):
+        i = texel_order[first + j]
+        out[i, 0] = acc[j, 0]
+        out[i, 1] = acc[j, 1]
+        out[i, 2] = acc[j, 2]
+        bound[i] = err
+
+
+@njit(cache=True, error_model="numpy")
+def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut, defer, batch, acc):
+    """Refine the light trees for tile t until the stopping rule holds (see the module).
+
+    Nodes to evaluate exactly go into the batch at once, or, when `defer`, into `cut` (as many
+    as fit; the count goes on). Returns (exact nodes deferred, approximated nodes left in the
+    heap, the tile's certified error bound, batch size); fills stats[t]."""
+    _, _, _, tile_start, tile_centre, tile_radius, tile_axis, tile_angle, tile_thickness = tiles
+    (_, _, _, _, vpl_start, vpl_stop, child_start, child_count, weight_sum,
+     weight_max, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle, cone_cos, cone_sin,
+     area_min, area_max, rep_position, rep_area, roots) = tree
+    mode, tolerance, floor, seed_exponent = params
+    n_batch = 0
+    n_cut = 0
+    size = 0
+    total_lo = 0.0  # a lower bound of every texel's sum (channels added)
+    total_est = 0.0  # the running estimate: every cut node's representative seen from the tile centre
+    discarded_hi = 0.0  # upper bounds of what the distance discard left out
+    n_bounded = 0
+    n_discarded = 0
+    n_exact = 0
+    tc, ts, ta, tangle, tthick = tile_centre[t], tile_radius[t], tile_axis[t], tile_angle[t], tile_thickness[t]
+    tile_cos, tile_sin = math.cos(tangle), math.sin(tangle)
+    expand = -1  # -1: the roots; m >= 0: node m's children; -2: nothing
+    while True:
+        if expand == -1:
+            c0, c1 = 0, roots.shape[0]
+        elif expand >= 0:
+            c0, c1 = child_start[expand], child_start[expand] + child_count[expand]
+        else:
+            c0, c1 = 0, 0
+        for ci in range(c0, c1):
+            m = roots[ci] if expand == -1 else ci
+            w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
+            lo, hi = 0.0, 0.0
+            if mode == MODE_INTENSITY:
+                if weight_max[m] <= 0.0:
+                    n_discarded += 1
+                    continue
+                key = float(vpl_stop[m] - vpl_start[m])
+            else:
+                lo, hi = _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle,
+                                 cone_cos, cone_sin, area_min, area_max, tc, ts, ta, tangle, tile_cos, tile_sin,
+                                 tthick, seed_exponent)
+                n_bounded += 1
+                if hi <= 0.0:  # faces away, or out of reach: contributes exactly nothing
+                    n_discarded += 1
+                    continue
+                if mode == MODE_DISTANCE and discarded_hi + w * hi <= tolerance * total_lo:
+                    discarded_hi += w * hi
+                    n_discarded += 1
+                    continue
+                key = w * (hi - lo)
+                total_lo += w * lo
+                if mode == MODE_TREE:
+                    total_est += w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
+                                           rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
+                                           cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+            if size < HEAP_CAPACITY:
+                size = _heap_push(keys, items, lows, highs, size, key, m, lo, hi)
+                continue
+            # No room left: evaluate it exactly, which is always allowed.
+            n_exact += vpl_stop[m] - vpl_start[m]
+            if defer:
+                if n_cut < cut.shape[0]:
+                    cut[n_cut] = m
+                n_cut += 1
+            else:
+                n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
+        if size == 0:
+            break
+        if mode == MODE_TREE and keys[0] <= tolerance * max(total_lo, total_est, floor):
+            break
+        m, lo, hi, size = _heap_pop(keys, items, lows, highs, size)
+        w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
+        if child_count[m] == 0:
+            n_exact += vpl_stop[m] - vpl_start[m]
+            if defer:
+                if n_cut < cut.shape[0]:
+                    cut[n_cut] = m
+                n_cut += 1
+            else:
+                n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
+            expand = -2  # its lower bound stays in total_lo: the exact sum is above it
+        else:
+            total_lo -= w * lo  # its children's lower bounds replace it
+            if mode == MODE_TREE:
+                total_est -= w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
+                                       rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
+                                       cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+            expand = m
+    # The heap's nodes are approximated by their representatives: W G(texel, representative)
+    # lies in [W lo, W hi], so each adds at most W (hi - lo) to the error of every texel.
+    err = discarded_hi
+    for h in range(size):
+        m = items[h]
+        err += (weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]) * (highs[h] - lows[h])
+    count = tile_start[t + 1] - tile_start[t]
+    stats[t, 0] = n_bounded
+    stats[t, 1] = n_discarded
+    stats[t, 2] = size
+    stats[t, 3] = n_exact
+    stats[t, 4] = n_exact * count
+    return n_cut, size, err, n_batch

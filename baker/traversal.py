@@ -1,0 +1,239 @@
+"""The tree gather's orchestration: kernel inputs from the light trees and texel tiles, the
+traversal with or without Embree visibility, and the cost model `auto` uses.
+
+Visibility (issue 5) runs the traversal in two passes over groups of tiles: the cut of every
+tile (nodes to evaluate exactly, nodes to approximate) is recorded, one occlusion ray is cast
+per tile and cut node (from the tile's most central texel to the node's brightest VPL), and
+the cut is evaluated with the blocked nodes left out. Rays are therefore bounded by the cut,
+not by texels x VPLs; visibility is resolved per tile and node, not per texel and VPL.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .kernels.tree_gather import (
+    MODE_DISTANCE,
+    MODE_INTENSITY,
+    MODE_TREE,
+    evaluate_cut,
+    tree_cut,
+    tree_gather,
+)
+from .visibility import carries_light
+
+_MODES = {"tree": MODE_TREE, "intensity": MODE_INTENSITY, "distance": MODE_DISTANCE}
+_LEAF_PAIR_COST, _BOUND_COST, _APPROX_COST = 1.0, 600.0, 1.0
+_MIN_TILES = 256  # auto: below this many tiles (~8000 texels) the exact sum is cheaper, measured
+_GROUP_TILES = 1024  # tiles whose cuts are held (and rays cast) at once, with visibility
+_CUT_CAPACITY = 4096  # cut nodes a tile's row holds at first; longer cuts run again
+
+
+def traverse(texels, tree, tiles, frame, options, method, out, error_bound, tile_subset=None,
+             occluder=None, vpl_triangle=None) -> dict:
+    """Run the tree gather over all tiles (or `tile_subset`), adding to out and error_bound;
+    with an occluder, nodes blocked from a tile are left out (see the module); vpl_triangle
+    (K,) gives the soup triangle of every tree VPL, for the rays' ends."""
+    position = frame.to_local(texels.position)
+    tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
+    seed = float(options.exp) if options.falloff == "seed" else 0.0
+    tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
+                                                          tiles.cone_axis, tiles.cone_angle, tiles.thickness)
+    if tile_subset is not None:
+        counts = np.diff(tiles.tile_start)[tile_subset]
+        order = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]] for t in tile_subset])
+        tile_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
+        centre, radius, axis = centre[tile_subset], radius[tile_subset], axis[tile_subset]
+        angle, thickness = angle[tile_subset], thickness[tile_subset]
+    else:
+        order = tiles.texel_order
+    stats = np.zeros((len(radius), 5), dtype=np.int64)
+    local_out = np.zeros_like(out)
+    local_bound = np.zeros_like(error_bound)
+    tile_arrays = (position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
+    tree_arrays = (tree.position, tree.normal, tree.weight, tree.area, tree.vpl_start, tree.vpl_stop,
+                   tree.child_start, tree.child_count, tree.weight_sum, tree.weight_max, tree.box_min,
+                   tree.box_max, tree.sphere_centre, tree.sphere_radius, tree.cone_axis, tree.cone_angle,
+                   np.cos(tree.cone_angle), np.sin(tree.cone_angle), tree.area_min, tree.area_max,
+                   tree.rep_position, tree.rep_area, tree.roots)
+    params = (np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
+    info = {}
+    if occluder is None:
+        tree_gather(tile_arrays, tree_arrays, params, _chunks(len(radius)), local_out, local_bound, stats)
+    else:
+        info["visibility"] = _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder,
+                                               vpl_triangle, local_out, local_bound, stats)
+    scale = 1.0 / frame.size**2
+    out += local_out * scale
+    error_bound += local_bound * scale
+    texel_count = int(np.diff(tile_start).sum())
+    return {
+        "nodes_bounded": int(stats[:, 0].sum()),
+        "nodes_discarded": int(stats[:, 1].sum()),
+        "nodes_approximated": int(stats[:, 2].sum()),
+        "pairs_evaluated": int(stats[:, 4].sum()),
+        "texels_approximated": int(np.repeat(stats[:, 2] > 0, np.diff(tile_start)).sum()),
+        "texels": texel_count,
+        # Work in units of one pair of the exact kernel (~0.5 ns on two cores): a pair in the
+        # tree's batched loop (leaf VPL or representative) costs about the same, a node bounded
+        # for a tile (with its heap work) ~600 (tools/error_vs_time.py timings, Cornell 512²).
+        "cost_pairs": float(_LEAF_PAIR_COST * stats[:, 4].sum() + _BOUND_COST * stats[:, 0].sum()
+                            + _APPROX_COST * (stats[:, 2] * np.diff(tile_start)).sum()),
+        **info,
+    }
+
+
+def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder, vpl_triangle, out, bound,
+                      stats) -> dict:
+    """Both passes of the visible gather (see the module), group of tiles by group."""
+    position, _, order, tile_start = tile_arrays[:4]
+    n_tiles = len(tile_start) - 1
+    probes = _probe_texels(position, order, tile_start, tile_arrays[4], tile_arrays[6])  # (T, P)
+    # Each node's ray targets, real surface points: its brightest VPL, the VPL nearest its mean,
+    # and its six VPLs farthest along the axes (the texel's side of a node that straddles it).
+    world = frame.centre + tree.position * frame.size
+    targets = (world, tree.normal, vpl_triangle, np.stack([tree.rep_vpl, tree.central_vpl], axis=1), tree.extreme_vpl)
+    texel_triangle = texels.texel_triangle
+    longest = int(np.diff(tile_start).max())
+    counts = {"cut_nodes": 0, "blocked": 0, "mixed": 0}
+    for first in range(0, n_tiles, _GROUP_TILES):
+        group = np.arange(first, min(first + _GROUP_TILES, n_tiles), dtype=np.int64)
+        capacity = _CUT_CAPACITY
+        while True:
+            cut_nodes = np.zeros((len(group), capacity), dtype=np.int64)
+            cut_exact = np.zeros((len(group), capacity), dtype=np.uint8)
+            cut_count = np.zeros(len(group), dtype=np.int64)
+            tile_error = np.zeros(len(group))
+            tree_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
+                     tile_error, stats)
+            if cut_count.max(initial=0) <= capacity:
+                break
+            capacity = int(cut_count.max())  # a tile's cut did not fit: once more with room for it
+        rows, cols = np.nonzero(np.arange(capacity)[None, :] < cut_count[:, None])
+        node = cut_nodes[rows, cols]
+        # One ray from each probe texel of the tile (its centre and its extremes) to the node.
+        probe = probes[group[rows]]
+        blocked = _blocked_light(occluder, texels, texel_triangle, probe.reshape(-1),
+                                 np.repeat(node, probe.shape[1]), targets)
+        blocked = blocked.reshape(probe.shape)
+        visible = np.zeros((len(group), capacity), dtype=np.bool_)
+        visible[rows, cols] = ~blocked.any(axis=1)
+        # Where the probes disagree, every texel of the tile casts its own ray to the node.
+        mixed = np.flatnonzero(blocked.any(axis=1) & ~blocked.all(axis=1))
+        mask_row = np.full((len(group), capacity), -1, dtype=np.int64)
+        mask_row[rows[mixed], cols[mixed]] = np.arange(len(mixed))
+        texel_masks = _texel_masks(texels, texel_triangle, order, tile_start, group[rows[mixed]], node[mixed],
+                                   targets, occluder, longest)
+        evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
+                     visible, mask_row, texel_masks, tile_error, out, bound)
+        counts["cut_nodes"] += len(node)
+        counts["blocked"] += int(blocked.all(axis=1).sum())
+        counts["mixed"] += len(mixed)
+    return {**counts, "probes_per_tile": int(probes.shape[1]),
+            "bound": "certified without visibility; visibility is one ray per tile probe and cut node, "
+                     "and one per texel where the probes disagree"}
+
+
+def _texel_masks(texels, texel_triangle, order, tile_start, tiles, nodes, targets, occluder, longest) -> np.ndarray:
+    """(len(tiles), longest) bool: which texels of each tile see the node paired with it."""
+    counts = tile_start[tiles + 1] - tile_start[tiles]
+    masks = np.zeros((len(tiles), longest), dtype=np.bool_)
+    if len(tiles) == 0:
+        return masks
+    entry = np.repeat(np.arange(len(tiles)), counts)
+    slot = np.arange(len(entry)) - np.repeat(np.cumsum(counts) - counts, counts)
+    texel = order[tile_start[tiles][entry] + slot]
+    node = nodes[entry]
+    masks[entry, slot] = ~_blocked_light(occluder, texels, texel_triangle, texel, node, targets)
+    return masks
+
+
+def _blocked_light(occluder, texels, texel_triangle, texel, node, targets) -> np.ndarray:
+    """(n,) bool: is the light from each node to its texel blocked? The ray goes to the first
+    of the node's target VPLs that carries light to the texel (in front of its plane, facing
+    it): its brightest, the one nearest its mean, the one farthest towards the texel's side
+    (along the axis nearest the texel's normal); a path that carries no light says nothing
+    about the node's other VPLs. Where none carries light, the line of sight to the brightest
+    decides (the node's light there is near zero either way)."""
+    world, vpl_normal, vpl_triangle, representatives, extremes = targets
+    position, normal = texels.position[texel], texels.normal[texel]
+    axis = np.argmax(np.abs(normal), axis=1)
+    towards = axis * 2 + (normal[np.arange(len(texel)), axis] > 0)  # the extreme VPL on the texel's side
+    choices = (representatives[node, 0], representatives[node, 1], extremes[node, towards])
+    blocked = np.zeros(len(texel), dtype=bool)
+    undecided = np.ones(len(texel), dtype=bool)
+    for vpl in choices:
+        rays = undecided & carries_light(normal, vpl_normal[vpl], world[vpl] - position)
+        undecided &= ~rays
+        blocked[rays] = occluder.blocked(position[rays], texels.geometric_normal[texel[rays]], world[vpl[rays]],
+                                         vpl_normal[vpl[rays]], texel_triangle[texel[rays]], vpl_triangle[vpl[rays]])
+    vpl = choices[0][undecided]
+    blocked[undecided] = occluder.blocked(position[undecided], texels.geometric_normal[texel[undecided]], world[vpl],
+                                          vpl_normal[vpl], texel_triangle[texel[undecided]], vpl_triangle[vpl])
+    return blocked
+
+
+def _probe_texels(position, order, tile_start, centre, axis) -> np.ndarray:
+    """(T, 5) texels each tile casts its rays from: the one nearest its centre, and the ones
+    farthest out along two directions across the tile (perpendicular to its normal cone axis)."""
+    tile_of = np.repeat(np.arange(len(tile_start) - 1), np.diff(tile_start))
+    p = position[order] - centre[tile_of]
+    a = axis[tile_of]
+    helper = np.where(np.abs(a[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    u = np.cross(a, helper)
+    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
+    v = np.cross(a, u)
+    first, last = tile_start[:-1], tile_start[1:] - 1
+    # Rounded to 1e-6 of the scene, so that ties (texels on a regular grid) break the same way
+    # at every scene scale, by texel order, not by rounding noise.
+    columns = [np.round(c, 6) for c in (np.linalg.norm(p, axis=1), np.einsum("nc,nc->n", p, u),
+                                        np.einsum("nc,nc->n", p, v))]
+    picks = [np.lexsort((columns[0], tile_of))[first]]
+    for values in columns[1:]:
+        ranked = np.lexsort((values, tile_of))
+        picks += [ranked[first], ranked[last]]
+    return order[np.stack(picks, axis=1)]
+
+
+def _floor(tree, options) -> float:
+    """The tree's absolute error floor, in the traversal's units: --tolerance-floor of the
+    irradiance all reflected flux W would give a receiver facing it one scene diagonal L away
+    (physical: W / (pi L²), L = 1 in local units; seed: W / (1 + L^exp)). Without it a texel
+    that receives almost nothing (a face resting on the ground) refines every node down to its
+    leaves, chasing a relative error of a value near zero."""
+    total = float(tree.weight_sum[tree.roots].sum())
+    if options.falloff == "physical":
+        return options.tolerance_floor * total / math.pi
+    extent = float(np.linalg.norm(tree.box_max[tree.roots].max(0) - tree.box_min[tree.roots].min(0)))
+    return options.tolerance_floor * total / (1.0 + extent**options.exp)
+
+
+def _chunks(tiles: int) -> int:
+    """Runs of tiles the traversal hands to threads: enough to balance, few enough to reuse
+    each run's scratch."""
+    return max(1, min(tiles, 64 * numba.get_num_threads()))
+
+
+def choose_method(texels, tree, tiles, frame, options, vpl_count) -> tuple[str, dict]:
+    """Cost model: run the tree on a sample of tiles and compare its work with the exact sum's."""
+    n_tiles = len(tiles.radius)
+    if n_tiles < _MIN_TILES:
+        why = f"only {n_tiles} texel tiles: too few to repay the tree's traversal (a small lightmap): exact"
+        return "exact", {"chosen": "exact", "why": why, "sampled_tiles": 0}
+    rng = np.random.default_rng(0)
+    sample = np.sort(rng.choice(n_tiles, size=max(16, n_tiles // 50), replace=False))
+    scratch_out = np.zeros((texels.count, 3))
+    scratch_bound = np.zeros(texels.count)
+    stats = traverse(texels, tree, tiles, frame, options, "tree", scratch_out, scratch_bound, tile_subset=sample)
+    tree_cost = stats["cost_pairs"] / max(stats["texels"], 1)
+    exact_cost = float(vpl_count)
+    choice = "tree" if tree_cost < 0.5 * exact_cost else "exact"
+    why = (f"a sample of {len(sample)} tiles costs {tree_cost:.3g} pair-equivalents per texel with the tree "
+           f"against {exact_cost:.3g} exact: {choice}")
+    return choice, {"chosen": choice, "why": why, "sampled_tiles": len(sample),
+                    "tree_cost_per_texel": tree_cost, "exact_cost_per_texel": exact_cost}
+
+
