@@ -10,9 +10,10 @@ import argparse
 import dataclasses
 import os
 import sys
+import warnings
 from pathlib import Path
 
-from .errors import BakeError, OptionsError
+from .errors import BakeError, BakeWarning, OptionsError
 from .options import BakeOptions
 from .pipeline import bake, check_output_paths, write_outputs
 
@@ -104,7 +105,12 @@ def _run(argv) -> int:
             end = "\n" if message.startswith("done") else ""
             print(f"\rbake: [{fraction * 100:3.0f}%] {stage}: {message}\033[K", end=end, file=sys.stderr, flush=True)
 
-    result = bake(args.asset, options, lights_file=args.lights, progress=progress)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BakeWarning)
+        result = bake(args.asset, options, lights_file=args.lights, progress=progress)
+    for warning in caught:  # one line each, even with --quiet: the bake differs from what was asked
+        if issubclass(warning.category, BakeWarning):
+            print(f"bake: warning: {warning.message}", file=sys.stderr)
     report = write_outputs(result, args.out, out_mesh=out_mesh, report=args.report,
                            preview=args.preview, half=not args.float, error_images=args.error_images)
     if progress:

@@ -9,6 +9,7 @@ carries the light image's discretization.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -23,8 +24,36 @@ _CUBE_ORDER = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
 def direct_light(texels: TexelGBuffer, lights, light_gbuffers: LightGBuffers, options: BakeOptions,
-                 scene_extent: float) -> np.ndarray:
-    """(N, 3) float64 direct irradiance of every covered texel, W/m² (or lux)."""
+                 scene_extent: float, occluder=None) -> np.ndarray:
+    """(N, 3) float64 direct irradiance of every covered texel, W/m² (or lux).
+
+    With --direct-shadows embree (and an occluder) visibility is one ray per texel and light
+    instead of the shadow maps: exact, for comparing the two."""
+    if options.direct_shadows == "embree" and occluder is not None:
+        return _ray_traced(texels, lights, light_gbuffers, options, scene_extent, occluder)
+    return _shadow_mapped(texels, lights, light_gbuffers, options, scene_extent)
+
+
+def _ray_traced(texels, lights, light_gbuffers, options, scene_extent, occluder) -> np.ndarray:
+    out = np.zeros((texels.count, 3))
+    unshadowed = dataclasses.replace(light_gbuffers, views=())  # no views: the kernel tests no shadow
+    triangle = texels.texel_triangle
+    for light in lights:
+        lit = _shadow_mapped(texels, [light], unshadowed, options, scene_extent)
+        rows = np.flatnonzero(lit.max(axis=1) > 0)
+        if light.kind == "directional":
+            blocked = occluder.blocked_towards(texels.position[rows], texels.geometric_normal[rows],
+                                               np.broadcast_to(-light.direction, (len(rows), 3)), triangle[rows])
+        else:
+            blocked = occluder.blocked(texels.position[rows], texels.geometric_normal[rows],
+                                       np.broadcast_to(light.position, (len(rows), 3)), np.zeros((len(rows), 3)),
+                                       triangle[rows])
+        lit[rows[blocked]] = 0.0
+        out += lit
+    return out
+
+
+def _shadow_mapped(texels, lights, light_gbuffers, options, scene_extent) -> np.ndarray:
     n_lights = len(lights)
     light_views = np.full((n_lights, 6), -1, dtype=np.int64)
     view_count = np.zeros(n_lights, dtype=np.int64)

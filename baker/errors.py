@@ -23,3 +23,7 @@ class UnwrapError(BakeError):
 
 class ExportError(BakeError):
     """An output file could not be written."""
+
+
+class BakeWarning(UserWarning):
+    """Something a bake did differently than asked, and went on (the report says it too)."""

@@ -27,12 +27,18 @@ class TexelGBuffer:
     normal: np.ndarray  # (N, 3) float64 unit shading normal (interpolated)
     geometric_normal: np.ndarray  # (N, 3) float64 unit
     albedo: np.ndarray  # (N, 3) float64 linear RGB
+    instance: np.ndarray  # (N,) int32 the mesh instance each texel lies on
     centre_covered: int  # texels whose centre lies inside their triangle
     degenerate_uv_triangles: int  # triangles with zero area in the lightmap, not rasterized
 
     @property
     def count(self) -> int:
         return len(self.texel_index)
+
+    @property
+    def texel_triangle(self) -> np.ndarray:
+        """(N,) int32 the soup triangle each covered texel lies on."""
+        return self.triangle[self.texel_index[:, 0], self.texel_index[:, 1]]
 
     def to_image(self, values: np.ndarray, fill: float = 0.0) -> np.ndarray:
         """Scatter per-texel values (N, C) into an (H, W, C) image."""
@@ -61,6 +67,7 @@ def build_texel_gbuffer(soup: TriangleSoup, width: int, height: int) -> TexelGBu
         normal=surface.normal,
         geometric_normal=surface.geometric_normal,
         albedo=surface.albedo,
+        instance=soup.instance[triangle[rows, cols]],
         centre_covered=int((dist2[rows, cols] == 0.0).sum()),
         degenerate_uv_triangles=int(degenerate),
     )

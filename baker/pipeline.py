@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -19,7 +20,7 @@ from . import __version__
 from .dilate import dilate
 from .direct import direct_light
 from .atomic import atomic_path
-from .errors import BakeError, ExportError, UnwrapError
+from .errors import BakeError, BakeWarning, ExportError, OptionsError, UnwrapError
 from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_mask_png, write_preview_png, write_report
 from .gather import indirect_light
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
@@ -29,6 +30,7 @@ from .light_gbuffer import LightGBuffers, build_light_gbuffers
 from .options import BakeOptions
 from .scene import Scene, load_scene
 from .unwrap import Atlas, unwrap
+from .visibility import Occluder, embree_missing
 
 # progress(stage, fraction of the whole bake done, message)
 Progress = Callable[[str, float, str], None]
@@ -96,15 +98,21 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     second_bounce = options.bounces == 2
     with timer.stage("light_gbuffers"):
         light_gbuffers = build_light_gbuffers(scene.lights, soup, scene.bounds, options, with_vpls=second_bounce)
+    occluder, occluder_missing = _occluder(soup, scene, options, second_bounce)
     with timer.stage("direct"):
-        direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent)
+        direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
+    shadows = {"direct_shadows": options.direct_shadows if occluder is not None else "shadowmap",
+               "rays": occluder.rays if occluder is not None else 0,
+               "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
+               "embree": "available" if occluder is not None else occluder_missing}
     indirect = np.zeros_like(direct)
     indirect_bound = np.zeros(texels.count)
     gather_info = {"skipped": "--bounces 1: no VPLs built, no gather"}
     if second_bounce:
         with timer.stage("indirect") as stage_progress:
             indirect, indirect_bound, gather_info = indirect_light(texels, light_gbuffers, scene.lights, options,
-                                                                   scene.bounds, progress=stage_progress)
+                                                                   scene.bounds, progress=stage_progress,
+                                                                   occluder=occluder, occluder_missing=occluder_missing)
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
@@ -114,7 +122,24 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
         gather_info["error_bound"] = _relative_bound(indirect, indirect_bound)
     report = _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
                      dilated, timer.timings)
+    report["direct_light"] = shadows
     return BakeResult(scene, atlas, texels, light_gbuffers, direct, indirect, indirect_bound, lightmap, report)
+
+
+def _occluder(soup, scene, options, second_bounce):
+    """An Embree scene of every triangle where a stage may cast rays: (occluder or None, why
+    there is none). Asking for embree without embreex is an error; auto only warns."""
+    wanted = options.direct_shadows == "embree" or (second_bounce and options.indirect_visibility != "none")
+    if not wanted:
+        return None, "no stage casts rays"
+    missing = embree_missing()
+    if missing is None:
+        return Occluder.build(soup.positions, 0.5 * (scene.bounds[0] + scene.bounds[1]),
+                              max(scene.extent, 1e-300)), None
+    if options.direct_shadows == "embree" or options.indirect_visibility == "embree":
+        raise OptionsError(f"embree was asked for but {missing}")
+    warnings.warn(f"{missing}: baking without indirect visibility", BakeWarning, stacklevel=2)
+    return None, missing
 
 
 def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | None = None,

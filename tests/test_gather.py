@@ -78,11 +78,13 @@ def test_closed_sphere_with_a_light_at_its_centre(tmp_path):
 
 
 def _cornell_indirect(light_resolution):
-    result = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(resolution=32, light_resolution=light_resolution))
+    result = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(resolution=32, light_resolution=light_resolution,
+                                                                  indirect_visibility="none"))
     return result.indirect
 
 
 def test_indirect_light_converges_with_the_light_image_resolution():
+    # The method's own discretization, so without ray visibility (see _cornell_indirect).
     levels = [_cornell_indirect(r) for r in (128, 256, 512, 1024)]
     changes = [np.abs(b - a).sum() / np.abs(b).sum() for a, b in zip(levels, levels[1:])]
     assert changes[0] > changes[1] > changes[2]
@@ -91,7 +93,9 @@ def test_indirect_light_converges_with_the_light_image_resolution():
 
 @pytest.mark.parametrize("scale", [1e-4, 1e4])
 def test_second_bounce_is_scale_invariant(tmp_path, scale):
-    options = baker.BakeOptions(resolution=48, light_resolution=64)
+    # The gather alone: binary ray visibility can flip for rays that graze an edge within
+    # float32 rounding (tests/test_visibility.py checks visibility at every scale).
+    options = baker.BakeOptions(resolution=48, light_resolution=64, indirect_visibility="none")
     reference = baker.bake(ASSETS / "cornell_box.glb", options)
     scaled = baker.bake(scaled_asset(ASSETS / "cornell_box.glb", tmp_path / "s.glb", scale, scale**2), options)
     assert reference.indirect.max() > 0

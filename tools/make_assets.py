@@ -92,7 +92,8 @@ def doghouse(path: Path) -> Path:
         part("doghouse_outside", merge(outer + reveals), brown),
         part("doghouse_inside", merge(inner), green),
     ]
-    lights = [directional_light((-0.25, -0.55, -1.0), (1.0, 0.95, 0.85), 5.0, name="sun")]
+    # Low enough that the sun through the door reaches the green back and left walls inside.
+    lights = [directional_light((-0.3, -0.35, -1.0), (1.0, 0.95, 0.85), 5.0, name="sun")]
     return write_scene(path, parts, lights)
 
 

@@ -1,0 +1,153 @@
+"""Ray-traced visibility through Embree (the embreex package): occlusion rays for the second
+bounce and for exact direct shadows.
+
+The Embree scene is built in the gather's local frame (centred on the scene, divided by its
+size) in float32, so one relative ray offset serves every scene scale: RAY_OFFSET of the
+scene's size is far above float32's rounding there (~6e-8) and far below the thinnest wall
+worth baking (the stability suite's walls are 1e-3 of the scene).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+RAY_OFFSET = 1e-5  # of the scene's size, along the surface normal at both ends of a ray
+_BATCH_RAYS = 1 << 18
+
+
+def embree_missing() -> str | None:
+    """None when embreex imports, else why not (for the warning and the report)."""
+    try:
+        import embreex.mesh_construction
+        import embreex.rtcore_scene  # noqa: F401
+    except Exception as error:  # an ImportError, or a broken binary wheel
+        return f"embreex cannot be imported ({type(error).__name__}: {error})"
+    return None
+
+
+@dataclass
+class Occluder:
+    """Every triangle of the scene in an Embree scene, and counts of the rays it has cast."""
+
+    centre: np.ndarray
+    size: float
+    _scene: object = field(repr=False)
+    _centroids: np.ndarray = field(repr=False)  # (T, 3) local triangle centroids
+    rays: int = 0
+    seconds: float = 0.0
+
+    @staticmethod
+    def build(triangles: np.ndarray, centre: np.ndarray, size: float) -> Occluder:
+        """triangles (T, 3, 3) world positions."""
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        scene = rtcore_scene.EmbreeScene()
+        local = (triangles - centre) / size
+        TriangleMesh(scene, np.ascontiguousarray(local, dtype=np.float32))
+        return Occluder(np.asarray(centre, dtype=np.float64), float(size), scene, local.mean(axis=1))
+
+    def _lifted(self, position, normal, triangle):
+        """Local coordinates of surface points, lifted by RAY_OFFSET along the normal and, where
+        the triangle is known, pulled as far towards its centroid: a point on an edge or in a
+        corner (conservative rasterization puts texels there) must not start its ray in the
+        plane of the neighbouring wall, where the ray would slip along the seam."""
+        local = (np.asarray(position, dtype=np.float64) - self.centre) / self.size + RAY_OFFSET * normal
+        if triangle is not None:
+            inward = self._centroids[triangle] - local
+            length = np.linalg.norm(inward, axis=1, keepdims=True)
+            local = local + inward * np.minimum(0.5, RAY_OFFSET / np.maximum(length, 1e-300))
+        return local
+
+    def blocked(self, origin, origin_normal, target, target_normal, origin_triangle=None,
+                target_triangle=None) -> np.ndarray:
+        """(n,) bool: is the segment between two surface points blocked? World positions and
+        unit normals (n, 3), soup triangles (n,) where known; the ends are lifted off their
+        surfaces (see _lifted)."""
+        start = self._lifted(origin, origin_normal, origin_triangle)
+        end = self._lifted(target, target_normal, target_triangle)
+        direction = end - start
+        length = np.linalg.norm(direction, axis=1)
+        unit = direction / np.maximum(length, 1e-300)[:, None]
+        return self._cast(start, unit, length)
+
+    def blocked_towards(self, origin, origin_normal, direction, origin_triangle=None) -> np.ndarray:
+        """(n,) bool: does anything lie along the unit `direction` (n, 3) from each point?"""
+        start = self._lifted(origin, origin_normal, origin_triangle)
+        return self._cast(start, np.asarray(direction, dtype=np.float64), np.full(len(start), np.inf))
+
+    def _cast(self, start, unit, length) -> np.ndarray:
+        began = time.perf_counter()
+        out = np.zeros(len(start), dtype=bool)
+
+        def batch(a):
+            b = min(a + _BATCH_RAYS, len(start))
+            hit = self._scene.run(np.ascontiguousarray(start[a:b], dtype=np.float32),
+                                  np.ascontiguousarray(unit[a:b], dtype=np.float32),
+                                  dists=np.ascontiguousarray(length[a:b], dtype=np.float32), query="OCCLUDED")
+            out[a:b] = np.asarray(hit) != -1
+
+        # embreex lets go of the GIL while it traces: batches on threads use every core.
+        starts = range(0, len(start), _BATCH_RAYS)
+        if len(starts) > 1:
+            with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+                list(pool.map(batch, starts))
+        elif len(start):
+            batch(0)
+        self.rays += len(start)
+        self.seconds += time.perf_counter() - began
+        return out
+
+
+_SAMPLED_PATHS = 16384
+CARRIES = 1e-6  # the cosine above which a path carries light (not 0: see carries_light)
+
+
+def carries_light(normal, other_normal, offset) -> np.ndarray:
+    """(n,) bool: does the path along `offset` (from the point with `normal` to the one with
+    `other_normal`) leave the first surface and reach the front of the other? Cosines must
+    pass 1e-6, not 0, so that a coplanar pair is not in front at one scene scale and behind at
+    another by rounding."""
+    unit = offset / np.maximum(np.linalg.norm(offset, axis=1, keepdims=True), 1e-300)
+    return (np.einsum("nc,nc->n", normal, unit) > CARRIES) & (np.einsum("nc,nc->n", other_normal, unit) < -CARRIES)
+
+
+def decide_indirect_visibility(options, occluder, missing, texel_points, vpl_points, vpl_weight) -> tuple[bool, dict]:
+    """Whether the second bounce casts rays, and why. With `auto`, sampled texel-VPL paths
+    that carry light (both cosines positive; VPLs drawn by weight) are tested: rays are worth
+    casting only where some are blocked (never for one convex object over a plane). The
+    points are (position, normal, soup triangle) arrays."""
+    asked = options.indirect_visibility
+    if asked == "none":
+        return False, {"mode": "none", "why": "--indirect-visibility none: light passes through walls"}
+    if occluder is None:
+        return False, {"mode": "none", "why": missing or "no occluder"}
+    if options.gather not in ("tree", "auto"):
+        return False, {"mode": "none", "why": f"--gather {options.gather} has no cut to cast rays along"}
+    if asked == "embree":
+        return True, {"mode": "embree", "why": "--indirect-visibility embree"}
+    texel_position, texel_normal, texel_triangle = texel_points
+    vpl_position, vpl_normal, vpl_triangle = vpl_points
+    rng = np.random.default_rng(0)
+    texel = rng.integers(0, len(texel_position), _SAMPLED_PATHS)
+    vpl = rng.choice(len(vpl_weight), size=_SAMPLED_PATHS, p=vpl_weight / vpl_weight.sum())
+    offset = vpl_position[vpl] - texel_position[texel]
+    carries = carries_light(texel_normal[texel], vpl_normal[vpl], offset)
+    cos_texel = np.einsum("nc,nc->n", texel_normal[texel], offset)
+    cos_vpl = -np.einsum("nc,nc->n", vpl_normal[vpl], offset)
+    light = (cos_texel * cos_vpl / np.maximum(np.einsum("nc,nc->n", offset, offset), 1e-300) ** 2)[carries]
+    texel, vpl = texel[carries], vpl[carries]
+    blocked = occluder.blocked(texel_position[texel], texel_normal[texel], vpl_position[vpl], vpl_normal[vpl],
+                               texel_triangle[texel], vpl_triangle[vpl])
+    share = float(light[blocked].sum() / light.sum()) if light.sum() > 0 else 0.0
+    sampled = {"sampled_paths": int(carries.sum()), "blocked_paths": int(blocked.sum()), "blocked_light_share": share}
+    if blocked.any():
+        return True, {"mode": "embree", "why": f"auto: {int(blocked.sum())} of {int(carries.sum())} sampled texel-VPL "
+                      f"paths that carry light are blocked ({share:.1%} of their light)", **sampled}
+    return False, {"mode": "none", "why": f"auto: none of {int(carries.sum())} sampled texel-VPL paths that carry "
+                   "light is blocked: the scene has nothing to occlude them", **sampled}

@@ -1,0 +1,112 @@
+"""Embree visibility: the second bounce stops at walls, and exact ray-traced direct shadows."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import ASSETS
+
+import baker
+from baker.scene_builder import box, part, point_light, quad, write_scene
+
+pytest.importorskip("embreex")
+
+SMALL = baker.BakeOptions(resolution=96, light_resolution=96, gather="tree")
+
+
+def two_rooms(path):
+    """Two 2 m rooms side by side, x in [0, 2] and [2.2, 4.2]: their inner walls at x = 2 and
+    x = 2.2 make one solid 0.2 m wall between them. A light in the first room only."""
+    rooms = [part("lit_room", box((0, 0, 0), (2, 2, 2), inward=True)),
+             part("dark_room", box((2.2, 0, 0), (4.2, 2, 2), inward=True))]
+    return write_scene(path, rooms, [point_light((1, 1.5, 1), intensity=10.0)])
+
+
+@pytest.fixture(scope="module")
+def rooms(tmp_path_factory):
+    path = two_rooms(tmp_path_factory.mktemp("rooms") / "two_rooms.glb")
+    return {vis: baker.bake(path, dataclasses.replace(SMALL, indirect_visibility=vis)) for vis in ("none", "embree")}
+
+
+def test_a_solid_wall_stops_the_second_bounce(rooms):
+    for visibility, result in rooms.items():
+        dark = result.texels.position[:, 0] > 2.1
+        lit_mean = result.indirect[~dark].sum(1).mean()
+        leak = result.indirect[dark].sum(1).max()
+        if visibility == "embree":
+            assert leak <= 1e-6 * lit_mean, leak / lit_mean
+            info = result.report["second_bounce"]["visibility"]
+            assert info["mode"] == "embree" and info["rays"] > 0 and info["blocked"] > 0
+        else:
+            assert leak > 1e-3 * lit_mean  # the report's method lets light through the wall
+    # Direct light never reaches the dark room either way (the shadow maps see the wall).
+    assert np.all(rooms["embree"].direct[rooms["embree"].texels.position[:, 0] > 2.1] == 0)
+
+
+def test_auto_turns_visibility_on_where_paths_are_blocked_and_says_why(rooms, tmp_path):
+    path = two_rooms(tmp_path / "rooms.glb")
+    info = baker.bake(path, dataclasses.replace(SMALL, gather="auto")).report["second_bounce"]["visibility"]
+    assert info["mode"] == "embree" and "blocked" in info["why"] and info["blocked_paths"] > 0
+
+
+def test_no_green_bleeds_onto_the_ground_outside_the_doghouse():
+    options = dataclasses.replace(SMALL, resolution=128, light_resolution=128)
+    results = {vis: baker.bake(ASSETS / "doghouse.glb", dataclasses.replace(options, indirect_visibility=vis))
+               for vis in ("none", "embree")}
+    texels = results["none"].texels
+    # Ground outside the house and behind its front wall (z < 1.2), which cannot see in
+    # through the door: all it can get is the sun off the brown outer walls (albedo
+    # 0.6, 0.35, 0.2 times the sun's colour 1, 0.95, 0.85), green over red 0.35 * 0.95 / 0.6.
+    x, y, z = texels.position.T
+    outside = (texels.normal[:, 1] > 0.99) & (np.abs(y) < 1e-6) & (z < 1.1) & ((np.abs(x) > 1.05) | (z < -1.25))
+    brown_ratio = 0.35 * 0.95 / 0.6
+    for vis, result in results.items():
+        red, green = result.indirect[outside, 0], result.indirect[outside, 1]
+        seen = red > 1e-6 * result.indirect.max()
+        assert seen.sum() > 100
+        ratio = green[seen] / red[seen]
+        if vis == "none":
+            assert ratio.max() > brown_ratio + 0.01  # the green inside leaks through the walls
+        else:
+            np.testing.assert_allclose(ratio, brown_ratio, rtol=1e-6)
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
+def test_visibility_changes_nothing_where_nothing_occludes(tmp_path, scale):
+    # One convex object (a box) standing on a plane, lit from above; at every scale the rays'
+    # offsets keep surfaces from shadowing themselves.
+    s = scale
+    scene = [part("ground", quad((-3 * s, 0, 3 * s), (6 * s, 0, 0), (0, 0, -6 * s))),
+             part("block", box((-0.5 * s, 0.0, -0.5 * s), (0.5 * s, 1.0 * s, 0.5 * s)), color=(0.9, 0.2, 0.2))]
+    path = write_scene(tmp_path / "open.glb", scene, [point_light((1.5 * s, 3 * s, 1 * s), intensity=20.0 * s * s)])
+    plain = baker.bake(path, dataclasses.replace(SMALL, indirect_visibility="none"))
+    traced = baker.bake(path, dataclasses.replace(SMALL, indirect_visibility="embree"))
+    np.testing.assert_allclose(traced.indirect, plain.indirect, rtol=1e-5, atol=1e-12 * plain.indirect.max())
+    auto = baker.bake(path, dataclasses.replace(SMALL, gather="auto"))
+    assert auto.report["second_bounce"]["visibility"]["mode"] == "none"
+    assert "none of" in auto.report["second_bounce"]["visibility"]["why"]
+
+
+@pytest.mark.parametrize("asset", ["cornell_box.glb", "doghouse.glb", "spot_room.glb"])
+def test_ray_traced_direct_shadows_agree_with_the_shadow_maps_away_from_borders(asset):
+    options = baker.BakeOptions(resolution=128, light_resolution=512, bounces=1)
+    mapped = baker.bake(ASSETS / asset, options)
+    traced = baker.bake(ASSETS / asset, dataclasses.replace(options, direct_shadows="embree"))
+    assert traced.report["direct_light"]["direct_shadows"] == "embree" and traced.report["direct_light"]["rays"] > 0
+    a, b = mapped.direct.sum(1), traced.direct.sum(1)
+    from scipy.ndimage import binary_erosion
+
+    from baker.direct import direct_light
+
+    no_views = dataclasses.replace(mapped.light_gbuffers, views=())  # the kernel then tests no shadow
+    full = direct_light(mapped.texels, mapped.scene.lights, no_views, options, mapped.scene.extent).sum(1)
+    # Away from borders: two texels (in the lightmap) inside a region the shadow maps see fully
+    # lit (PCF all in light) or fully dark.
+    lit = mapped.texels.to_image((np.abs(a - full) <= 1e-12 * full.max())[:, None].astype(float))[:, :, 0] > 0
+    dark = mapped.texels.to_image((a == 0)[:, None].astype(float))[:, :, 0] > 0
+    inner = binary_erosion(lit, iterations=2) | binary_erosion(dark, iterations=2)
+    rows, cols = mapped.texels.texel_index.T
+    interior = inner[rows, cols]
+    assert interior.mean() > 0.5
+    np.testing.assert_allclose(b[interior], a[interior], rtol=1e-9, atol=1e-12 * a.max())
+    assert np.mean((a > 0) != (b > 0)) < 0.02  # and they disagree on few texels at all
