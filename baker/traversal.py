@@ -23,7 +23,6 @@ from .kernels.tree_gather import (
     tree_cut,
     tree_gather,
 )
-from .visibility import carries_light
 
 _MODES = {"tree": MODE_TREE, "intensity": MODE_INTENSITY, "distance": MODE_DISTANCE}
 _LEAF_PAIR_COST, _BOUND_COST, _APPROX_COST = 1.0, 600.0, 1.0
@@ -93,7 +92,9 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     n_tiles = len(tile_start) - 1
     probes = _probe_texels(position, order, tile_start, tile_arrays[4], tile_arrays[6])  # (T, P)
     # Each node's ray targets, real surface points: its brightest VPL, the VPL nearest its mean,
-    # and its six VPLs farthest along the axes (the texel's side of a node that straddles it).
+    # and its six VPLs farthest along the axes (the texel's side of a node that straddles it):
+    # the first that carries light to the texel (a path that carries none says nothing about
+    # the node's other VPLs), or the brightest where none does.
     world = frame.centre + tree.position * frame.size
     targets = (world, tree.normal, vpl_triangle, np.stack([tree.rep_vpl, tree.central_vpl], axis=1), tree.extreme_vpl)
     texel_triangle = texels.texel_triangle
@@ -116,8 +117,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         node = cut_nodes[rows, cols]
         # One ray from each probe texel of the tile (its centre and its extremes) to the node.
         probe = probes[group[rows]]
-        blocked = _blocked_light(occluder, texels, texel_triangle, probe.reshape(-1),
-                                 np.repeat(node, probe.shape[1]), targets)
+        blocked = occluder.blocked_from_nodes(probe.reshape(-1), np.repeat(node, probe.shape[1]), texels,
+                                              texel_triangle, targets)
         blocked = blocked.reshape(probe.shape)
         visible = np.zeros((len(group), capacity), dtype=np.bool_)
         visible[rows, cols] = ~blocked.any(axis=1)
@@ -147,33 +148,8 @@ def _texel_masks(texels, texel_triangle, order, tile_start, tiles, nodes, target
     slot = np.arange(len(entry)) - np.repeat(np.cumsum(counts) - counts, counts)
     texel = order[tile_start[tiles][entry] + slot]
     node = nodes[entry]
-    masks[entry, slot] = ~_blocked_light(occluder, texels, texel_triangle, texel, node, targets)
+    masks[entry, slot] = ~occluder.blocked_from_nodes(texel, node, texels, texel_triangle, targets)
     return masks
-
-
-def _blocked_light(occluder, texels, texel_triangle, texel, node, targets) -> np.ndarray:
-    """(n,) bool: is the light from each node to its texel blocked? The ray goes to the first
-    of the node's target VPLs that carries light to the texel (in front of its plane, facing
-    it): its brightest, the one nearest its mean, the one farthest towards the texel's side
-    (along the axis nearest the texel's normal); a path that carries no light says nothing
-    about the node's other VPLs. Where none carries light, the line of sight to the brightest
-    decides (the node's light there is near zero either way)."""
-    world, vpl_normal, vpl_triangle, representatives, extremes = targets
-    position, normal = texels.position[texel], texels.normal[texel]
-    axis = np.argmax(np.abs(normal), axis=1)
-    towards = axis * 2 + (normal[np.arange(len(texel)), axis] > 0)  # the extreme VPL on the texel's side
-    choices = (representatives[node, 0], representatives[node, 1], extremes[node, towards])
-    blocked = np.zeros(len(texel), dtype=bool)
-    undecided = np.ones(len(texel), dtype=bool)
-    for vpl in choices:
-        rays = undecided & carries_light(normal, vpl_normal[vpl], world[vpl] - position)
-        undecided &= ~rays
-        blocked[rays] = occluder.blocked(position[rays], texels.geometric_normal[texel[rays]], world[vpl[rays]],
-                                         vpl_normal[vpl[rays]], texel_triangle[texel[rays]], vpl_triangle[vpl[rays]])
-    vpl = choices[0][undecided]
-    blocked[undecided] = occluder.blocked(position[undecided], texels.geometric_normal[texel[undecided]], world[vpl],
-                                          vpl_normal[vpl], texel_triangle[texel[undecided]], vpl_triangle[vpl])
-    return blocked
 
 
 def _probe_texels(position, order, tile_start, centre, axis) -> np.ndarray:

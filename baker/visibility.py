@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .kernels.rays import CARRIES, node_segments, segments
+
 RAY_OFFSET = 1e-5  # of the scene's size, along the surface normal at both ends of a ray
 _BATCH_RAYS = 1 << 18
 
@@ -52,34 +54,45 @@ class Occluder:
         TriangleMesh(scene, np.ascontiguousarray(local, dtype=np.float32))
         return Occluder(np.asarray(centre, dtype=np.float64), float(size), scene, local.mean(axis=1))
 
-    def _lifted(self, position, normal, triangle):
-        """Local coordinates of surface points, lifted by RAY_OFFSET along the normal and, where
-        the triangle is known, pulled as far towards its centroid: a point on an edge or in a
-        corner (conservative rasterization puts texels there) must not start its ray in the
-        plane of the neighbouring wall, where the ray would slip along the seam."""
-        local = (np.asarray(position, dtype=np.float64) - self.centre) / self.size + RAY_OFFSET * normal
-        if triangle is not None:
-            inward = self._centroids[triangle] - local
-            length = np.linalg.norm(inward, axis=1, keepdims=True)
-            local = local + inward * np.minimum(0.5, RAY_OFFSET / np.maximum(length, 1e-300))
-        return local
-
     def blocked(self, origin, origin_normal, target, target_normal, origin_triangle=None,
                 target_triangle=None) -> np.ndarray:
         """(n,) bool: is the segment between two surface points blocked? World positions and
-        unit normals (n, 3), soup triangles (n,) where known; the ends are lifted off their
-        surfaces (see _lifted)."""
-        start = self._lifted(origin, origin_normal, origin_triangle)
-        end = self._lifted(target, target_normal, target_triangle)
-        direction = end - start
-        length = np.linalg.norm(direction, axis=1)
-        unit = direction / np.maximum(length, 1e-300)[:, None]
+        unit normals (n, 3) (a zero normal for a point light), soup triangles (n,) where known.
+        Each end is lifted RAY_OFFSET along its normal and pulled as far towards its triangle's
+        centroid: a point on an edge or in a corner (conservative rasterization puts texels
+        there) must not start its ray in the plane of the neighbouring wall, where it would
+        slip through the seam."""
+        n = len(origin)
+        none = np.full(n, -1, dtype=np.int64)
+        start = np.empty((n, 3), dtype=np.float32)
+        unit = np.empty((n, 3), dtype=np.float32)
+        length = np.empty(n, dtype=np.float32)
+        segments(*(np.ascontiguousarray(a, dtype=np.float64) for a in (origin, origin_normal)),
+                 none if origin_triangle is None else np.asarray(origin_triangle, dtype=np.int64),
+                 *(np.ascontiguousarray(a, dtype=np.float64) for a in (target, target_normal)),
+                 none if target_triangle is None else np.asarray(target_triangle, dtype=np.int64),
+                 self._centroids, self.centre, self.size, RAY_OFFSET, start, unit, length)
+        return self._cast(start, unit, length)
+
+    def blocked_from_nodes(self, texel, node, texels, texel_triangle, targets) -> np.ndarray:
+        """(n,) bool: blocked from texel[i] to a VPL of light-tree node node[i] (kernels.rays.
+        node_segments chooses which); targets = (VPL world positions, normals, triangles,
+        node representatives (M, 2), node extremes (M, 6))."""
+        n = len(texel)
+        start = np.empty((n, 3), dtype=np.float32)
+        unit = np.empty((n, 3), dtype=np.float32)
+        length = np.empty(n, dtype=np.float32)
+        world, vpl_normal, vpl_triangle, representatives, extremes = targets
+        node_segments(texel, node, texels.position, texels.normal, texels.geometric_normal, texel_triangle,
+                      representatives, extremes, world, vpl_normal, vpl_triangle, self._centroids, self.centre,
+                      self.size, RAY_OFFSET, start, unit, length)
         return self._cast(start, unit, length)
 
     def blocked_towards(self, origin, origin_normal, direction, origin_triangle=None) -> np.ndarray:
-        """(n,) bool: does anything lie along the unit `direction` (n, 3) from each point?"""
-        start = self._lifted(origin, origin_normal, origin_triangle)
-        return self._cast(start, np.asarray(direction, dtype=np.float64), np.full(len(start), np.inf))
+        """(n,) bool: does anything lie along the unit `direction` (n, 3) from each point?
+        (A segment twice the scene's size long: beyond every triangle.)"""
+        far = np.asarray(origin, dtype=np.float64) + 2.0 * self.size * np.asarray(direction, dtype=np.float64)
+        return self.blocked(origin, origin_normal, far, np.zeros_like(far), origin_triangle)
 
     def _cast(self, start, unit, length) -> np.ndarray:
         began = time.perf_counter()
@@ -105,7 +118,6 @@ class Occluder:
 
 
 _SAMPLED_PATHS = 16384
-CARRIES = 1e-6  # the cosine above which a path carries light (not 0: see carries_light)
 
 
 def carries_light(normal, other_normal, offset) -> np.ndarray:

@@ -14,17 +14,10 @@ pytest.importorskip("embreex")
 SMALL = baker.BakeOptions(resolution=96, light_resolution=96, gather="tree")
 
 
-def two_rooms(path):
-    """Two 2 m rooms side by side, x in [0, 2] and [2.2, 4.2]: their inner walls at x = 2 and
-    x = 2.2 make one solid 0.2 m wall between them. A light in the first room only."""
-    rooms = [part("lit_room", box((0, 0, 0), (2, 2, 2), inward=True)),
-             part("dark_room", box((2.2, 0, 0), (4.2, 2, 2), inward=True))]
-    return write_scene(path, rooms, [point_light((1, 1.5, 1), intensity=10.0)])
-
-
 @pytest.fixture(scope="module")
-def rooms(tmp_path_factory):
-    path = two_rooms(tmp_path_factory.mktemp("rooms") / "two_rooms.glb")
+def rooms():
+    # Two rooms, x in [0, 2] and [2.2, 4.2], sharing one solid 0.2 m wall; a light in the first.
+    path = ASSETS / "two_rooms.glb"
     return {vis: baker.bake(path, dataclasses.replace(SMALL, indirect_visibility=vis)) for vis in ("none", "embree")}
 
 
@@ -43,9 +36,8 @@ def test_a_solid_wall_stops_the_second_bounce(rooms):
     assert np.all(rooms["embree"].direct[rooms["embree"].texels.position[:, 0] > 2.1] == 0)
 
 
-def test_auto_turns_visibility_on_where_paths_are_blocked_and_says_why(rooms, tmp_path):
-    path = two_rooms(tmp_path / "rooms.glb")
-    info = baker.bake(path, dataclasses.replace(SMALL, gather="auto")).report["second_bounce"]["visibility"]
+def test_auto_turns_visibility_on_where_paths_are_blocked_and_says_why():
+    info = baker.bake(ASSETS / "two_rooms.glb", dataclasses.replace(SMALL, gather="auto")).report["second_bounce"]["visibility"]
     assert info["mode"] == "embree" and "blocked" in info["why"] and info["blocked_paths"] > 0
 
 

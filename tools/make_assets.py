@@ -9,6 +9,8 @@
                    outside by the sun through its door
 - cornell_box.glb  a Cornell box (red left, green right wall, two blocks) with one point light
                    under the ceiling
+- two_rooms.glb    two rooms side by side sharing a solid 0.2 m wall, a light in one only: where
+                   the second bounce needs visibility
 Units are metres; intensities candela (point, spot) and lux (sun).
 """
 
@@ -118,11 +120,19 @@ def _yaw(angle: float) -> list[float]:
     return [0.0, math.sin(angle / 2), 0.0, math.cos(angle / 2)]
 
 
+def two_rooms(path: Path) -> Path:
+    """Rooms x in [0, 2] and [2.2, 4.2]; their inner walls at x = 2 and 2.2 are one solid wall."""
+    rooms = [part("lit_room", box((0, 0, 0), (2, 2, 2), inward=True), WHITE),
+             part("dark_room", box((2.2, 0, 0), (4.2, 2, 2), inward=True), WHITE)]
+    return write_scene(path, rooms, [point_light((1, 1.5, 1), intensity=10.0, name="lamp")])
+
+
 ASSETS = {
     "cube_lights.glb": cube_lights,
     "spot_room.glb": spot_room,
     "doghouse.glb": doghouse,
     "cornell_box.glb": cornell_box,
+    "two_rooms.glb": two_rooms,
 }
 
 

@@ -1,0 +1,89 @@
+"""Ray set-up for Embree (numba): which VPL a ray aims at, and the lifted segment ends.
+
+Coordinates: world positions in, the occluder's local frame (centred, divided by the scene's
+size) out, in float32 as Embree takes them.
+"""
+
+import math
+
+from numba import njit, prange
+
+CARRIES = 1e-6  # the cosine above which a path carries light (see visibility.carries_light)
+
+
+@njit(cache=True, inline="always")
+def _carries(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz):
+    dx, dy, dz = qx - px, qy - py, qz - pz
+    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if d == 0.0:
+        return False
+    return (nx * dx + ny * dy + nz * dz) > CARRIES * d and (mx * dx + my * dy + mz * dz) < -CARRIES * d
+
+
+@njit(parallel=True, cache=True)
+def node_segments(texel, node, texel_position, texel_normal, texel_geometric_normal, texel_triangle,
+                  representatives, extremes, vpl_position, vpl_normal, vpl_triangle, centroids, centre, size,
+                  offset, start, unit, length):
+    """Segments from texels texel[i] to a VPL of tree nodes node[i]: the first of the node's
+    representatives (M, 2) and its extreme VPL on the texel's side (extremes (M, 6), along
+    -x +x -y +y -z +z) that carries light to the texel, or the first representative where
+    none does. Ends lifted as in `segments`."""
+    for i in prange(texel.shape[0]):
+        t, m = texel[i], node[i]
+        px, py, pz = texel_position[t, 0], texel_position[t, 1], texel_position[t, 2]
+        nx, ny, nz = texel_normal[t, 0], texel_normal[t, 1], texel_normal[t, 2]
+        axis = 0
+        if abs(ny) > abs(nx) and abs(ny) >= abs(nz):
+            axis = 1
+        elif abs(nz) > abs(nx) and abs(nz) > abs(ny):
+            axis = 2
+        side = texel_normal[t, axis] > 0.0
+        k = representatives[m, 0]
+        for c in range(3):
+            q = representatives[m, c] if c < 2 else extremes[m, 2 * axis + (1 if side else 0)]
+            if _carries(px, py, pz, nx, ny, nz, vpl_position[q, 0], vpl_position[q, 1], vpl_position[q, 2],
+                        vpl_normal[q, 0], vpl_normal[q, 1], vpl_normal[q, 2]):
+                k = q
+                break
+        ax, ay, az = _lift(px, py, pz, texel_geometric_normal[t, 0], texel_geometric_normal[t, 1],
+                           texel_geometric_normal[t, 2], texel_triangle[t], centroids, centre, size, offset)
+        bx, by, bz = _lift(vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2], vpl_normal[k, 0],
+                           vpl_normal[k, 1], vpl_normal[k, 2], vpl_triangle[k], centroids, centre, size, offset)
+        _store(i, ax, ay, az, bx, by, bz, start, unit, length)
+
+
+@njit(cache=True, inline="always")
+def _store(i, ax, ay, az, bx, by, bz, start, unit, length):
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+    inv = 1.0 / d if d > 0.0 else 0.0
+    start[i, 0], start[i, 1], start[i, 2] = ax, ay, az
+    unit[i, 0], unit[i, 1], unit[i, 2] = dx * inv, dy * inv, dz * inv
+    length[i] = d
+
+
+@njit(cache=True, inline="always")
+def _lift(x, y, z, nx, ny, nz, tri, centroids, centre, size, offset):
+    lx = (x - centre[0]) / size + offset * nx
+    ly = (y - centre[1]) / size + offset * ny
+    lz = (z - centre[2]) / size + offset * nz
+    if tri >= 0:  # pulled as far towards the triangle's centroid (see visibility.Occluder)
+        ix, iy, iz = centroids[tri, 0] - lx, centroids[tri, 1] - ly, centroids[tri, 2] - lz
+        length = math.sqrt(ix * ix + iy * iy + iz * iz)
+        if length > 0.0:
+            f = min(0.5, offset / length)
+            lx, ly, lz = lx + f * ix, ly + f * iy, lz + f * iz
+    return lx, ly, lz
+
+
+@njit(parallel=True, cache=True)
+def segments(origin, origin_normal, origin_triangle, target, target_normal, target_triangle, centroids, centre,
+             size, offset, start, unit, length):
+    """Fill start, unit (n, 3) float32 and length (n,) float32 of the segments between lifted
+    ends (triangle -1: no pull towards a centroid; target_normal zero: a point light)."""
+    for i in prange(origin.shape[0]):
+        ax, ay, az = _lift(origin[i, 0], origin[i, 1], origin[i, 2], origin_normal[i, 0], origin_normal[i, 1],
+                           origin_normal[i, 2], origin_triangle[i], centroids, centre, size, offset)
+        bx, by, bz = _lift(target[i, 0], target[i, 1], target[i, 2], target_normal[i, 0], target_normal[i, 1],
+                           target_normal[i, 2], target_triangle[i], centroids, centre, size, offset)
+        _store(i, ax, ay, az, bx, by, bz, start, unit, length)
