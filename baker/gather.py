@@ -75,7 +75,8 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     tree = tiles = None
     if method in ("intensity", "distance", "tree", "auto"):
         tree = build_light_tree(frame.to_local(vpls.position[reflects]), vpls.normal[reflects], weight[reflects],
-                                frame.area(vpls.area[reflects]), vpls.view[reflects], vpls.pixel[reflects])
+                                frame.area(vpls.area[reflects]), vpls.view[reflects], vpls.pixel[reflects],
+                                ray_targets=use_rays)
         tiles = build_texel_tiles(frame.to_local(texels.position), texels.normal, texels.instance)
         info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1,
                         "leaf_pixels": LEAF_PIXELS, "tiles": int(len(tiles.radius)), "tile_texels": TILE_TEXELS}

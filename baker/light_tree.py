@@ -56,14 +56,15 @@ class LightTree:
     rep_position: np.ndarray  # (M, 3) weight-averaged position
     rep_area: np.ndarray  # (M,) weight-averaged a
     rep_vpl: np.ndarray  # (M,) int64 the node's brightest VPL (sorted index): a point on a surface
-    central_vpl: np.ndarray  # (M,) int64 the VPL nearest the node's mean position
-    extreme_vpl: np.ndarray  # (M, 6) int64 the VPLs farthest along -x, +x, -y, +y, -z, +z
+    central_vpl: np.ndarray | None  # (M,) int64 the VPL nearest the node's mean position (ray_targets)
+    extreme_vpl: np.ndarray | None  # (M, 6) int64 the VPLs farthest along -x, +x, -y, +y, -z, +z (ray_targets)
     roots: np.ndarray  # (R,) int64 the root node of every (view, facing) with VPLs
     depth: int  # levels above the leaves
 
 
-def build_light_tree(position, normal, weight, area, view, pixel) -> LightTree:
-    """Build the forest from VPL arrays (positions already normalized, area = A / pi)."""
+def build_light_tree(position, normal, weight, area, view, pixel, ray_targets: bool = False) -> LightTree:
+    """Build the forest from VPL arrays (positions already normalized, area = A / pi).
+    ray_targets: also find each node's central and extreme VPLs (for visibility rays)."""
     leaf = pixel // LEAF_PIXELS
     code = _morton(leaf[:, 0], leaf[:, 1])
     # One tree per view and facing: a node never spans a crease (a wall and the floor beside
@@ -90,7 +91,7 @@ def build_light_tree(position, normal, weight, area, view, pixel) -> LightTree:
         levels.append(_parent_level(first, levels[-1]))
         level_keys.append(parent_keys[first])
 
-    for lvl in levels:  # every level's nodes partition the sorted VPLs, in order
+    for lvl in levels if ray_targets else ():  # every level's nodes partition the sorted VPLs, in order
         groups = np.repeat(np.arange(len(lvl["vpl_start"])), lvl["vpl_stop"] - lvl["vpl_start"])
         lvl["central_vpl"] = _brightest(-np.linalg.norm(position - lvl["rep_position"][groups], axis=1), groups,
                                         lvl["vpl_start"])
@@ -121,8 +122,8 @@ def build_light_tree(position, normal, weight, area, view, pixel) -> LightTree:
         cone_axis=flat["cone_axis"], cone_angle=flat["cone_angle"],
         area_min=flat["area_min"], area_max=flat["area_max"],
         rep_position=flat["rep_position"], rep_area=flat["rep_area"], rep_vpl=flat["rep_vpl"].astype(np.int64),
-        central_vpl=flat["central_vpl"].astype(np.int64),
-        extreme_vpl=flat["extreme_vpl"].astype(np.int64),
+        central_vpl=flat["central_vpl"].astype(np.int64) if ray_targets else None,
+        extreme_vpl=flat["extreme_vpl"].astype(np.int64) if ray_targets else None,
         roots=np.arange(len(top["vpl_start"]), dtype=np.int64) + offsets[-1],
         depth=len(levels) - 1,
     )
