@@ -230,3 +230,20 @@ def test_progress_reports_every_stage_in_order(bounces):
     done = [stage for stage, _, message in calls if message.startswith("done")]
     expected = ["load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "indirect", "dilate"]
     assert done == [s for s in expected if bounces == 2 or s != "indirect"]
+
+
+def test_without_embreex_auto_warns_and_bakes_and_an_explicit_embree_fails(tmp_path, monkeypatch, capsys):
+    import baker.pipeline
+
+    monkeypatch.setattr(baker.pipeline, "embree_missing", lambda: "embreex cannot be imported (test)")
+    out = tmp_path / "lm.exr"
+    report = tmp_path / "r.json"
+    assert main([str(ASSETS / "two_rooms.glb"), "--out", str(out), "--report", str(report), *SMALL, "--no-mesh"]) == 0
+    assert "bake: warning: embreex cannot be imported (test): baking without indirect visibility" in capsys.readouterr().err
+    visibility = json.loads(report.read_text())["second_bounce"]["visibility"]
+    assert visibility["mode"] == "none" and "embreex cannot be imported" in visibility["why"]
+    for flag in (["--indirect-visibility", "embree", "--gather", "tree"], ["--direct-shadows", "embree"]):
+        target = tmp_path / "explicit.exr"
+        assert main([str(ASSETS / "two_rooms.glb"), "--out", str(target), *SMALL, "--no-mesh", *flag]) == 2
+        assert "embree was asked for but embreex cannot be imported" in capsys.readouterr().err
+        assert not target.exists()
