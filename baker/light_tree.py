@@ -91,12 +91,8 @@ def build_light_tree(position, normal, weight, area, view, pixel, ray_targets: b
         levels.append(_parent_level(first, levels[-1]))
         level_keys.append(parent_keys[first])
 
-    for lvl in levels if ray_targets else ():  # every level's nodes partition the sorted VPLs, in order
-        groups = np.repeat(np.arange(len(lvl["vpl_start"])), lvl["vpl_stop"] - lvl["vpl_start"])
-        lvl["central_vpl"] = _brightest(-np.linalg.norm(position - lvl["rep_position"][groups], axis=1), groups,
-                                        lvl["vpl_start"])
-        lvl["extreme_vpl"] = np.stack([_brightest(sign * position[:, axis], groups, lvl["vpl_start"])
-                                       for axis in range(3) for sign in (-1.0, 1.0)], axis=1)
+    for below, lvl in zip([None, *levels], levels) if ray_targets else ():
+        _add_ray_targets(lvl, below, position)
     # Flatten: top level first, so roots come first and children after their parents.
     offsets, total = [], 0
     for lvl in reversed(levels):
@@ -210,6 +206,29 @@ def _facing(normal: np.ndarray) -> np.ndarray:
 def _grouped(values, starts, ufunc):
     """Reduce consecutive runs of rows of `values`, run i starting at starts[i] (none empty)."""
     return ufunc.reduceat(np.asarray(values, dtype=np.float64), starts, axis=0)
+
+
+def _add_ray_targets(level: dict, below: dict | None, position: np.ndarray) -> None:
+    """The level's central VPL (nearest its mean) and six extreme VPLs (farthest along -x +x
+    -y +y -z +z): over its VPLs for the leaves, over the children's picks above (so the
+    central VPL of a parent is the nearest of its children's)."""
+    n = len(level["vpl_start"])
+    if below is None:
+        candidates = np.arange(len(position))[:, None].repeat(7, axis=1)
+        groups = np.repeat(np.arange(n), level["vpl_stop"] - level["vpl_start"])
+        starts = level["vpl_start"]
+    else:
+        candidates = np.concatenate([below["central_vpl"][:, None], below["extreme_vpl"]], axis=1)
+        groups = np.repeat(np.arange(n), level["children"])
+        starts = level["first_child"]
+    central = candidates[:, 0]
+    pick = _brightest(-np.linalg.norm(position[central] - level["rep_position"][groups], axis=1), groups, starts)
+    level["central_vpl"] = central[pick]
+    extremes = []
+    for j, (axis, sign) in enumerate((a, s) for a in range(3) for s in (-1.0, 1.0)):
+        column = candidates[:, 1 + j]
+        extremes.append(column[_brightest(sign * position[column, axis], groups, starts)])
+    level["extreme_vpl"] = np.stack(extremes, axis=1)
 
 
 def _brightest(values, groups, starts):

@@ -27,7 +27,7 @@ from .kernels.tree_gather import (
 _MODES = {"tree": MODE_TREE, "intensity": MODE_INTENSITY, "distance": MODE_DISTANCE}
 _LEAF_PAIR_COST, _BOUND_COST, _APPROX_COST = 1.0, 600.0, 1.0
 _MIN_TILES = 256  # auto: below this many tiles (~8000 texels) the exact sum is cheaper, measured
-_GROUP_TILES = 1024  # tiles whose cuts are held (and rays cast) at once, with visibility
+_GROUP_TILES = 512  # tiles whose cuts are held (and rays cast) at once, with visibility
 _CUT_CAPACITY = 4096  # cut nodes a tile's row holds at first; longer cuts run again
 
 
@@ -100,11 +100,11 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     texel_triangle = texels.texel_triangle
     longest = int(np.diff(tile_start).max())
     counts = {"cut_nodes": 0, "blocked": 0, "mixed": 0}
+    capacity = _CUT_CAPACITY
     for first in range(0, n_tiles, _GROUP_TILES):
         group = np.arange(first, min(first + _GROUP_TILES, n_tiles), dtype=np.int64)
-        capacity = _CUT_CAPACITY
-        while True:
-            cut_nodes = np.zeros((len(group), capacity), dtype=np.int64)
+        while True:  # the row length that held the last group's cuts, longer where one did not fit
+            cut_nodes = np.zeros((len(group), capacity), dtype=np.int32)
             cut_exact = np.zeros((len(group), capacity), dtype=np.uint8)
             cut_count = np.zeros(len(group), dtype=np.int64)
             tile_error = np.zeros(len(group))
@@ -112,26 +112,25 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
                      tile_error, stats)
             if cut_count.max(initial=0) <= capacity:
                 break
-            capacity = int(cut_count.max())  # a tile's cut did not fit: once more with room for it
-        rows, cols = np.nonzero(np.arange(capacity)[None, :] < cut_count[:, None])
-        node = cut_nodes[rows, cols]
+            capacity = int(cut_count.max())
+        rows, cols = np.nonzero(np.arange(capacity)[None, :] < cut_count[:, None])  # row-major: tile by tile
+        node = cut_nodes[rows, cols].astype(np.int64)
         # One ray from each probe texel of the tile (its centre and its extremes) to the node.
         probe = probes[group[rows]]
         blocked = occluder.blocked_from_nodes(probe.reshape(-1), np.repeat(node, probe.shape[1]), texels,
-                                              texel_triangle, targets)
-        blocked = blocked.reshape(probe.shape)
-        visible = np.zeros((len(group), capacity), dtype=np.bool_)
-        visible[rows, cols] = ~blocked.any(axis=1)
-        # Where the probes disagree, every texel of the tile casts its own ray to the node.
-        mixed = np.flatnonzero(blocked.any(axis=1) & ~blocked.all(axis=1))
-        mask_row = np.full((len(group), capacity), -1, dtype=np.int64)
-        mask_row[rows[mixed], cols[mixed]] = np.arange(len(mixed))
+                                              texel_triangle, targets).reshape(probe.shape)
+        # 1 visible from every probe, 0 from none, 2 mixed: then every texel casts its own ray.
+        code = np.where(blocked.all(axis=1), 0, np.where(blocked.any(axis=1), 2, 1)).astype(np.uint8)
+        visible = np.zeros((len(group), capacity), dtype=np.uint8)
+        visible[rows, cols] = code
+        mixed = np.flatnonzero(code == 2)
+        mixed_start = np.searchsorted(rows[mixed], np.arange(len(group) + 1)).astype(np.int64)
         texel_masks = _texel_masks(texels, texel_triangle, order, tile_start, group[rows[mixed]], node[mixed],
                                    targets, occluder, longest)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
-                     visible, mask_row, texel_masks, tile_error, out, bound)
+                     visible, mixed_start, texel_masks, tile_error, out, bound)
         counts["cut_nodes"] += len(node)
-        counts["blocked"] += int(blocked.all(axis=1).sum())
+        counts["blocked"] += int((code == 0).sum())
         counts["mixed"] += len(mixed)
     return {**counts, "probes_per_tile": int(probes.shape[1]),
             "bound": "certified without visibility; visibility is one ray per tile probe and cut node, "

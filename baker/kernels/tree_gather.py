@@ -335,12 +335,11 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_cou
 
 
 @njit(parallel=True, cache=True)
-def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, visible, mask_row,
+def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, visible, mixed_start,
                  texel_masks, tile_error, out, bound):
     """Evaluate the cuts tree_cut found for `group`: node k of tile g counts for every texel
-    where visible[g, k], for none where not, except where mask_row[g, k] >= 0: then for the
-    texels j of the tile where texel_masks[mask_row[g, k], j] (visibility that differs
-    across the tile, evaluated texel by texel)."""
+    where visible[g, k] is 1, for none where 0, and where 2 for the texels j of the tile that
+    see it in their row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k)."""
     tile_start = tiles[3]
     n = group.shape[0]
     max_count = _max_tile(tile_start)
@@ -351,11 +350,13 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
             t = group[g]
             acc[:tile_start[t + 1] - tile_start[t]] = 0.0
             n_batch = 0
+            row = mixed_start[g]
             for k in range(cut_count[g]):
                 m = cut_nodes[g, k]
-                if mask_row[g, k] >= 0:
-                    _add_masked(m, cut_exact[g, k], texel_masks[mask_row[g, k]], tiles, tree, params, t, acc)
-                elif not visible[g, k]:
+                if visible[g, k] == 2:
+                    _add_masked(m, cut_exact[g, k], texel_masks[row], tiles, tree, params, t, acc)
+                    row += 1
+                elif visible[g, k] == 0:
                     continue
                 elif cut_exact[g, k]:
                     n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
@@ -455,6 +456,17 @@ def _finish_tile(t, tiles, params, batch, n_batch, acc, err, out, bound):
 
 
 @njit(cache=True, error_model="numpy")
+def _exactly(m, defer, cut, n_cut, tiles, tree, params, t, batch, n_batch, acc):
+    """Node m is evaluated exactly: into the batch now, or (defer) into the cut as far as it
+    has room, the count going on. Returns (cut length, batch size)."""
+    if not defer:
+        return n_cut, _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
+    if n_cut < cut.shape[0]:
+        cut[n_cut] = m
+    return n_cut + 1, n_batch
+
+
+@njit(cache=True, error_model="numpy")
 def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut, defer, batch, acc):
     """Refine the light trees for tile t until the stopping rule holds (see the module).
 
@@ -517,12 +529,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                 continue
             # No room left: evaluate it exactly, which is always allowed.
             n_exact += vpl_stop[m] - vpl_start[m]
-            if defer:
-                if n_cut < cut.shape[0]:
-                    cut[n_cut] = m
-                n_cut += 1
-            else:
-                n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
+            n_cut, n_batch = _exactly(m, defer, cut, n_cut, tiles, tree, params, t, batch, n_batch, acc)
         if size == 0:
             break
         if mode == MODE_TREE and keys[0] <= tolerance * max(total_lo, total_est, floor):
@@ -531,12 +538,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
         w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
         if child_count[m] == 0:
             n_exact += vpl_stop[m] - vpl_start[m]
-            if defer:
-                if n_cut < cut.shape[0]:
-                    cut[n_cut] = m
-                n_cut += 1
-            else:
-                n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
+            n_cut, n_batch = _exactly(m, defer, cut, n_cut, tiles, tree, params, t, batch, n_batch, acc)
             expand = -2  # its lower bound stays in total_lo: the exact sum is above it
         else:
             total_lo -= w * lo  # its children's lower bounds replace it
