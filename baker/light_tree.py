@@ -55,7 +55,7 @@ class LightTree:
     area_max: np.ndarray  # (M,)
     rep_position: np.ndarray  # (M, 3) weight-averaged position
     rep_area: np.ndarray  # (M,) weight-averaged a
-    rep_vpl: np.ndarray  # (M,) int64 the node's brightest VPL (sorted index): a point on a surface
+    rep_vpl: np.ndarray | None  # (M,) int64 the node's brightest VPL (sorted index), ray_targets only
     central_vpl: np.ndarray | None  # (M,) int64 the VPL nearest the node's mean position (ray_targets)
     extreme_vpl: np.ndarray | None  # (M, 6) int64 the VPLs farthest along -x, +x, -y, +y, -z, +z (ray_targets)
     roots: np.ndarray  # (R,) int64 the root node of every (view, facing) with VPLs
@@ -64,7 +64,7 @@ class LightTree:
 
 def build_light_tree(position, normal, weight, area, view, pixel, ray_targets: bool = False) -> LightTree:
     """Build the forest from VPL arrays (positions already normalized, area = A / pi).
-    ray_targets: also find each node's central and extreme VPLs (for visibility rays)."""
+    ray_targets: also find each node's brightest, central and extreme VPLs (visibility rays' ends)."""
     leaf = pixel // LEAF_PIXELS
     code = _morton(leaf[:, 0], leaf[:, 1])
     # One tree per view and facing: a node never spans a crease (a wall and the floor beside
@@ -92,7 +92,7 @@ def build_light_tree(position, normal, weight, area, view, pixel, ray_targets: b
         level_keys.append(parent_keys[first])
 
     for below, lvl in zip([None, *levels], levels) if ray_targets else ():
-        _add_ray_targets(lvl, below, position)
+        _add_ray_targets(lvl, below, position, scalar)
     # Flatten: top level first, so roots come first and children after their parents.
     offsets, total = [], 0
     for lvl in reversed(levels):
@@ -117,7 +117,8 @@ def build_light_tree(position, normal, weight, area, view, pixel, ray_targets: b
         sphere_centre=flat["sphere_centre"], sphere_radius=flat["sphere_radius"],
         cone_axis=flat["cone_axis"], cone_angle=flat["cone_angle"],
         area_min=flat["area_min"], area_max=flat["area_max"],
-        rep_position=flat["rep_position"], rep_area=flat["rep_area"], rep_vpl=flat["rep_vpl"].astype(np.int64),
+        rep_position=flat["rep_position"], rep_area=flat["rep_area"],
+        rep_vpl=flat["rep_vpl"].astype(np.int64) if ray_targets else None,
         central_vpl=flat["central_vpl"].astype(np.int64) if ray_targets else None,
         extreme_vpl=flat["extreme_vpl"].astype(np.int64) if ray_targets else None,
         roots=np.arange(len(top["vpl_start"]), dtype=np.int64) + offsets[-1],
@@ -147,7 +148,6 @@ def _leaf_level(starts, stops, position, normal, weight, scalar, area) -> dict:
         "area_min": reduce(area, np.minimum), "area_max": reduce(area, np.maximum),
         "rep_position": reduce(position * scalar[:, None], np.add) / scalar_sum[:, None],
         "rep_area": reduce(area * scalar, np.add) / scalar_sum,
-        "rep_vpl": _brightest(scalar, groups, starts),
         "first_child": np.zeros(n, dtype=np.int64), "children": np.zeros(n, dtype=np.int64),
     }
 
@@ -189,7 +189,6 @@ def _parent_level(first, child: dict) -> dict:
         "area_max": reduce(child["area_max"], np.maximum),
         "rep_position": reduce(child["rep_position"] * scalar_child[:, None], np.add) / scalar_sum[:, None],
         "rep_area": reduce(child["rep_area"] * scalar_child, np.add) / scalar_sum,
-        "rep_vpl": child["rep_vpl"][_brightest(child["weight_max"], groups, first)],
         "first_child": first.astype(np.int64), "children": counts.astype(np.int64),
     }
 
@@ -208,19 +207,22 @@ def _grouped(values, starts, ufunc):
     return ufunc.reduceat(np.asarray(values, dtype=np.float64), starts, axis=0)
 
 
-def _add_ray_targets(level: dict, below: dict | None, position: np.ndarray) -> None:
-    """The level's central VPL (nearest its mean) and six extreme VPLs (farthest along -x +x
-    -y +y -z +z): over its VPLs for the leaves, over the children's picks above (so the
-    central VPL of a parent is the nearest of its children's)."""
+def _add_ray_targets(level: dict, below: dict | None, position: np.ndarray, scalar: np.ndarray) -> None:
+    """The level's brightest VPL, central VPL (nearest its mean) and six extreme VPLs (farthest
+    along -x +x -y +y -z +z): over its VPLs for the leaves, over the children's picks above (so
+    a parent's central VPL is the nearest of its children's, its brightest the brightest
+    child's)."""
     n = len(level["vpl_start"])
     if below is None:
         candidates = np.arange(len(position))[:, None].repeat(7, axis=1)
         groups = np.repeat(np.arange(n), level["vpl_stop"] - level["vpl_start"])
         starts = level["vpl_start"]
+        level["rep_vpl"] = _brightest(scalar, groups, starts)
     else:
         candidates = np.concatenate([below["central_vpl"][:, None], below["extreme_vpl"]], axis=1)
         groups = np.repeat(np.arange(n), level["children"])
         starts = level["first_child"]
+        level["rep_vpl"] = below["rep_vpl"][_brightest(below["weight_max"], groups, starts)]
     central = candidates[:, 0]
     pick = _brightest(-np.linalg.norm(position[central] - level["rep_position"][groups], axis=1), groups, starts)
     level["central_vpl"] = central[pick]
