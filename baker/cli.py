@@ -44,6 +44,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--error-images", action="store_true",
                         help="also write <out>.bound.exr (each texel's certified second-bounce error bound, "
                         "relative) and <out>.approximated.png (texels the tree gather approximated)")
+    parser.add_argument("--compare-reference", action="store_true",
+                        help="also run the Monte Carlo reference (baker.reference, Embree) and put the "
+                        "lightmap's relative RMSE and 95th-percentile error against it, with its noise, "
+                        "in the report")
+    parser.add_argument("--reference-samples", type=int, default=256,
+                        help="most hemisphere samples per texel the reference takes (default 256; it "
+                        "stops early where its noise is under 0.5%%)")
     parser.add_argument("--float", action="store_true",
                         help="write 32-bit float instead of half float")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -93,6 +100,10 @@ def _run(argv) -> int:
     if args.preview is not None and args.preview.suffix.lower() != ".png":
         raise OptionsError(f"--preview must name a .png file, got {args.preview}")
     check_output_paths(args.out, out_mesh, args.report, args.preview)
+    if args.compare_reference and (options.bounces == 1 or options.falloff != "physical"):
+        raise OptionsError("--compare-reference compares two physical bounces (--bounces 2, --falloff physical)")
+    if args.reference_samples < 2:
+        raise OptionsError(f"--reference-samples must be at least 2, got {args.reference_samples}")
     if args.error_images and options.bounces == 1:
         raise OptionsError("--error-images needs the second bounce (--bounces 2)")
     if out_mesh is not None and out_mesh.resolve() == args.asset.resolve():
@@ -111,6 +122,8 @@ def _run(argv) -> int:
     for warning in caught:  # one line each, even with --quiet: the bake differs from what was asked
         if issubclass(warning.category, BakeWarning):
             print(f"bake: warning: {warning.message}", file=sys.stderr)
+    if args.compare_reference:
+        result.report["reference"] = _compare_reference(result, args.reference_samples)
     report = write_outputs(result, args.out, out_mesh=out_mesh, report=args.report,
                            preview=args.preview, half=not args.float, error_images=args.error_images)
     if progress:
@@ -118,6 +131,17 @@ def _run(argv) -> int:
         print(f"bake: wrote {args.out} ({lm['width']}x{lm['height']}, {report['outputs']['lightmap_format']}, "
               f"{lm['texels_covered']} texels baked)" + (f" and {out_mesh}" if out_mesh else ""), file=sys.stderr)
     return EXIT_OK
+
+
+def _compare_reference(result, samples: int) -> dict:
+    from .visibility import embree_missing
+
+    missing = embree_missing()
+    if missing:
+        raise OptionsError(f"--compare-reference needs Embree, but {missing}")
+    from .reference import compare, reference
+
+    return compare(result, reference(result, noise=0.005, max_samples=samples, round_samples=min(16, samples)))
 
 
 if __name__ == "__main__":

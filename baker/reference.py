@@ -163,3 +163,23 @@ def _bounce(tracer, soup, lights, position, normal, geometric, triangle, rng) ->
                   surface.geometric_normal[surface_rows], hit_triangle[surface_rows])
     out[rows] = surface.albedo[surface_rows] * lit
     return out
+
+
+def compare(result, ref: Reference) -> dict:
+    """The bake's lightmap against the reference, over texels with light (above 1e-3 of the
+    brightest): relative RMSE, 95th-percentile relative error, and the reference's own noise."""
+    baked = (result.direct + result.indirect).sum(axis=1)
+    truth = ref.irradiance.sum(axis=1)
+    lit = truth > 1e-3 * truth.max() if truth.max() > 0 else np.zeros(len(truth), dtype=bool)
+    relative = np.abs(baked[lit] - truth[lit]) / truth[lit]
+    noise = ref.standard_error[lit] / truth[lit]
+    return {
+        "texels_compared": int(lit.sum()),
+        "relative_rmse": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
+        "relative_error_p95": float(np.quantile(relative, 0.95)) if lit.any() else 0.0,
+        "reference_noise_median": float(np.median(noise)) if lit.any() else 0.0,
+        "reference_noise_p95": float(np.quantile(noise, 0.95)) if lit.any() else 0.0,
+        "samples_per_texel": ref.samples,
+        "rays": ref.rays,
+        "seconds": round(ref.seconds, 3),
+    }

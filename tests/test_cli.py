@@ -247,3 +247,21 @@ def test_without_embreex_auto_warns_and_bakes_and_an_explicit_embree_fails(tmp_p
         assert main([str(ASSETS / "two_rooms.glb"), "--out", str(target), *SMALL, "--no-mesh", *flag]) == 2
         assert "embree was asked for but embreex cannot be imported" in capsys.readouterr().err
         assert not target.exists()
+
+
+def test_compare_reference_puts_the_error_against_monte_carlo_in_the_report(tmp_path):
+    pytest.importorskip("embreex")
+    from baker.scene_builder import icosphere
+
+    # The closed sphere: the bake and the reference both converge to (1 + albedo) I / R².
+    path = write_scene(tmp_path / "sphere.glb", [part("sphere", icosphere(2.0, 4, inward=True), [0.5] * 3)],
+                       [point_light((0, 0, 0), intensity=3.0)])
+    report = tmp_path / "r.json"
+    assert main([str(path), "--out", str(tmp_path / "lm.exr"), "--report", str(report), *SMALL, "--no-mesh",
+                 "--compare-reference", "--reference-samples", "32"]) == 0
+    reference = json.loads(report.read_text())["reference"]
+    assert reference["texels_compared"] > 1000 and reference["samples_per_texel"] <= 32
+    assert reference["relative_rmse"] < 0.02 and reference["relative_error_p95"] < 0.03
+    assert reference["reference_noise_median"] < 1e-3
+    assert main([str(path), "--out", str(tmp_path / "x.exr"), *SMALL, "--no-mesh", "--compare-reference",
+                 "--bounces", "1"]) == 2
