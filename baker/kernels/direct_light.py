@@ -94,6 +94,20 @@ def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, dis
     return lit / (taps * taps)
 
 
+@njit(cache=True)
+def _cube_view(light_views, l, x, y, z):
+    """The view of light l's cube face holding a receiver whose direction *to* the light is
+    (x, y, z) (faces +x -x +y -y +z -z: a receiver on the light's -x side is in face 1)."""
+    ax, ay, az = abs(x), abs(y), abs(z)
+    if ax >= ay and ax >= az:
+        face = 1 if x > 0 else 0
+    elif ay >= az:
+        face = 3 if y > 0 else 2
+    else:
+        face = 5 if z > 0 else 4
+    return light_views[l, face]
+
+
 @njit(parallel=True, cache=True)
 def direct_irradiance(position, normal, geometric_normal,
                       kind, light_position, light_direction, radiant, light_range,
@@ -149,18 +163,10 @@ def direct_irradiance(position, normal, geometric_normal,
             if cos_receiver <= 0.0 or cos_geometric <= 0.0 or falloff <= 0.0:
                 continue
             visible = 1.0
+            push = 0.0
             if view_count[l] > 0:
-                face = 0
-                if view_count[l] == 6:
-                    # Cube face of the direction from the light to the receiver (-L).
-                    ax, ay, az = abs(lx), abs(ly), abs(lz)
-                    if ax >= ay and ax >= az:
-                        face = 1 if lx > 0 else 0
-                    elif ay >= az:
-                        face = 3 if ly > 0 else 2
-                    else:
-                        face = 5 if lz > 0 else 4
-                v = light_views[l, face]
+                # Cube face of the direction from the light to the receiver (-L).
+                v = _cube_view(light_views, l, lx, ly, lz) if view_count[l] == 6 else light_views[l, 0]
                 if v >= 0:
                     if projection[v] == PERSPECTIVE:
                         dist = np.sqrt((px - origin[v, 0]) ** 2 + (py - origin[v, 1]) ** 2 + (pz - origin[v, 2]) ** 2)
@@ -168,6 +174,12 @@ def direct_irradiance(position, normal, geometric_normal,
                     else:
                         footprint = 2.0 * half[v] / res
                     push = normal_offset * footprint
+                    if view_count[l] == 6:
+                        # The offset may carry a receiver near a cube edge across it: look it up
+                        # in the face of its offset position, or its filter taps fall off the image.
+                        v = _cube_view(light_views, l, light_position[l, 0] - px - gx * push,
+                                       light_position[l, 1] - py - gy * push, light_position[l, 2] - pz - gz * push)
+                if v >= 0:
                     visible = _visibility(v, px + gx * push, py + gy * push, pz + gz * push,
                                           projection, origin, right, up, forward, half,
                                           distance, triangle, planes, pcf_radius, bias)
