@@ -3,9 +3,10 @@ traversal with or without Embree visibility, and the cost model `auto` uses.
 
 Visibility (issue 5) runs the traversal in two passes over groups of tiles: the cut of every
 tile (nodes to evaluate exactly, nodes to approximate) is recorded, one occlusion ray is cast
-per tile and cut node (from the tile's most central texel to the node's brightest VPL), and
-the cut is evaluated with the blocked nodes left out. Rays are therefore bounded by the cut,
-not by texels x VPLs; visibility is resolved per tile and node, not per texel and VPL.
+from each of the tile's five probe texels to every cut node (to a VPL of the node that carries
+light to the texel, see kernels/rays.py), every texel casts its own where the probes disagree,
+and the cut is evaluated with the blocked nodes left out. Rays are therefore bounded by the
+cut, not by texels x VPLs; visibility is resolved per tile and node except at its borders.
 """
 
 from __future__ import annotations

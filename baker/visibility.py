@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kernels.rays import CARRIES, node_segments, segments
+from .kernels.rays import carries as carries_light
+from .kernels.rays import node_segments, segments
 
 RAY_OFFSET = 1e-5  # of the scene's size, along the surface normal at both ends of a ray
 _BATCH_RAYS = 1 << 18
@@ -120,15 +121,6 @@ class Occluder:
 _SAMPLED_PATHS = 16384
 
 
-def carries_light(normal, other_normal, offset) -> np.ndarray:
-    """(n,) bool: does the path along `offset` (from the point with `normal` to the one with
-    `other_normal`) leave the first surface and reach the front of the other? Cosines must
-    pass 1e-6, not 0, so that a coplanar pair is not in front at one scene scale and behind at
-    another by rounding."""
-    unit = offset / np.maximum(np.linalg.norm(offset, axis=1, keepdims=True), 1e-300)
-    return (np.einsum("nc,nc->n", normal, unit) > CARRIES) & (np.einsum("nc,nc->n", other_normal, unit) < -CARRIES)
-
-
 def decide_indirect_visibility(options, occluder, missing, texel_points, vpl_points, vpl_weight) -> tuple[bool, dict]:
     """Whether the second bounce casts rays, and why. With `auto`, sampled texel-VPL paths
     that carry light (both cosines positive; VPLs drawn by weight) are tested: rays are worth
@@ -149,7 +141,8 @@ def decide_indirect_visibility(options, occluder, missing, texel_points, vpl_poi
     texel = rng.integers(0, len(texel_position), _SAMPLED_PATHS)
     vpl = rng.choice(len(vpl_weight), size=_SAMPLED_PATHS, p=vpl_weight / vpl_weight.sum())
     offset = vpl_position[vpl] - texel_position[texel]
-    carries = carries_light(texel_normal[texel], vpl_normal[vpl], offset)
+    carries = np.empty(_SAMPLED_PATHS, dtype=np.bool_)
+    carries_light(texel_position[texel], texel_normal[texel], vpl_position[vpl], vpl_normal[vpl], carries)
     cos_texel = np.einsum("nc,nc->n", texel_normal[texel], offset)
     cos_vpl = -np.einsum("nc,nc->n", vpl_normal[vpl], offset)
     light = (cos_texel * cos_vpl / np.maximum(np.einsum("nc,nc->n", offset, offset), 1e-300) ** 2)[carries]

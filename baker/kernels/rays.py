@@ -8,7 +8,10 @@ import math
 
 from numba import njit, prange
 
-CARRIES = 1e-6  # the cosine above which a path carries light (see visibility.carries_light)
+# The cosine above which a path carries light (leaves one surface, reaches the other's front):
+# 1e-6, not 0, so that a coplanar pair is not in front at one scene scale and behind at
+# another by rounding.
+CARRIES = 1e-6
 
 
 @njit(cache=True, inline="always")
@@ -18,6 +21,15 @@ def _carries(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz):
     if d == 0.0:
         return False
     return (nx * dx + ny * dy + nz * dz) > CARRIES * d and (mx * dx + my * dy + mz * dz) < -CARRIES * d
+
+
+@njit(parallel=True, cache=True)
+def carries(position, normal, other_position, other_normal, out):
+    """out[i]: does the path from point i (position, normal) to other point i carry light?"""
+    for i in prange(position.shape[0]):
+        out[i] = _carries(position[i, 0], position[i, 1], position[i, 2], normal[i, 0], normal[i, 1], normal[i, 2],
+                          other_position[i, 0], other_position[i, 1], other_position[i, 2], other_normal[i, 0],
+                          other_normal[i, 1], other_normal[i, 2])
 
 
 @njit(parallel=True, cache=True)

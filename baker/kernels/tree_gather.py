@@ -191,6 +191,14 @@ def _term(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz, a, seed_exponent):
     return cp * cc / (math.pi * (d2 + a))
 
 
+@njit(cache=True, inline="always")
+def _heap_swap(keys, items, lows, highs, a, b):
+    keys[a], keys[b] = keys[b], keys[a]
+    items[a], items[b] = items[b], items[a]
+    lows[a], lows[b] = lows[b], lows[a]
+    highs[a], highs[b] = highs[b], highs[a]
+
+
 @njit(cache=True, error_model="numpy")
 def _heap_push(keys, items, lows, highs, size, key, item, lo, hi):
     """Push onto a max-heap of `key`s, kept in four parallel arrays; return the new size."""
@@ -200,10 +208,7 @@ def _heap_push(keys, items, lows, highs, size, key, item, lo, hi):
         parent = (i - 1) // 2
         if keys[parent] >= keys[i]:
             break
-        keys[parent], keys[i] = keys[i], keys[parent]
-        items[parent], items[i] = items[i], items[parent]
-        lows[parent], lows[i] = lows[i], lows[parent]
-        highs[parent], highs[i] = highs[i], highs[parent]
+        _heap_swap(keys, items, lows, highs, parent, i)
         i = parent
     return size + 1
 
@@ -224,10 +229,7 @@ def _heap_pop(keys, items, lows, highs, size):
             largest = left + 1
         if largest == i:
             break
-        keys[largest], keys[i] = keys[i], keys[largest]
-        items[largest], items[i] = items[i], items[largest]
-        lows[largest], lows[i] = lows[i], lows[largest]
-        highs[largest], highs[i] = highs[i], highs[largest]
+        _heap_swap(keys, items, lows, highs, largest, i)
         i = largest
     return item, lo, hi, size
 
