@@ -132,3 +132,19 @@ def test_instances_get_charts_of_their_own(sun_file):
                         for i in range(len(scene.instances))])
     # 125 instances of one mesh land in 125 different places of the atlas.
     assert len(np.unique(np.round(centres, 4), axis=0)) == 125
+
+
+def test_no_texel_samples_a_room_corner_edge(tmp_path):
+    # On the edge where two walls meet, each wall sees the other exactly edge-on (no light),
+    # while a hair inside the face the other wall fills a quarter of the view: a sample on the
+    # edge is not what the texel stands for. Chart borders put texel centres there; the
+    # samples must move into their faces.
+    from baker.scene_builder import box, part, point_light, write_scene
+
+    path = write_scene(tmp_path / "room.glb", [part("room", box((0, 0, 0), (2, 2, 2), inward=True))],
+                       [point_light((1, 1, 1))])
+    scene, atlas, soup = _layout(path, resolution=128)
+    texels = build_texel_gbuffer(soup, atlas.width, atlas.height)
+    on_planes = (np.abs(texels.position) < 1e-9) | (np.abs(texels.position - 2) < 1e-9)
+    assert on_planes.sum(axis=1).min() == 1  # every sample on its own wall ...
+    assert on_planes.sum(axis=1).max() == 1  # ... and none on two at once

@@ -1,15 +1,19 @@
 """Conservative rasterization of triangles in lightmap texel space (numba kernel).
 
 A texel that any triangle overlaps gets a sample: at its centre when a triangle covers the
-centre, otherwise at the point of the overlapping triangle closest to the centre (so the
-sample stays inside that triangle). Where several triangles compete, the one nearest the
-centre wins.
+centre, otherwise (and when the centre lies on a chart's border, where xatlas often puts it)
+at the centre of the part of the texel's square that the
+triangle nearest the centre covers. Not at that triangle's point closest to the centre: that lies on its edge,
+and on the edge of a room's corner the other wall is seen exactly edge-on and sends no light,
+while everywhere a hair inside it fills a quarter of the view (the Monte Carlo reference
+found the bake's corner texels 10-30% dark).
 """
 
 import numpy as np
 from numba import njit
 
 _EPS = 1e-9
+_NEAR = 1e-3  # texels: how far around a covered centre the surface must go on for it to be inside
 
 
 @njit(cache=True)
@@ -49,6 +53,80 @@ def _closest_point(px, py, ax, ay, bx, by, cx, cy):
             else:
                 best_u, best_v = 1.0 - t, t
     return best_u, best_v, best_d2
+
+
+@njit(cache=True)
+def _footprint_centre(x0, y0, ax, ay, bx, by, cx, cy):
+    """Centroid of triangle abc clipped to the square [x0, x0+1] x [y0, y0+1], and its area
+    (Sutherland-Hodgman against the four sides, then the shoelace formula)."""
+    px = np.empty(8)
+    py = np.empty(8)
+    qx = np.empty(8)
+    qy = np.empty(8)
+    px[0], py[0], px[1], py[1], px[2], py[2] = ax, ay, bx, by, cx, cy
+    n = 3
+    for side in range(4):
+        m = 0
+        for k in range(n):
+            sx, sy = px[k], py[k]
+            ex, ey = px[(k + 1) % n], py[(k + 1) % n]
+            # Signed distance inside the half-plane of this side.
+            if side == 0:
+                ds, de = sx - x0, ex - x0
+            elif side == 1:
+                ds, de = x0 + 1.0 - sx, x0 + 1.0 - ex
+            elif side == 2:
+                ds, de = sy - y0, ey - y0
+            else:
+                ds, de = y0 + 1.0 - sy, y0 + 1.0 - ey
+            if ds >= 0.0:
+                qx[m], qy[m] = sx, sy
+                m += 1
+            if (ds >= 0.0) != (de >= 0.0):
+                f = ds / (ds - de)
+                qx[m], qy[m] = sx + f * (ex - sx), sy + f * (ey - sy)
+                m += 1
+        n = m
+        for k in range(n):
+            px[k], py[k] = qx[k], qy[k]
+        if n == 0:
+            return 0.0, 0.0, 0.0
+    area = 0.0
+    gx = 0.0
+    gy = 0.0
+    for k in range(n):
+        cross = px[k] * py[(k + 1) % n] - px[(k + 1) % n] * py[k]
+        area += cross
+        gx += (px[k] + px[(k + 1) % n]) * cross
+        gy += (py[k] + py[(k + 1) % n]) * cross
+    if abs(area) < 1e-12:
+        return 0.0, 0.0, 0.0
+    return gx / (3.0 * area), gy / (3.0 * area), 0.5 * abs(area)
+
+
+@njit(cache=True)
+def _inside_footprint(i, j, ax, ay, bx, by, cx, cy, u, v):
+    """Barycentrics of the centre of texel (i, j)'s square clipped to the triangle, or (u, v)
+    where that part has no area."""
+    fx, fy, area = _footprint_centre(i, j, ax, ay, bx, by, cx, cy)
+    if area <= 1e-9:
+        return u, v
+    return _barycentric(fx, fy, ax, ay, bx, by, cx, cy)
+
+
+@njit(cache=True)
+def _barycentric(px, py, ax, ay, bx, by, cx, cy):
+    """Barycentrics (of b, of c) of p, clamped into the triangle."""
+    v0x, v0y = bx - ax, by - ay
+    v1x, v1y = cx - ax, cy - ay
+    v2x, v2y = px - ax, py - ay
+    den = v0x * v1y - v1x * v0y
+    u = max((v2x * v1y - v1x * v2y) / den, 0.0)
+    v = max((v0x * v2y - v2x * v0y) / den, 0.0)
+    total = u + v
+    if total > 1.0:
+        u, v = u / total, v / total
+    return u, v
 
 
 @njit(cache=True)
@@ -106,6 +184,7 @@ def rasterize_texels(uv_px, out_triangle, out_bary, out_dist2):
     """
     height, width = out_triangle.shape
     skipped = 0
+    around = np.zeros((height, width), dtype=np.int32)  # bit q: point q around the centre is covered
     for t in range(uv_px.shape[0]):
         ax, ay = uv_px[t, 0, 0], uv_px[t, 0, 1]
         bx, by = uv_px[t, 1, 0], uv_px[t, 1, 1]
@@ -117,14 +196,33 @@ def rasterize_texels(uv_px, out_triangle, out_bary, out_dist2):
         for j in range(j0, j1 + 1):
             for i in range(i0, i1 + 1):
                 u, v, d2 = _closest_point(i + 0.5, j + 0.5, ax, ay, bx, by, cx, cy)
+                if d2 == 0.0:
+                    for q in range(4):  # four points around the centre: which are on the surface?
+                        qx = i + 0.5 + (_NEAR if q & 1 else -_NEAR)
+                        qy = j + 0.5 + (_NEAR if q & 2 else -_NEAR)
+                        if _closest_point(qx, qy, ax, ay, bx, by, cx, cy)[2] == 0.0:
+                            around[j, i] |= 1 << q
                 if d2 >= out_dist2[j, i]:
                     continue
                 if d2 > 0.0 and not _overlaps_texel(i, j, ax, ay, bx, by, cx, cy):
                     continue
+                if d2 > 0.0:
+                    u, v = _inside_footprint(i, j, ax, ay, bx, by, cx, cy, u, v)
                 out_dist2[j, i] = d2
                 out_triangle[j, i] = t
                 out_bary[j, i, 0] = u
                 out_bary[j, i, 1] = v
+    # A covered centre with uncovered points around it lies on a chart's border (an edge or a
+    # corner; on an edge two triangles share, all four are covered): into the footprint too.
+    for j in range(height):
+        for i in range(width):
+            t = out_triangle[j, i]
+            u, v = out_bary[j, i, 0], out_bary[j, i, 1]
+            if t < 0 or out_dist2[j, i] > 0.0 or around[j, i] == 15:
+                continue
+            out_bary[j, i, 0], out_bary[j, i, 1] = _inside_footprint(
+                i, j, uv_px[t, 0, 0], uv_px[t, 0, 1], uv_px[t, 1, 0], uv_px[t, 1, 1], uv_px[t, 2, 0], uv_px[t, 2, 1],
+                u, v)
     return skipped
 
 
