@@ -94,6 +94,12 @@ class BakeOptions:
                   "tree's cut, so light stops at walls; none lets it pass, as in the report; auto "
                   "turns embree on where sampled paths are blocked", "choices": VISIBILITIES},
     )
+    visibility_samples: int = field(
+        default=4,
+        metadata={"help": "second bounce with embree: rays per texel tile probe and cut node; the share "
+                  "that reaches the node's VPLs (the first ray to a representative, the others to its "
+                  "weight quantiles) scales its light, so a node half behind a wall counts half"},
+    )
     direct_shadows: str = field(
         default="shadowmap",
         metadata={"help": "direct light's visibility: shadowmap (the light images, PCF) or embree "
@@ -158,6 +164,8 @@ class BakeOptions:
                  f"--indirect-visibility must be one of {', '.join(VISIBILITIES)}, got {self.indirect_visibility!r}")
         _require(self.direct_shadows in SHADOWS,
                  f"--direct-shadows must be one of {', '.join(SHADOWS)}, got {self.direct_shadows!r}")
+        _require(isinstance(self.visibility_samples, int) and 1 <= self.visibility_samples <= 64,
+                 f"--visibility-samples must be an integer from 1 to 64, got {self.visibility_samples!r}")
         _require(self.indirect_visibility != "embree" or self.gather in ("tree", "auto"),
                  f"--indirect-visibility embree casts rays along the tree's cut: it needs --gather tree or "
                  f"auto, not {self.gather}")

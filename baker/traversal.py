@@ -2,11 +2,13 @@
 traversal with or without Embree visibility, and the cost model `auto` uses.
 
 Visibility (issue 5) runs the traversal in two passes over groups of tiles: the cut of every
-tile (nodes to evaluate exactly, nodes to approximate) is recorded, one occlusion ray is cast
-from each of the tile's five probe texels to every cut node (to a VPL of the node that carries
-light to the texel, see kernels/rays.py), every texel casts its own where the probes disagree,
-and the cut is evaluated with the blocked nodes left out. Rays are therefore bounded by the
-cut, not by texels x VPLs; visibility is resolved per tile and node except at its borders.
+tile (nodes to evaluate exactly, nodes to approximate) is recorded; from each of the tile's
+nine probe texels, --visibility-samples rays go to every cut node (to VPLs at the node's
+weight quantiles, see kernels/rays.py) and the share that arrives scales the node's light;
+where the probes see different shares every texel casts its own. Rays are therefore bounded
+by the cut, not by texels x VPLs; visibility is resolved per tile and node except at its
+borders. (One ray to one chosen VPL per probe, five probes, erred by 48% at some texels of a
+64² Cornell box beside its blocks; 4 rays and 9 probes by 2.8%.)
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ def traverse(texels, tree, tiles, frame, options, method, out, error_bound, tile
         tree_gather(tile_arrays, tree_arrays, params, _chunks(len(radius)), local_out, local_bound, stats)
     else:
         info["visibility"] = _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder,
-                                               vpl_triangle, local_out, local_bound, stats)
+                                               vpl_triangle, options, local_out, local_bound, stats)
     scale = 1.0 / frame.size**2
     out += local_out * scale
     error_bound += local_bound * scale
@@ -86,21 +88,24 @@ def traverse(texels, tree, tiles, frame, options, method, out, error_bound, tile
     }
 
 
-def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder, vpl_triangle, out, bound,
-                      stats) -> dict:
+def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder, vpl_triangle, options, out,
+                      bound, stats) -> dict:
     """Both passes of the visible gather (see the module), group of tiles by group."""
     position, _, order, tile_start = tile_arrays[:4]
     n_tiles = len(tile_start) - 1
     probes = _probe_texels(position, order, tile_start, tile_arrays[4], tile_arrays[6])  # (T, P)
+    probe_quantiles = _quantile_vpls(tree, probes.shape[1])  # each probe aims at its own part of the node
     # Each node's ray targets, real surface points: its brightest VPL, the VPL nearest its mean,
     # and its six VPLs farthest along the axes (the texel's side of a node that straddles it):
     # the first that carries light to the texel (a path that carries none says nothing about
     # the node's other VPLs), or the brightest where none does.
     world = frame.centre + tree.position * frame.size
     targets = (world, tree.normal, vpl_triangle, np.stack([tree.rep_vpl, tree.central_vpl], axis=1), tree.extreme_vpl)
+    samples = options.visibility_samples
+    texel_quantiles = _quantile_vpls(tree, samples)
     texel_triangle = texels.texel_triangle
     longest = int(np.diff(tile_start).max())
-    counts = {"cut_nodes": 0, "blocked": 0, "mixed": 0}
+    counts = {"cut_nodes": 0, "blocked": 0, "partly_blocked": 0, "mixed": 0}
     capacity = _CUT_CAPACITY
     for first in range(0, n_tiles, _GROUP_TILES):
         group = np.arange(first, min(first + _GROUP_TILES, n_tiles), dtype=np.int64)
@@ -116,45 +121,65 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             capacity = int(cut_count.max())
         rows, cols = np.nonzero(np.arange(capacity)[None, :] < cut_count[:, None])  # row-major: tile by tile
         node = cut_nodes[rows, cols].astype(np.int64)
-        # One ray from each probe texel of the tile (its centre and its extremes) to the node.
+        # One ray from each probe texel of the tile (its centre and its extremes), each to a
+        # VPL at its own weight quantile of the node: where all arrive, or none, the whole tile
+        # sees all of the node, or none of it.
         probe = probes[group[rows]]
-        blocked = occluder.blocked_from_nodes(probe.reshape(-1), np.repeat(node, probe.shape[1]), texels,
-                                              texel_triangle, targets).reshape(probe.shape)
-        # 1 visible from every probe, 0 from none, 2 mixed: then every texel casts its own ray.
-        code = np.where(blocked.all(axis=1), 0, np.where(blocked.any(axis=1), 2, 1)).astype(np.uint8)
-        visible = np.zeros((len(group), capacity), dtype=np.uint8)
+        column = np.tile(np.arange(probe.shape[1]), len(probe))
+        share = occluder.visible_share(probe.reshape(-1), np.repeat(node, probe.shape[1]), texels, texel_triangle,
+                                       targets, probe_quantiles, column).reshape(probe.shape)
+        # Where they differ (-1, mixed), every texel of the tile finds its own share with
+        # --visibility-samples rays.
+        agree = (share == share[:, :1]).all(axis=1)
+        code = np.where(agree, share[:, 0], -1.0).astype(np.float32)
+        visible = np.zeros((len(group), capacity), dtype=np.float32)
         visible[rows, cols] = code
-        mixed = np.flatnonzero(code == 2)
+        mixed = np.flatnonzero(~agree)
         mixed_start = np.searchsorted(rows[mixed], np.arange(len(group) + 1)).astype(np.int64)
         texel_masks = _texel_masks(texels, texel_triangle, order, tile_start, group[rows[mixed]], node[mixed],
-                                   targets, occluder, longest)
+                                   targets, texel_quantiles, occluder, longest)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, tile_error, out, bound)
         counts["cut_nodes"] += len(node)
         counts["blocked"] += int((code == 0).sum())
+        counts["partly_blocked"] += int(((code > 0) & (code < 1)).sum())
         counts["mixed"] += len(mixed)
-    return {**counts, "probes_per_tile": int(probes.shape[1]),
-            "bound": "certified without visibility; visibility is one ray per tile probe and cut node, "
-                     "and one per texel where the probes disagree"}
+    return {**counts, "probes_per_tile": int(probes.shape[1]), "rays_per_node": samples,
+            "bound": f"certified without visibility; visibility is the share of {samples} rays per tile probe "
+                     "and cut node that reach it, and as many per texel where the probes disagree"}
 
 
-def _texel_masks(texels, texel_triangle, order, tile_start, tiles, nodes, targets, occluder, longest) -> np.ndarray:
-    """(len(tiles), longest) bool: which texels of each tile see the node paired with it."""
+def _texel_masks(texels, texel_triangle, order, tile_start, tiles, nodes, targets, quantiles, occluder,
+                 longest) -> np.ndarray:
+    """(len(tiles), longest) float32: the share of the node paired with each tile that each of
+    its texels sees."""
     counts = tile_start[tiles + 1] - tile_start[tiles]
-    masks = np.zeros((len(tiles), longest), dtype=np.bool_)
+    masks = np.zeros((len(tiles), longest), dtype=np.float32)
     if len(tiles) == 0:
         return masks
     entry = np.repeat(np.arange(len(tiles)), counts)
     slot = np.arange(len(entry)) - np.repeat(np.cumsum(counts) - counts, counts)
     texel = order[tile_start[tiles][entry] + slot]
     node = nodes[entry]
-    masks[entry, slot] = ~occluder.blocked_from_nodes(texel, node, texels, texel_triangle, targets)
+    masks[entry, slot] = occluder.visible_share(texel, node, texels, texel_triangle, targets, quantiles)
     return masks
 
 
+def _quantile_vpls(tree, samples) -> np.ndarray:
+    """(M, samples) int64: each node's VPLs at the weight quantiles (s + 0.5) / samples of its
+    own range (the tree's VPLs are sorted so that every node's are contiguous)."""
+    cumulative = np.cumsum(tree.weight.sum(axis=1))
+    low = np.where(tree.vpl_start > 0, cumulative[np.maximum(tree.vpl_start - 1, 0)], 0.0)
+    span = cumulative[tree.vpl_stop - 1] - low
+    goal = low[:, None] + span[:, None] * (np.arange(samples) + 0.5)[None, :] / samples
+    index = np.searchsorted(cumulative, goal)  # the first VPL whose running sum reaches the goal
+    return np.clip(index, tree.vpl_start[:, None], tree.vpl_stop[:, None] - 1).astype(np.int64)
+
+
 def _probe_texels(position, order, tile_start, centre, axis) -> np.ndarray:
-    """(T, 5) texels each tile casts its rays from: the one nearest its centre, and the ones
-    farthest out along two directions across the tile (perpendicular to its normal cone axis)."""
+    """(T, 9) texels each tile casts its rays from: the one nearest its centre, and the ones
+    farthest out both ways along four directions across the tile (perpendicular to its normal
+    cone axis, 45 degrees apart), so an occluder's edge that cuts off a corner is seen."""
     tile_of = np.repeat(np.arange(len(tile_start) - 1), np.diff(tile_start))
     p = position[order] - centre[tile_of]
     a = axis[tile_of]
@@ -165,8 +190,8 @@ def _probe_texels(position, order, tile_start, centre, axis) -> np.ndarray:
     first, last = tile_start[:-1], tile_start[1:] - 1
     # Rounded to 1e-6 of the scene, so that ties (texels on a regular grid) break the same way
     # at every scene scale, by texel order, not by rounding noise.
-    columns = [np.round(c, 6) for c in (np.linalg.norm(p, axis=1), np.einsum("nc,nc->n", p, u),
-                                        np.einsum("nc,nc->n", p, v))]
+    pu, pv = np.einsum("nc,nc->n", p, u), np.einsum("nc,nc->n", p, v)
+    columns = [np.round(c, 6) for c in (np.linalg.norm(p, axis=1), pu, pv, pu + pv, pu - pv)]
     picks = [np.lexsort((columns[0], tile_of))[first]]
     for values in columns[1:]:
         ranked = np.lexsort((values, tile_of))

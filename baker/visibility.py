@@ -17,10 +17,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .kernels.rays import carries as carries_light
-from .kernels.rays import node_segments, segments
+from .kernels.rays import node_ray_masks, node_rays, ray_shares, segments
 
 RAY_OFFSET = 1e-5  # of the scene's size, along the surface normal at both ends of a ray
 _BATCH_RAYS = 1 << 18
+_CHUNK_PAIRS = 1 << 19  # texel-node pairs whose rays are set up and cast together
 
 
 def embree_missing() -> str | None:
@@ -75,19 +76,32 @@ class Occluder:
                  self._centroids, self.centre, self.size, RAY_OFFSET, start, unit, length)
         return self._cast(start, unit, length)
 
-    def blocked_from_nodes(self, texel, node, texels, texel_triangle, targets) -> np.ndarray:
-        """(n,) bool: blocked from texel[i] to a VPL of light-tree node node[i] (kernels.rays.
-        node_segments chooses which); targets = (VPL world positions, normals, triangles,
-        node representatives (M, 2), node extremes (M, 6))."""
-        n = len(texel)
-        start = np.empty((n, 3), dtype=np.float32)
-        unit = np.empty((n, 3), dtype=np.float32)
-        length = np.empty(n, dtype=np.float32)
+    def visible_share(self, texel, node, texels, texel_triangle, targets, quantile_vpl, column=None) -> np.ndarray:
+        """(n,) float32: the share of light-tree node node[i]'s light texel[i] sees, estimated by
+        rays to its VPLs at weight quantiles (quantile_vpl (M, S), all, or column[i] alone):
+        visible ones over those that carry light, or one ray to its first target's answer where
+        none does (kernels.rays.node_ray_masks). targets = (VPL world positions, normals,
+        triangles, node representatives (M, 2), node extremes (M, 6))."""
         world, vpl_normal, vpl_triangle, representatives, extremes = targets
-        node_segments(texel, node, texels.position, texels.normal, texels.geometric_normal, texel_triangle,
-                      representatives, extremes, world, vpl_normal, vpl_triangle, self._centroids, self.centre,
-                      self.size, RAY_OFFSET, start, unit, length)
-        return self._cast(start, unit, length)
+        column = np.full(len(texel), -1, dtype=np.int64) if column is None else column
+        share = np.empty(len(texel), dtype=np.float32)
+        for a in range(0, len(texel), _CHUNK_PAIRS):  # a chunk's rays fit in memory at any cut size
+            pair = slice(a, min(a + _CHUNK_PAIRS, len(texel)))
+            t, m = texel[pair], node[pair]
+            mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
+            node_ray_masks(t, m, column[pair], quantile_vpl, texels.position, texels.normal, world, vpl_normal, mask,
+                           count)
+            first_ray = np.zeros(len(t) + 1, dtype=np.int64)
+            np.cumsum(count, out=first_ray[1:])
+            rays = int(first_ray[-1])
+            start = np.empty((rays, 3), dtype=np.float32)
+            unit = np.empty((rays, 3), dtype=np.float32)
+            length = np.empty(rays, dtype=np.float32)
+            node_rays(t, m, mask, first_ray, quantile_vpl, texels.position, texels.normal, texels.geometric_normal,
+                      texel_triangle, representatives, extremes, world, vpl_normal, vpl_triangle, self._centroids,
+                      self.centre, self.size, RAY_OFFSET, start, unit, length)
+            ray_shares(first_ray, self._cast(start, unit, length), share[pair])
+        return share
 
     def blocked_towards(self, origin, origin_normal, direction, origin_triangle=None) -> np.ndarray:
         """(n,) bool: does anything lie along the unit `direction` (n, 3) from each point?

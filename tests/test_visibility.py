@@ -102,3 +102,57 @@ def test_ray_traced_direct_shadows_agree_with_the_shadow_maps_away_from_borders(
     assert interior.mean() > 0.5
     np.testing.assert_allclose(b[interior], a[interior], rtol=1e-9, atol=1e-12 * a.max())
     assert np.mean((a > 0) != (b > 0)) < 0.02  # and they disagree on few texels at all
+
+
+def _exactly_visible(result, rows):
+    """Slow reference: every texel of `rows` against every VPL, one Embree ray per pair."""
+    import math
+
+    from baker.gather import vpl_weights
+    from baker.geometry import build_soup
+    from baker.visibility import Occluder
+
+    lg, texels = result.light_gbuffers, result.texels
+    vpls = lg.vpls
+    weight = vpl_weights(lg, result.scene.lights, baker.BakeOptions()).sum(1)
+    keep = weight > 0
+    position, normal, area, weight = vpls.position[keep], vpls.normal[keep], vpls.area[keep], weight[keep]
+    triangle = lg.triangle[vpls.view, vpls.pixel[:, 0], vpls.pixel[:, 1]][keep]
+    soup = build_soup(result.scene, result.atlas)
+    occluder = Occluder.build(soup.positions, 0.5 * (result.scene.bounds[0] + result.scene.bounds[1]),
+                              result.scene.extent)
+    out = np.zeros(len(rows))
+    for n, i in enumerate(rows):
+        offset = position - texels.position[i]
+        d2 = (offset**2).sum(1)
+        d = np.sqrt(d2)
+        cos_p, cos_c = offset @ texels.normal[i] / d, -(offset * normal).sum(1) / d
+        pair = np.flatnonzero((cos_p > 0) & (cos_c > 0))
+        term = weight[pair] * cos_p[pair] * cos_c[pair] / (math.pi * (d2[pair] + area[pair] / math.pi))
+        m = len(pair)
+        blocked = occluder.blocked(np.repeat(texels.position[i][None], m, 0),
+                                   np.repeat(texels.geometric_normal[i][None], m, 0), position[pair], normal[pair],
+                                   np.full(m, texels.texel_triangle[i]), triangle[pair])
+        out[n] = term[~blocked].sum()
+    return out
+
+
+def test_a_node_partly_behind_a_box_counts_for_the_share_of_rays_that_reach_it():
+    # The Cornell box's two blocks hide parts of the light-tree nodes the cut keeps. Against
+    # one ray per texel and VPL, the visible bake errs (relative to each texel's total light)
+    # by what its rays per node resolve: more rays, less error, and at the default 4 a little
+    # (measured 0.92% and 0.62% RMSE at 128²; one ray to one chosen VPL from five probes
+    # erred by 48% at some texels of a 64² bake).
+    rng = np.random.default_rng(0)
+    errors = {}
+    for samples in (1, 4):
+        result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(
+            SMALL, resolution=128, light_resolution=128, indirect_visibility="embree", visibility_samples=samples))
+        if not errors:
+            rows = rng.choice(result.texels.count, 80, replace=False)
+            exact = _exactly_visible(result, rows)
+        total = exact + result.direct[rows].sum(1)
+        lit = total > 0
+        errors[samples] = np.sqrt(np.mean(((result.indirect[rows].sum(1) - exact)[lit] / total[lit]) ** 2))
+    assert errors[4] < 0.7 * errors[1]
+    assert errors[4] < 0.01, errors

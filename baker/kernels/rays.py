@@ -32,36 +32,94 @@ def carries(position, normal, other_position, other_normal, out):
                           other_normal[i, 1], other_normal[i, 2])
 
 
-@njit(parallel=True, cache=True)
-def node_segments(texel, node, texel_position, texel_normal, texel_geometric_normal, texel_triangle,
-                  representatives, extremes, vpl_position, vpl_normal, vpl_triangle, centroids, centre, size,
-                  offset, start, unit, length):
-    """Segments from texels texel[i] to a VPL of tree nodes node[i]: the first of the node's
+@njit(cache=True, inline="always")
+def _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position, vpl_normal):
+    """The VPL of node m a ray from texel t aims at first: the first of the node's
     representatives (M, 2) and its extreme VPL on the texel's side (extremes (M, 6), along
     -x +x -y +y -z +z) that carries light to the texel, or the first representative where
-    none does. Ends lifted as in `segments`."""
+    none does."""
+    px, py, pz = texel_position[t, 0], texel_position[t, 1], texel_position[t, 2]
+    nx, ny, nz = texel_normal[t, 0], texel_normal[t, 1], texel_normal[t, 2]
+    axis = 0
+    if abs(ny) > abs(nx) and abs(ny) >= abs(nz):
+        axis = 1
+    elif abs(nz) > abs(nx) and abs(nz) > abs(ny):
+        axis = 2
+    side = texel_normal[t, axis] > 0.0
+    for c in range(3):
+        q = representatives[m, c] if c < 2 else extremes[m, 2 * axis + (1 if side else 0)]
+        if _carries(px, py, pz, nx, ny, nz, vpl_position[q, 0], vpl_position[q, 1], vpl_position[q, 2],
+                    vpl_normal[q, 0], vpl_normal[q, 1], vpl_normal[q, 2]):
+            return q
+    return representatives[m, 0]
+
+
+@njit(parallel=True, cache=True)
+def node_ray_masks(texel, node, column, quantile_vpl, texel_position, texel_normal, vpl_position, vpl_normal, mask,
+                   count):
+    """Which rays pair i (texel[i], node[i]) casts, as bits of mask[i]: bit s (1..S) for the
+    VPL at the node's weight quantile (s - 0.5) / S (quantile_vpl (M, S)) where it carries
+    light to the texel, so the share of the node's light that is blocked can be estimated, not
+    only whether one VPL is (only quantile column[i] where that is not -1); bit 0 alone where
+    none does (then one ray to the node's first target decides: a path that carries no light
+    says nothing about the others). count[i]: how many bits are set."""
+    samples = quantile_vpl.shape[1]
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
         px, py, pz = texel_position[t, 0], texel_position[t, 1], texel_position[t, 2]
         nx, ny, nz = texel_normal[t, 0], texel_normal[t, 1], texel_normal[t, 2]
-        axis = 0
-        if abs(ny) > abs(nx) and abs(ny) >= abs(nz):
-            axis = 1
-        elif abs(nz) > abs(nx) and abs(nz) > abs(ny):
-            axis = 2
-        side = texel_normal[t, axis] > 0.0
-        k = representatives[m, 0]
-        for c in range(3):
-            q = representatives[m, c] if c < 2 else extremes[m, 2 * axis + (1 if side else 0)]
-            if _carries(px, py, pz, nx, ny, nz, vpl_position[q, 0], vpl_position[q, 1], vpl_position[q, 2],
-                        vpl_normal[q, 0], vpl_normal[q, 1], vpl_normal[q, 2]):
-                k = q
-                break
-        ax, ay, az = _lift(px, py, pz, texel_geometric_normal[t, 0], texel_geometric_normal[t, 1],
-                           texel_geometric_normal[t, 2], texel_triangle[t], centroids, centre, size, offset)
-        bx, by, bz = _lift(vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2], vpl_normal[k, 0],
-                           vpl_normal[k, 1], vpl_normal[k, 2], vpl_triangle[k], centroids, centre, size, offset)
-        _store(i, ax, ay, az, bx, by, bz, start, unit, length)
+        bits = 0
+        n = 0
+        for s in range(samples):
+            if column[i] >= 0 and s != column[i]:
+                continue
+            k = quantile_vpl[m, s]
+            if _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
+                        vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+                bits |= 1 << (s + 1)
+                n += 1
+        mask[i] = bits if bits else 1
+        count[i] = max(n, 1)
+
+
+@njit(parallel=True, cache=True)
+def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_normal, texel_geometric_normal,
+              texel_triangle, representatives, extremes, vpl_position, vpl_normal, vpl_triangle, centroids, centre,
+              size, offset, start, unit, length):
+    """The segments node_ray_masks chose, pair i's from row first_ray[i] on, in bit order;
+    ends lifted as in `segments`."""
+    samples = quantile_vpl.shape[1]
+    for i in prange(texel.shape[0]):
+        t, m = texel[i], node[i]
+        ax, ay, az = _lift(texel_position[t, 0], texel_position[t, 1], texel_position[t, 2],
+                           texel_geometric_normal[t, 0], texel_geometric_normal[t, 1], texel_geometric_normal[t, 2],
+                           texel_triangle[t], centroids, centre, size, offset)
+        row = first_ray[i]
+        for s in range(samples + 1):
+            if not (mask[i] >> s) & 1:
+                continue
+            if s == 0:
+                k = _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position,
+                                  vpl_normal)
+            else:
+                k = quantile_vpl[m, s - 1]
+            bx, by, bz = _lift(vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2], vpl_normal[k, 0],
+                               vpl_normal[k, 1], vpl_normal[k, 2], vpl_triangle[k], centroids, centre, size, offset)
+            _store(row, ax, ay, az, bx, by, bz, start, unit, length)
+            row += 1
+
+
+@njit(parallel=True, cache=True)
+def ray_shares(first_ray, blocked, share):
+    """share[i]: the fraction of pair i's rays (rows first_ray[i] to first_ray[i + 1]) that
+    arrive."""
+    for i in prange(share.shape[0]):
+        a, b = first_ray[i], first_ray[i + 1]
+        seen = 0
+        for r in range(a, b):
+            if not blocked[r]:
+                seen += 1
+        share[i] = seen / (b - a)
 
 
 @njit(cache=True, inline="always")

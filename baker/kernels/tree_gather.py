@@ -339,9 +339,9 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_cou
 @njit(parallel=True, cache=True)
 def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, visible, mixed_start,
                  texel_masks, tile_error, out, bound):
-    """Evaluate the cuts tree_cut found for `group`: node k of tile g counts for every texel
-    where visible[g, k] is 1, for none where 0, and where 2 for the texels j of the tile that
-    see it in their row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k)."""
+    """Evaluate the cuts tree_cut found for `group`: node k of tile g counts times visible[g, k]
+    (the share of it the tile sees) for every texel, or, where that is -1, times each texel j's
+    own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k)."""
     tile_start = tiles[3]
     n = group.shape[0]
     max_count = _max_tile(tile_start)
@@ -355,42 +355,45 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
             row = mixed_start[g]
             for k in range(cut_count[g]):
                 m = cut_nodes[g, k]
-                if visible[g, k] == 2:
+                share = visible[g, k]
+                if share < 0.0:
                     _add_masked(m, cut_exact[g, k], texel_masks[row], tiles, tree, params, t, acc)
                     row += 1
-                elif visible[g, k] == 0:
+                elif share == 0.0:
                     continue
                 elif cut_exact[g, k]:
-                    n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
+                    n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share)
                 else:
-                    n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc)
+                    n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc, share)
             _finish_tile(t, tiles, params, batch, n_batch, acc, tile_error[g], out, bound)
 
 
 @njit(cache=True, error_model="numpy")
 def _add_masked(m, exact, mask, tiles, tree, params, t, acc):
-    """Node m (its VPLs, or its representative) for the texels of tile t that `mask` lets see it."""
+    """Node m (its VPLs, or its representative) for the texels of tile t, times each one's
+    share of it in `mask`."""
     texel_position, texel_normal, texel_order, tile_start = tiles[0], tiles[1], tiles[2], tiles[3]
     vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop = tree[0], tree[1], tree[2], tree[3], tree[4], tree[5]
     weight_sum, cone_axis, rep_position, rep_area = tree[8], tree[14], tree[20], tree[21]
     seed_exponent = params[3]
     first = tile_start[t]
     for j in range(tile_start[t + 1] - first):
-        if not mask[j]:
+        if mask[j] == 0.0:
             continue
         i = texel_order[first + j]
         px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
         nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
         if exact:
             for k in range(vpl_start[m], vpl_stop[m]):
-                g = _term(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
-                          vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2], vpl_area[k], seed_exponent)
+                g = mask[j] * _term(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1],
+                                    vpl_position[k, 2], vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2],
+                                    vpl_area[k], seed_exponent)
                 acc[j, 0] += vpl_weight[k, 0] * g
                 acc[j, 1] += vpl_weight[k, 1] * g
                 acc[j, 2] += vpl_weight[k, 2] * g
         else:
-            g = _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
-                      cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+            g = mask[j] * _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
+                                cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
             acc[j, 0] += weight_sum[m, 0] * g
             acc[j, 1] += weight_sum[m, 1] * g
             acc[j, 2] += weight_sum[m, 2] * g
@@ -411,29 +414,31 @@ def _heap_scratch():
 
 
 @njit(cache=True, error_model="numpy")
-def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc):
-    """Queue node m's VPLs for exact evaluation, flushing full batches; return the batch size."""
+def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc, share=1.0):
+    """Queue node m's VPLs (times `share`, the part of them seen) for exact evaluation,
+    flushing full batches; return the batch size."""
     vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop = tree[0], tree[1], tree[2], tree[3], tree[4], tree[5]
     for k in range(vpl_start[m], vpl_stop[m]):
         if n == BATCH:
             _flush_tile(t, tiles, params, batch, n, acc)
             n = 0
         n = _add_entry(batch, n, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2], vpl_normal[k, 0],
-                       vpl_normal[k, 1], vpl_normal[k, 2], vpl_weight[k, 0], vpl_weight[k, 1], vpl_weight[k, 2],
-                       vpl_area[k])
+                       vpl_normal[k, 1], vpl_normal[k, 2], share * vpl_weight[k, 0], share * vpl_weight[k, 1],
+                       share * vpl_weight[k, 2], vpl_area[k])
     return n
 
 
 @njit(cache=True, error_model="numpy")
-def _add_representative(m, tiles, tree, params, t, batch, n, acc):
-    """Queue node m's representative (its weight sum at its mean position, normal the cone axis)."""
+def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0):
+    """Queue node m's representative (its weight sum times `share` at its mean position,
+    normal the cone axis)."""
     weight_sum, cone_axis, rep_position, rep_area = tree[8], tree[14], tree[20], tree[21]
     if n == BATCH:
         _flush_tile(t, tiles, params, batch, n, acc)
         n = 0
     return _add_entry(batch, n, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
-                      cone_axis[m, 1], cone_axis[m, 2], weight_sum[m, 0], weight_sum[m, 1], weight_sum[m, 2],
-                      rep_area[m])
+                      cone_axis[m, 1], cone_axis[m, 2], share * weight_sum[m, 0], share * weight_sum[m, 1],
+                      share * weight_sum[m, 2], rep_area[m])
 
 
 @njit(cache=True, error_model="numpy")
