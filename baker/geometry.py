@@ -91,17 +91,21 @@ def surface_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> Su
     length = np.linalg.norm(normal, axis=1, keepdims=True)
     ok = length[:, 0] > 1e-6  # opposite corner normals can cancel: use the face's normal
     normal = np.where(ok[:, None], normal / np.where(ok, length[:, 0], 1.0)[:, None], geo)
-    texcoord = np.einsum("nk,nkc->nc", b, soup.texcoords[triangle])
-    albedo = np.empty((len(triangle), 3))
-    materials = soup.material[triangle]
-    for index in np.unique(materials):
-        rows = materials == index
-        material = soup.materials[index]
-        color = np.broadcast_to(material.base_color_factor[:3], (rows.sum(), 3))
-        if material.base_color_texture is not None:
-            color = color * sample_srgb_texture(material.base_color_texture, texcoord[rows], material.wrap)
-        albedo[rows] = color
+    albedo = albedo_at(soup, triangle, b)
     return SurfacePoints(position=position, normal=normal, geometric_normal=geo, albedo=albedo)
+
+
+def albedo_at(soup: TriangleSoup, triangle: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Linear albedo (N, 3) at points given by triangle (N,) and all three barycentrics (N, 3)."""
+    materials = soup.material[triangle]
+    albedo = np.array([m.base_color_factor[:3] for m in soup.materials], dtype=np.float64).reshape(-1, 3)[materials]
+    for index, material in enumerate(soup.materials):
+        if material.base_color_texture is None:
+            continue
+        rows = np.flatnonzero(materials == index)
+        texcoord = np.einsum("nk,nkc->nc", b[rows], soup.texcoords[triangle[rows]])
+        albedo[rows] *= sample_srgb_texture(material.base_color_texture, texcoord, material.wrap)
+    return albedo
 
 
 def srgb_to_linear(encoded: np.ndarray) -> np.ndarray:

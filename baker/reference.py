@@ -1,47 +1,66 @@
-"""A converged reference: two-bounce irradiance at every covered texel by Monte Carlo with Embree.
+"""A converged reference: two-bounce irradiance at covered texels by Monte Carlo with Embree.
 
 Independent of the bake's method on purpose (it shares only the scene, the triangle soup and
-the texels' sample points): direct light from every punctual light with one shadow ray, plus
-one bounce by cosine-weighted hemisphere sampling, each hit point lit again by the lights
-with shadow rays. With pdf cos θ / pi the estimator of the indirect irradiance is
-albedo(x) E_direct(x) per sample (x the hit point, lit on its front side), so
+the texels' sample points). The direct term is exact for punctual lights: each light with one
+shadow ray. The one-bounce term is the integral over surface points y seen from the texel x
 
-    E(p) = E_direct(p) + mean over samples of albedo(x) E_direct(x).
+    E_ind(x) = ∫ albedo(y) / pi · E_direct(y) · cos θx cos θy / d² · V(x, y) dA(y),
 
-No emission (punctual lights only) and nothing beyond the second bounce, as in the bake. It
-runs in rounds of samples until every texel's standard error is under `noise` of its value,
-or `max_samples` per texel; the standard error per texel is returned beside the estimate.
-Physical falloff only (the report's seed mode has no radiometry to converge to).
+estimated with two strategies combined by multiple importance sampling (balance heuristic),
+one sample of each per texel and round:
+
+- hemisphere: a cosine-weighted direction from x, its first hit y lit again by every light
+  with shadow rays (area density p_A = cos θx cos θy / (pi d²)); good near x, in corners;
+- photon: a light chosen by power, a direction from it, its first hit y (so lit by it, no
+  shadow ray), connected to x by one ray (density q_l = P(l) · p(direction) · cos θ / d_l²);
+  good where y is bright, such as a ceiling right above a light, which hemisphere samples
+  find too rarely (its heavy tail left 9% noise at 256 samples on the Cornell box).
+
+Each strategy's sample of light l counts albedo(y) E_l(y) · p_A / (p_A + q_l), so each term is
+bounded where either density is large. No emission (punctual lights only) and nothing beyond
+the second bounce, as in the bake. Rounds run until the 95th percentile of the texels'
+relative standard error is under `noise`, or `max_samples`; the standard error per texel is
+returned beside the estimate. Physical falloff only (seed mode has no radiometry).
 """
 
 from __future__ import annotations
 
 import math
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import surface_at
-from .lights import range_window, spot_attenuation
+from .geometry import albedo_at
+from .kernels import reference_paths as paths
 
 _EPSILON = 1e-5  # ray offsets, of the scene's size
+_BATCH_RAYS = 1 << 17
+_BATCH_SAMPLES = 1 << 18  # texel samples per batch of rays
+_MIN_ROUNDS = 4  # before the standard error (from round means) is trusted to stop
+_DISK_RADIUS = 0.5 * 1.001  # directional photons start on a disk over the scene's bounding sphere (local units)
 
 
 @dataclass(frozen=True)
 class Reference:
-    irradiance: np.ndarray  # (N, 3) direct + one bounce per covered texel
+    rows: np.ndarray  # (N,) the result's texels estimated (all, or a random subset)
+    irradiance: np.ndarray  # (N, 3) direct + one bounce
     direct: np.ndarray  # (N, 3)
     standard_error: np.ndarray  # (N,) of the channel sum (the direct part is exact: 0 there)
-    samples: int  # hemisphere samples per texel
+    samples: int  # samples per texel (each one of both strategies)
+    rounds: int  # of stratified samples, independent of each other
     rays: int
     seconds: float
-    history: list  # (samples, seconds, median relative standard error) after every round
+    history: list  # one dict per round: samples, seconds, rays, median and RMS relative standard error
 
 
-def reference(result, noise: float = 0.005, max_samples: int = 1024, round_samples: int = 16,
-              seed: int = 0) -> Reference:
-    """Monte Carlo irradiance of a BakeResult's texels (see the module)."""
+def reference(result, noise: float = 0.005, max_samples: int = 1024, round_samples: int = 16, seed: int = 0,
+              texels: int | None = None, strategies: tuple = ("hemisphere", "photon")) -> Reference:
+    """Monte Carlo irradiance of a BakeResult's texels (see the module). `texels` estimates a
+    random subset of that many (their error statistics estimate the whole lightmap's);
+    `strategies` drops one of the two for tests of the weighting."""
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
@@ -53,132 +72,269 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
     size = max(result.scene.extent, 1e-300)
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene, np.ascontiguousarray((soup.positions - centre) / size, dtype=np.float32))
-    tracer = _Tracer(scene, centre, size, ((soup.positions - centre) / size).mean(axis=1))
-    texels = result.texels
-    position, normal, geometric = texels.position, texels.normal, texels.geometric_normal
-    triangle = texels.texel_triangle
-    direct = _direct(tracer, result.scene.lights, position, normal, geometric, triangle)
+    tracer = _Tracer(scene, soup, centre, size)
     rng = np.random.default_rng(seed)
-    total = np.zeros((texels.count, 3))
-    total_sq = np.zeros(texels.count)
-    samples = 0
-    history = []
+    count = result.texels.count
+    rows = np.arange(count) if texels is None or texels >= count else np.sort(rng.choice(count, texels, replace=False))
+    t = result.texels
+    x = _Points(t.position[rows], t.normal[rows], t.geometric_normal[rows], t.texel_triangle[rows])
+    lights = [light for light in result.scene.lights if light.radiant.sum() > 0]
+    emitters = _Emitters(lights, size)
+    direct = _direct(tracer, emitters, x)
     lit = direct.sum(1)
-    while samples < max_samples:
-        for _ in range(round_samples):
-            sample = _bounce(tracer, soup, result.scene.lights, position, normal, geometric, triangle, rng)
-            total += sample
-            total_sq += sample.sum(1) ** 2
+    total = np.zeros((len(rows), 3))
+    round_sq = np.zeros(len(rows))
+    samples, rounds, history = 0, 0, []
+    error = np.zeros(len(rows))
+    grid = math.isqrt(round_samples)
+    step = min(round_samples, max(1, _BATCH_SAMPLES // max(len(rows), 1)))  # samples traced together
+    tiled = x.take(np.tile(np.arange(len(rows)), step))  # numpy's overhead is per call: batch them
+    while samples < max_samples and lights:
+        # A round's samples are stratified over a grid x grid of the unit square (each texel
+        # jittered on its own), so the round's mean is the unit of independence: the standard
+        # error comes from the spread of the round means.
+        n = len(rows)
+        cells = rng.permutation(grid * grid) if grid * grid == round_samples else None
+        this_round = np.zeros((n, 3))
+        for first in range(0, round_samples, step):
+            ks = range(first, min(first + step, round_samples))
+            points = tiled if len(ks) == step else tiled.take(np.s_[:n * len(ks)])
+            sample = np.zeros((n * len(ks), 3))
+            if "hemisphere" in strategies:
+                sample += _hemisphere_sample(tracer, emitters, points, _unit_square(rng, n, cells, ks, grid),
+                                             weighted="photon" in strategies)
+            if "photon" in strategies:
+                flipped = None if cells is None else cells[::-1]
+                sample += _photon_sample(tracer, emitters, points, _unit_square(rng, n, flipped, ks, grid), rng,
+                                         weighted="hemisphere" in strategies)
+            this_round += sample.reshape(len(ks), n, 3).sum(axis=0)
         samples += round_samples
-        mean = total / samples
-        variance = np.maximum(total_sq / samples - mean.sum(1) ** 2, 0.0)
-        error = np.sqrt(variance / max(samples - 1, 1))
-        value = lit + mean.sum(1)
+        rounds += 1
+        total += this_round
+        round_sq += (this_round.sum(1) / round_samples) ** 2
+        mean = total.sum(1) / samples
+        error = np.sqrt(np.maximum(round_sq / rounds - mean**2, 0.0) / max(rounds - 1, 1))
+        value = lit + mean
         relative = error[value > 0] / value[value > 0]
-        history.append((samples, time.perf_counter() - began, float(np.median(relative)) if len(relative) else 0.0))
-        if len(relative) == 0 or np.quantile(relative, 0.95) <= noise:
+        history.append({"samples": samples, "seconds": time.perf_counter() - began, "rays": tracer.rays,
+                        "noise_median": float(np.median(relative)) if len(relative) else 0.0,
+                        "noise_rms": float(np.sqrt(np.mean(relative**2))) if len(relative) else 0.0})
+        if rounds >= _MIN_ROUNDS and (len(relative) == 0 or np.quantile(relative, 0.95) <= noise):
             break
-    return Reference(direct + total / samples, direct, error, samples, tracer.rays, time.perf_counter() - began,
-                     history)
+    return Reference(rows, direct + total / max(samples, 1), direct, error, samples, rounds, tracer.rays,
+                     time.perf_counter() - began, history)
+
+
+def _unit_square(rng, n, cells, ks, grid):
+    """(len(ks) * n, 2) uniform points, n for each sample k of ks: in cell cells[k] of a
+    grid x grid over the unit square when `cells` is given, jittered per texel."""
+    u = rng.random((len(ks) * n, 2))
+    if cells is None:
+        return u
+    cell = np.repeat(np.asarray(cells)[list(ks)], n)
+    return (np.stack([cell // grid, cell % grid], axis=1) + u) / grid
+
+
+@dataclass(frozen=True)
+class _Points:
+    position: np.ndarray  # (n, 3) world
+    normal: np.ndarray  # (n, 3) shading
+    geometric: np.ndarray  # (n, 3)
+    triangle: np.ndarray  # (n,) soup index
+
+    def take(self, rows):
+        return _Points(self.position[rows], self.normal[rows], self.geometric[rows], self.triangle[rows])
 
 
 class _Tracer:
-    """Embree queries in the scene's local frame (centred, divided by its size)."""
+    """Embree queries in the scene's local frame (centred, divided by its size), and the
+    soup's arrays the kernels read."""
 
-    def __init__(self, scene, centre, size, centroids):
-        self.scene, self.centre, self.size, self.centroids, self.rays = scene, centre, size, centroids, 0
-
-    def start(self, position, geometric, triangle):
-        """Ray origins off a surface: _EPSILON along the normal and as far into the triangle (a
-        point on an edge must not start in the plane of the neighbouring face)."""
-        local = (position - self.centre) / self.size + _EPSILON * geometric
-        inward = self.centroids[triangle] - local
-        length = np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-300)
-        return local + inward * np.minimum(0.5, _EPSILON / length)
+    def __init__(self, scene, soup, centre, size):
+        self.scene, self.soup, self.centre, self.size, self.rays = scene, soup, centre, size, 0
+        self.centroids = ((soup.positions - centre) / size).mean(axis=1)
 
     def occluded(self, start, direction, length) -> np.ndarray:
-        self.rays += len(start)
-        if len(start) == 0:
-            return np.zeros(0, dtype=bool)
-        hit = self.scene.run(np.ascontiguousarray(start, dtype=np.float32), np.ascontiguousarray(direction, np.float32),
-                             dists=np.ascontiguousarray(length, dtype=np.float32), query="OCCLUDED")
-        return np.asarray(hit) != -1
+        out = np.zeros(len(start), dtype=bool)
+
+        def run(a, b):
+            hit = self.scene.run(start[a:b], direction[a:b], dists=length[a:b], query="OCCLUDED")
+            out[a:b] = np.asarray(hit) != -1
+
+        self._batches(len(start), run)
+        return out
 
     def closest(self, start, direction):
-        self.rays += len(start)
-        hit = self.scene.run(np.ascontiguousarray(start, dtype=np.float32), np.ascontiguousarray(direction, np.float32),
-                             output=1)
-        return (np.asarray(hit["primID"]).astype(np.int64), np.stack([hit["u"], hit["v"]], axis=1).astype(np.float64),
-                np.asarray(hit["tfar"], dtype=np.float64))
+        """(triangle (n,) with -1 for a miss, barycentrics (n, 2), distance (n,) in world units)."""
+        n = len(start)
+        triangle, bary, distance = np.full(n, -1, dtype=np.int64), np.zeros((n, 2)), np.zeros(n)
+
+        def run(a, b):
+            hit = self.scene.run(start[a:b], direction[a:b], output=1)
+            triangle[a:b] = hit["primID"]
+            bary[a:b, 0], bary[a:b, 1] = hit["u"], hit["v"]
+            distance[a:b] = np.asarray(hit["tfar"], dtype=np.float64) * self.size
+
+        self._batches(n, run)
+        return triangle, bary, distance
+
+    def surface(self, triangle, bary) -> tuple[_Points, np.ndarray]:
+        """Surface points (and their albedo) where rays hit (triangle >= 0)."""
+        n = len(triangle)
+        position, normal, geometric = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        paths.hit_points(triangle, bary, self.soup.positions, self.soup.normals, self.soup.geometric_normals,
+                         position, normal, geometric)
+        b = np.concatenate([1.0 - bary.sum(1, keepdims=True), bary], axis=1)
+        albedo = albedo_at(self.soup, np.maximum(triangle, 0), b)
+        return _Points(position, normal, geometric, triangle), albedo
+
+    def _batches(self, n, run):
+        # embreex lets go of the GIL while it traces: batches on threads use every core.
+        self.rays += n
+        starts = list(range(0, n, _BATCH_RAYS))
+        if len(starts) > 1:
+            with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+                list(pool.map(lambda a: run(a, min(a + _BATCH_RAYS, n)), starts))
+        elif n:
+            run(0, n)
 
 
-def _direct(tracer, lights, position, normal, geometric, triangle) -> np.ndarray:
-    """DESIGN.md's direct irradiance, each light's visibility by one shadow ray."""
-    out = np.zeros((len(position), 3))
-    start = tracer.start(position, geometric, triangle)
-    for light in lights:
-        if light.kind == "directional":
-            to_light = np.broadcast_to(-light.direction, position.shape)
-            falloff = np.ones(len(position))
-            length = np.full(len(position), 4.0)  # beyond the scene (local units)
-        else:
-            offset = light.position - position
-            d = np.maximum(np.linalg.norm(offset, axis=1), 1e-300)
-            to_light = offset / d[:, None]
-            falloff = range_window(d, light.range) / d**2
-            if light.kind == "spot":
-                falloff = falloff * spot_attenuation(-to_light @ light.direction, light.inner_cone, light.outer_cone)
-            length = np.maximum(d / tracer.size - _EPSILON, 0.0)
-        cos = np.einsum("nc,nc->n", normal, to_light)
-        faces = (cos > 0) & (np.einsum("nc,nc->n", geometric, to_light) > 0) & (falloff > 0)
-        rows = np.flatnonzero(faces)
-        visible = ~tracer.occluded(start[rows], to_light[rows], length[rows])
-        rows = rows[visible]
-        out[rows] += (cos[rows] * falloff[rows])[:, None] * light.radiant[None, :]
+def _rays(n):
+    return np.zeros((n, 3), dtype=np.float32), np.zeros((n, 3), dtype=np.float32), np.zeros(n, dtype=np.float32)
+
+
+class _Emitters:
+    """Photon emission: a light chosen in proportion to its power, then a direction uniform
+    over its sphere, its spot cone, or (directional) a start uniform over a disk covering the
+    scene; and each light's terms at surface points: its irradiance before shadowing, the
+    area density of its photons there, and the shadow ray."""
+
+    def __init__(self, lights, size):
+        self.lights = lights
+        self.disk_area = math.pi * (_DISK_RADIUS * size) ** 2
+        self.kind = np.array([_KIND[light.kind] for light in lights], dtype=np.int64)
+        self.lowest_cos = np.array([-1.0 if light.kind == "point" else math.cos(light.outer_cone) for light in lights])
+        solid_angle = 2 * math.pi * (1 - self.lowest_cos)
+        measure = np.where(self.kind == paths.DIRECTIONAL, self.disk_area, solid_angle)
+        power = np.array([light.radiant.sum() for light in lights]) * measure
+        self.chance = power / power.sum() if len(power) and power.sum() > 0 else power
+        self.density_scale = np.divide(self.chance, measure, out=np.zeros_like(self.chance), where=measure > 0)
+        self.position = np.array([light.position for light in lights], dtype=np.float64).reshape(-1, 3)
+        self.direction = np.array([light.direction for light in lights], dtype=np.float64).reshape(-1, 3)
+
+    def emit(self, u, rng, tracer):
+        """(light index (n,), ray start (n, 3) and unit direction (n, 3), local) from uniform u (n, 2)."""
+        light = np.minimum(np.searchsorted(np.cumsum(self.chance), rng.random(len(u)) * self.chance.sum()),
+                           len(self.lights) - 1)
+        start, direction, _ = _rays(len(u))
+        paths.photon_rays(u, light, self.kind, self.position, self.direction, self.lowest_cos, _DISK_RADIUS,
+                          tracer.centre, tracer.size, start, direction)
+        return light, start, direction
+
+    def terms(self, index, points: _Points, tracer):
+        """Light `index` at the points: (irradiance before shadowing (n, 3), photon density (n,),
+        shadow rays (start, unit, length))."""
+        light = self.lights[index]
+        n = len(points.position)
+        irradiance, density = np.zeros((n, 3)), np.zeros(n)
+        start, unit, length = _rays(n)
+        scale = 1.0 / max(0.001, math.cos(light.inner_cone) - math.cos(light.outer_cone))
+        paths.light_terms(self.kind[index], light.position, light.direction, light.radiant, light.range, scale,
+                          -math.cos(light.outer_cone) * scale, math.cos(light.outer_cone), self.density_scale[index],
+                          points.position, points.normal, points.geometric, points.triangle, tracer.centroids,
+                          tracer.centre, tracer.size, _EPSILON, irradiance, density, start, unit, length)
+        return irradiance, density, (start, unit, length)
+
+    def shadowed(self, index, points: _Points, tracer) -> np.ndarray:
+        """Light `index`'s direct irradiance at the points (n, 3), one shadow ray per lit point."""
+        irradiance, _, rays = self.terms(index, points, tracer)
+        rows = np.flatnonzero(irradiance.sum(1) > 0)
+        irradiance[rows[tracer.occluded(*(a[rows] for a in rays))]] = 0.0
+        return irradiance
+
+
+_KIND = {"point": paths.POINT, "spot": paths.SPOT, "directional": paths.DIRECTIONAL}
+
+
+def _direct(tracer, emitters, points: _Points) -> np.ndarray:
+    return sum((emitters.shadowed(i, points, tracer) for i in range(len(emitters.lights))),
+               np.zeros((len(points.position), 3)))
+
+
+def _hemisphere_sample(tracer, emitters, x: _Points, u, weighted) -> np.ndarray:
+    """A cosine-weighted direction per row (about the shading normal), its hit lit by every
+    light. A direction below the facet (where shading and facet normals differ) lands on the
+    facet itself, as a smooth surface would be seen there."""
+    n = len(x.position)
+    start, direction, _ = _rays(n)
+    paths.hemisphere_rays(u, x.position, x.normal, x.geometric, x.triangle, tracer.centroids, tracer.centre,
+                          tracer.size, _EPSILON, start, direction)
+    triangle, bary, distance = tracer.closest(start, direction)
+    p_area = np.zeros(n)
+    paths.hemisphere_hits(triangle, distance, direction.astype(np.float64), x.normal, tracer.soup.geometric_normals[
+        np.maximum(triangle, 0)], p_area)
+    rows = np.flatnonzero(p_area > 0)
+    y, albedo = tracer.surface(triangle[rows], bary[rows])
+    out = np.zeros((n, 3))
+    for index in range(len(emitters.lights)):
+        irradiance, density, rays = emitters.terms(index, y, tracer)
+        lit = np.flatnonzero(irradiance.sum(1) > 0)
+        lit = lit[~tracer.occluded(*(a[lit] for a in rays))]
+        weight = p_area[rows[lit]] / (p_area[rows[lit]] + density[lit]) if weighted else 1.0
+        out[rows[lit]] += albedo[lit] * irradiance[lit] * np.reshape(weight, (-1, 1))
     return out
 
 
-def _bounce(tracer, soup, lights, position, normal, geometric, triangle, rng) -> np.ndarray:
-    """One cosine-weighted sample per texel (about the shading normal): albedo(x) E_direct(x)
-    at the hit point x. A direction below the facet (where shading and facet normals differ)
-    lands on the facet itself, as a smooth surface would be seen there."""
-    n = len(position)
-    u1, u2 = rng.random(n), rng.random(n)
-    r, phi = np.sqrt(u1), 2 * math.pi * u2
-    tangent = np.cross(normal, np.where(np.abs(normal[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-    bitangent = np.cross(normal, tangent)
-    direction = ((r * np.cos(phi))[:, None] * tangent + (r * np.sin(phi))[:, None] * bitangent
-                 + np.sqrt(np.maximum(1 - u1, 0.0))[:, None] * normal)
+def _photon_sample(tracer, emitters, x: _Points, u, rng, weighted) -> np.ndarray:
+    """A photon per row: its first hit y, lit by its light, connected to the texel."""
+    n = len(x.position)
+    light, start, direction = emitters.emit(u, rng, tracer)
+    triangle, bary, _ = tracer.closest(start, direction)
+    rows = np.flatnonzero(triangle >= 0)
+    y, albedo = tracer.surface(triangle[rows], bary[rows])
+    lit, density = np.zeros((len(rows), 3)), np.zeros(len(rows))
+    for index in range(len(emitters.lights)):
+        mine = np.flatnonzero(light[rows] == index)
+        lit[mine], density[mine], _ = emitters.terms(index, y.take(mine), tracer)
+    keep = np.flatnonzero((lit.sum(1) > 0) & (density > 0))
+    rows, y, lit, density, albedo = rows[keep], y.take(keep), lit[keep], density[keep], albedo[keep]
+    x = x.take(rows)
+    start, unit, length = _rays(len(rows))
+    p_area = np.zeros(len(rows))
+    paths.connections(x.position, x.normal, x.geometric, x.triangle, y.position, y.geometric, y.triangle,
+                      tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, unit, length, p_area)
+    seen = np.flatnonzero(p_area > 0)
+    seen = seen[~tracer.occluded(start[seen], unit[seen], length[seen])]
+    # f / (p_A + q) with f = albedo / pi · E · cos θx cos θy / d² = albedo · E · p_A.
+    p = p_area[seen]
     out = np.zeros((n, 3))
-    start = tracer.start(position, geometric, triangle)
-    hit_triangle, bary, _ = tracer.closest(start, direction)
-    rows = np.flatnonzero(hit_triangle >= 0)
-    hit_triangle, bary = hit_triangle[rows], bary[rows]
-    surface = surface_at(soup, hit_triangle, bary)
-    front = np.einsum("nc,nc->n", surface.geometric_normal, direction[rows]) < 0  # seen from its front
-    rows = rows[front]
-    surface_rows = np.flatnonzero(front)
-    lit = _direct(tracer, lights, surface.position[surface_rows], surface.normal[surface_rows],
-                  surface.geometric_normal[surface_rows], hit_triangle[surface_rows])
-    out[rows] = surface.albedo[surface_rows] * lit
+    out[rows[seen]] = albedo[seen] * lit[seen] * (p / (p + density[seen] if weighted else density[seen]))[:, None]
     return out
 
 
 def compare(result, ref: Reference) -> dict:
     """The bake's lightmap against the reference, over texels with light (above 1e-3 of the
-    brightest): relative RMSE, 95th-percentile relative error, and the reference's own noise."""
-    baked = (result.direct + result.indirect).sum(axis=1)
+    brightest): relative RMSE, 95th-percentile relative error, and the reference's own noise.
+    The RMSE's square holds the reference's noise too (their errors are independent):
+    `relative_rmse_noise_removed` subtracts its mean square."""
+    baked = (result.direct + result.indirect)[ref.rows].sum(axis=1)
     truth = ref.irradiance.sum(axis=1)
     lit = truth > 1e-3 * truth.max() if truth.max() > 0 else np.zeros(len(truth), dtype=bool)
+    if not lit.any():
+        return {"texels_compared": 0, "relative_rmse": 0.0, "relative_rmse_noise_removed": 0.0,
+                "relative_error_p95": 0.0, "reference_noise_median": 0.0, "reference_noise_p95": 0.0,
+                "samples_per_texel": ref.samples, "rays": ref.rays, "seconds": round(ref.seconds, 3)}
     relative = np.abs(baked[lit] - truth[lit]) / truth[lit]
     noise = ref.standard_error[lit] / truth[lit]
+    mean_square = float(np.mean(relative**2))
     return {
         "texels_compared": int(lit.sum()),
-        "relative_rmse": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
-        "relative_error_p95": float(np.quantile(relative, 0.95)) if lit.any() else 0.0,
-        "reference_noise_median": float(np.median(noise)) if lit.any() else 0.0,
-        "reference_noise_p95": float(np.quantile(noise, 0.95)) if lit.any() else 0.0,
+        "texels_in_lightmap": int(result.texels.count),
+        "relative_rmse": math.sqrt(mean_square),
+        "relative_rmse_noise_removed": math.sqrt(max(mean_square - float(np.mean(noise**2)), 0.0)),
+        "relative_error_p95": float(np.quantile(relative, 0.95)),
+        "reference_noise_median": float(np.median(noise)),
+        "reference_noise_p95": float(np.quantile(noise, 0.95)),
         "samples_per_texel": ref.samples,
         "rays": ref.rays,
         "seconds": round(ref.seconds, 3),
