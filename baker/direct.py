@@ -27,9 +27,9 @@ def direct_light(texels: TexelGBuffer, lights, light_gbuffers: LightGBuffers, op
                  scene_extent: float, occluder=None) -> np.ndarray:
     """(N, 3) float64 direct irradiance of every covered texel, W/m² (or lux).
 
-    With --direct-shadows embree (and an occluder) visibility is one ray per texel and light
-    instead of the shadow maps: exact, for comparing the two."""
-    if options.direct_shadows == "embree" and occluder is not None:
+    With --direct-shadows embree or auto (and an occluder) visibility is one ray per texel and
+    light instead of the shadow maps: exact."""
+    if options.direct_shadows != "shadowmap" and occluder is not None:
         return _ray_traced(texels, lights, light_gbuffers, options, scene_extent, occluder)
     return _shadow_mapped(texels, lights, light_gbuffers, options, scene_extent)
 

@@ -15,7 +15,7 @@ from .errors import OptionsError
 
 GATHERS = ("naive", "exact", "intensity", "distance", "tree", "auto")
 VISIBILITIES = ("none", "embree", "auto")
-SHADOWS = ("shadowmap", "embree")
+SHADOWS = ("auto", "shadowmap", "embree")
 
 
 @dataclass(frozen=True)
@@ -101,9 +101,11 @@ class BakeOptions:
                   "weight quantiles) scales its light, so a node half behind a wall counts half"},
     )
     direct_shadows: str = field(
-        default="shadowmap",
-        metadata={"help": "direct light's visibility: shadowmap (the light images, PCF) or embree "
-                  "(one exact ray per texel and light)", "choices": SHADOWS},
+        default="auto",
+        metadata={"help": "direct light's visibility: embree (one exact ray per texel and light), "
+                  "shadowmap (the light images with PCF, the report's method), or auto: embree where "
+                  "embreex imports (on the Cornell box at the defaults shadow maps err by 0.027 RMSE, "
+                  "at shadow edges), shadow maps otherwise", "choices": SHADOWS},
     )
     falloff: str = field(
         default="physical",

@@ -101,7 +101,8 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     occluder, occluder_missing = _occluder(soup, scene, options, second_bounce)
     with timer.stage("direct"):
         direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
-    shadows = {"direct_shadows": options.direct_shadows if occluder is not None else "shadowmap",
+    shadows = {"direct_shadows": "embree" if occluder is not None and options.direct_shadows != "shadowmap"
+               else "shadowmap",
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
@@ -129,7 +130,7 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
 def _occluder(soup, scene, options, second_bounce):
     """An Embree scene of every triangle where a stage may cast rays: (occluder or None, why
     there is none). Asking for embree without embreex is an error; auto only warns."""
-    wanted = options.direct_shadows == "embree" or (second_bounce and options.indirect_visibility != "none")
+    wanted = options.direct_shadows != "shadowmap" or (second_bounce and options.indirect_visibility != "none")
     if not wanted:
         return None, "no stage casts rays"
     missing = embree_missing()
@@ -138,7 +139,7 @@ def _occluder(soup, scene, options, second_bounce):
                               max(scene.extent, 1e-300)), None
     if options.direct_shadows == "embree" or options.indirect_visibility == "embree":
         raise OptionsError(f"embree was asked for but {missing}")
-    warnings.warn(f"{missing}: baking without indirect visibility", BakeWarning, stacklevel=2)
+    warnings.warn(f"{missing}: baking with shadow maps and without indirect visibility", BakeWarning, stacklevel=2)
     return None, missing
 
 

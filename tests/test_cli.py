@@ -239,7 +239,7 @@ def test_without_embreex_auto_warns_and_bakes_and_an_explicit_embree_fails(tmp_p
     out = tmp_path / "lm.exr"
     report = tmp_path / "r.json"
     assert main([str(ASSETS / "two_rooms.glb"), "--out", str(out), "--report", str(report), *SMALL, "--no-mesh"]) == 0
-    assert "bake: warning: embreex cannot be imported (test): baking without indirect visibility" in capsys.readouterr().err
+    assert "bake: warning: embreex cannot be imported (test): baking with shadow maps and without indirect visibility" in capsys.readouterr().err
     visibility = json.loads(report.read_text())["second_bounce"]["visibility"]
     assert visibility["mode"] == "none" and "embreex cannot be imported" in visibility["why"]
     for flag in (["--indirect-visibility", "embree", "--gather", "tree"], ["--direct-shadows", "embree"]):

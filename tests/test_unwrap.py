@@ -143,7 +143,7 @@ def test_no_texel_samples_a_room_corner_edge(tmp_path):
 
     path = write_scene(tmp_path / "room.glb", [part("room", box((0, 0, 0), (2, 2, 2), inward=True))],
                        [point_light((1, 1, 1))])
-    scene, atlas, soup = _layout(path, resolution=128)
+    _, atlas, soup = _layout(path, resolution=128)
     texels = build_texel_gbuffer(soup, atlas.width, atlas.height)
     on_planes = (np.abs(texels.position) < 1e-9) | (np.abs(texels.position - 2) < 1e-9)
     assert on_planes.sum(axis=1).min() == 1  # every sample on its own wall ...

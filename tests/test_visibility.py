@@ -81,10 +81,14 @@ def test_visibility_changes_nothing_where_nothing_occludes(tmp_path, scale):
 
 @pytest.mark.parametrize("asset", ["cornell_box.glb", "doghouse.glb", "spot_room.glb"])
 def test_ray_traced_direct_shadows_agree_with_the_shadow_maps_away_from_borders(asset):
-    options = baker.BakeOptions(resolution=128, light_resolution=512, bounces=1)
+    options = baker.BakeOptions(resolution=128, light_resolution=512, bounces=1, direct_shadows="shadowmap")
     mapped = baker.bake(ASSETS / asset, options)
     traced = baker.bake(ASSETS / asset, dataclasses.replace(options, direct_shadows="embree"))
     assert traced.report["direct_light"]["direct_shadows"] == "embree" and traced.report["direct_light"]["rays"] > 0
+    assert mapped.report["direct_light"]["direct_shadows"] == "shadowmap"
+    default = baker.bake(ASSETS / asset, dataclasses.replace(options, direct_shadows="auto"))
+    assert default.report["direct_light"]["direct_shadows"] == "embree"  # auto: embreex is here
+    np.testing.assert_array_equal(default.direct, traced.direct)
     a, b = mapped.direct.sum(1), traced.direct.sum(1)
     from scipy.ndimage import binary_erosion
 
