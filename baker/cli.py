@@ -48,9 +48,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="also run the Monte Carlo reference (baker.reference, Embree) and put the "
                         "lightmap's relative RMSE and 95th-percentile error against it, with its noise, "
                         "in the report")
-    parser.add_argument("--reference-samples", type=int, default=256,
-                        help="most hemisphere samples per texel the reference takes (default 256; it "
-                        "stops early where its noise is under 0.5%%)")
+    parser.add_argument("--reference-samples", type=int, default=4096,
+                        help="most samples per texel the reference takes (default 4096; it stops early once "
+                        "95%% of its texels have a standard error under 0.5%%)")
+    parser.add_argument("--reference-texels", type=int, default=4096,
+                        help="texels the reference estimates, drawn at random (default 4096; 0: all): "
+                        "their error statistics estimate the whole lightmap's at a fraction of the cost")
     parser.add_argument("--float", action="store_true",
                         help="write 32-bit float instead of half float")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -104,6 +107,8 @@ def _run(argv) -> int:
         raise OptionsError("--compare-reference compares two physical bounces (--bounces 2, --falloff physical)")
     if args.reference_samples < 2:
         raise OptionsError(f"--reference-samples must be at least 2, got {args.reference_samples}")
+    if args.reference_texels < 0:
+        raise OptionsError(f"--reference-texels must not be negative, got {args.reference_texels}")
     if args.error_images and options.bounces == 1:
         raise OptionsError("--error-images needs the second bounce (--bounces 2)")
     if out_mesh is not None and out_mesh.resolve() == args.asset.resolve():
@@ -123,7 +128,7 @@ def _run(argv) -> int:
         if issubclass(warning.category, BakeWarning):
             print(f"bake: warning: {warning.message}", file=sys.stderr)
     if args.compare_reference:
-        result.report["reference"] = _compare_reference(result, args.reference_samples)
+        result.report["reference"] = _compare_reference(result, args.reference_samples, args.reference_texels)
     report = write_outputs(result, args.out, out_mesh=out_mesh, report=args.report,
                            preview=args.preview, half=not args.float, error_images=args.error_images)
     if progress:
@@ -133,7 +138,7 @@ def _run(argv) -> int:
     return EXIT_OK
 
 
-def _compare_reference(result, samples: int) -> dict:
+def _compare_reference(result, samples: int, texels: int) -> dict:
     from .visibility import embree_missing
 
     missing = embree_missing()
@@ -141,7 +146,8 @@ def _compare_reference(result, samples: int) -> dict:
         raise OptionsError(f"--compare-reference needs Embree, but {missing}")
     from .reference import compare, reference
 
-    return compare(result, reference(result, noise=0.005, max_samples=samples, round_samples=min(16, samples)))
+    return compare(result, reference(result, noise=0.005, max_samples=samples, round_samples=min(16, samples),
+                                     texels=texels or None))
 
 
 if __name__ == "__main__":

@@ -53,7 +53,7 @@ class Reference:
     rounds: int  # of stratified samples, independent of each other
     rays: int
     seconds: float
-    history: list  # one dict per round: samples, seconds, rays, median and RMS relative standard error
+    history: list  # per round: samples, seconds, rays, median and RMS relative standard error (compared texels)
 
 
 def reference(result, noise: float = 0.005, max_samples: int = 1024, round_samples: int = 16, seed: int = 0,
@@ -115,7 +115,8 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
         mean = total.sum(1) / samples
         error = np.sqrt(np.maximum(round_sq / rounds - mean**2, 0.0) / max(rounds - 1, 1))
         value = lit + mean
-        relative = error[value > 0] / value[value > 0]
+        compared = _compared(value)
+        relative = error[compared] / value[compared]
         history.append({"samples": samples, "seconds": time.perf_counter() - began, "rays": tracer.rays,
                         "noise_median": float(np.median(relative)) if len(relative) else 0.0,
                         "noise_rms": float(np.sqrt(np.mean(relative**2))) if len(relative) else 0.0})
@@ -312,30 +313,35 @@ def _photon_sample(tracer, emitters, x: _Points, u, rng, weighted) -> np.ndarray
     return out
 
 
-def compare(result, ref: Reference) -> dict:
-    """The bake's lightmap against the reference, over texels with light (above 1e-3 of the
-    brightest): relative RMSE, 95th-percentile relative error, and the reference's own noise.
-    The RMSE's square holds the reference's noise too (their errors are independent):
-    `relative_rmse_noise_removed` subtracts its mean square."""
-    baked = (result.direct + result.indirect)[ref.rows].sum(axis=1)
+def _compared(value: np.ndarray) -> np.ndarray:
+    """Texels whose error counts: light above 1e-3 of the mean (a relative error of nothing
+    means nothing; the mean, not the brightest, so that texels lit only by the bounce count)."""
+    return value > 1e-3 * value.mean() if len(value) and value.mean() > 0 else np.zeros(len(value), dtype=bool)
+
+
+def compare(result, ref: Reference, irradiance: np.ndarray | None = None) -> dict:
+    """The bake's lightmap (or `irradiance` (N, 3) per texel of the result) against the
+    reference, over its texels with light (above 1e-3 of the mean): relative RMSE,
+    95th-percentile relative error, and the reference's own noise. The RMSE's square holds the
+    reference's noise too (their errors are independent): `relative_rmse_noise_removed`
+    subtracts its mean square, an estimate of the bake's error against the truth."""
+    baked = (result.direct + result.indirect if irradiance is None else irradiance)[ref.rows].sum(axis=1)
     truth = ref.irradiance.sum(axis=1)
-    lit = truth > 1e-3 * truth.max() if truth.max() > 0 else np.zeros(len(truth), dtype=bool)
+    lit = _compared(truth)
+    out = {"texels_compared": int(lit.sum()), "texels_in_lightmap": int(result.texels.count),
+           "samples_per_texel": ref.samples, "rays": ref.rays, "seconds": round(ref.seconds, 3)}
     if not lit.any():
-        return {"texels_compared": 0, "relative_rmse": 0.0, "relative_rmse_noise_removed": 0.0,
-                "relative_error_p95": 0.0, "reference_noise_median": 0.0, "reference_noise_p95": 0.0,
-                "samples_per_texel": ref.samples, "rays": ref.rays, "seconds": round(ref.seconds, 3)}
+        return {**out, "relative_rmse": 0.0, "relative_rmse_noise_removed": 0.0, "relative_error_p95": 0.0,
+                "reference_noise_median": 0.0, "reference_noise_rms": 0.0, "reference_noise_p95": 0.0}
     relative = np.abs(baked[lit] - truth[lit]) / truth[lit]
     noise = ref.standard_error[lit] / truth[lit]
     mean_square = float(np.mean(relative**2))
     return {
-        "texels_compared": int(lit.sum()),
-        "texels_in_lightmap": int(result.texels.count),
+        **out,
         "relative_rmse": math.sqrt(mean_square),
         "relative_rmse_noise_removed": math.sqrt(max(mean_square - float(np.mean(noise**2)), 0.0)),
         "relative_error_p95": float(np.quantile(relative, 0.95)),
         "reference_noise_median": float(np.median(noise)),
+        "reference_noise_rms": float(np.sqrt(np.mean(noise**2))),
         "reference_noise_p95": float(np.quantile(noise, 0.95)),
-        "samples_per_texel": ref.samples,
-        "rays": ref.rays,
-        "seconds": round(ref.seconds, 3),
     }

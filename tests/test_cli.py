@@ -258,10 +258,11 @@ def test_compare_reference_puts_the_error_against_monte_carlo_in_the_report(tmp_
                        [point_light((0, 0, 0), intensity=3.0)])
     report = tmp_path / "r.json"
     assert main([str(path), "--out", str(tmp_path / "lm.exr"), "--report", str(report), *SMALL, "--no-mesh",
-                 "--compare-reference", "--reference-samples", "32"]) == 0
+                 "--compare-reference", "--reference-samples", "256", "--reference-texels", "500"]) == 0
     reference = json.loads(report.read_text())["reference"]
-    assert reference["texels_compared"] > 1000 and reference["samples_per_texel"] <= 32
-    assert reference["relative_rmse"] < 0.02 and reference["relative_error_p95"] < 0.03
-    assert reference["reference_noise_median"] < 1e-3
+    assert reference["texels_compared"] == 500 and reference["texels_in_lightmap"] > 1000
+    assert reference["samples_per_texel"] <= 256
+    assert reference["relative_rmse_noise_removed"] < 0.01 and reference["relative_error_p95"] < 0.03
+    assert reference["reference_noise_median"] < 0.01
     assert main([str(path), "--out", str(tmp_path / "x.exr"), *SMALL, "--no-mesh", "--compare-reference",
                  "--bounces", "1"]) == 2
