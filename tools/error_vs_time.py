@@ -12,6 +12,14 @@ into --out, and prints the table. Rows with Embree visibility (`tree 1% + embree
 of their own: time beside the tree without visibility, rays cast, rays per second inside the
 bake, and plain batched embreex occlusion rays per second on the same scene. A last line times
 the tree at 1% with the light images doubled in size (4x the VPLs) on the first asset.
+
+Against the truth (issue 6): per asset, the Monte Carlo reference (`baker.reference`, on
+--reference-texels random texels) gives every method's row a second error column, direct +
+indirect against the reference with its noise removed. Then whole default bakes (timed warm,
+light images 64² to --light-resolution, each a point of baker's curve) face the reference's
+own curve (its RMS noise against its time, scaled from the sampled texels to all of them):
+for each bake, how long the reference takes to reach the same error. Both curves are drawn
+in `reference.png`; `--no-reference` skips all of it.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 import baker  # noqa: E402
 from baker.gather import indirect_light  # noqa: E402
+from baker.reference import compare, reference  # noqa: E402
 
 NO_RAYS = {"indirect_visibility": "none"}
 METHODS = {
@@ -67,8 +76,9 @@ def plain_rays_per_second(occluder, result, count=1 << 21):
     return (occluder.rays - before_rays) / (occluder.seconds - before_seconds)
 
 
-def measure(result, options, reference, occluder=None):
-    """Run one method on a bake's G-buffers: (seconds, metrics dict)."""
+def measure(result, options, reference, occluder=None, ref=None):
+    """Run one method on a bake's G-buffers: (seconds, metrics dict); with `ref` (a Monte
+    Carlo reference) also the bake's error against it (direct + this indirect)."""
     run = (result.texels, result.light_gbuffers, result.scene.lights, options, result.scene.bounds)
     indirect_light(*run, occluder=occluder)  # warm
     start = time.perf_counter()
@@ -84,6 +94,8 @@ def measure(result, options, reference, occluder=None):
         "chosen": info["method"],
         "rays": info.get("visibility", {}).get("rays", 0),
         "ray_seconds": info.get("visibility", {}).get("ray_seconds", 0.0),
+        **({} if ref is None else
+           {"vs_reference": compare(result, ref, result.direct + got)["relative_rmse_noise_removed"]}),
     }
 
 
@@ -92,15 +104,55 @@ def run_asset(path, args):
                                 indirect_visibility="none")
     result = baker.bake(path, options)
     occluder = occluder_of(result) if any("embree" in name for name in args.methods) else None
+    ref = None if args.no_reference else reference(result, noise=0.0, max_samples=args.reference_samples,
+                                                   texels=args.reference_texels)
     rows = []
     for name in args.methods:
-        seconds, metrics = measure(result, dataclasses.replace(options, **METHODS[name]), result.indirect, occluder)
+        seconds, metrics = measure(result, dataclasses.replace(options, **METHODS[name]), result.indirect, occluder,
+                                   ref)
         if "embree" in name:
             metrics["plain_rays_per_s"] = plain_rays_per_second(occluder, result)
         rows.append({"asset": path.name, "method": name, "seconds": seconds, **metrics})
         print(f"  {path.name:18s} {name:10s} {seconds:9.3f} s  rmse {metrics['rmse']:9.2e}  "
               f"max {metrics['max']:9.2e}", file=sys.stderr, flush=True)
-    return rows, len(result.light_gbuffers.vpls.view), result.texels.count
+    truth = None if ref is None else against_reference(path, args, result, ref)
+    return rows, len(result.light_gbuffers.vpls.view), result.texels.count, truth
+
+
+def against_reference(path, args, result, ref):
+    """Default bakes at light resolutions 64..args.light_resolution, timed warm, and their
+    error against the reference; the reference's curve; how much sooner each bake gets there."""
+    scale = result.texels.count / len(ref.rows)  # the reference's time is per texel
+    curve = [(h["seconds"] * scale, h["noise_rms"]) for h in ref.history if h["noise_rms"] > 0]
+    bakes = []
+    light = 64
+    while light <= args.light_resolution:
+        options = baker.BakeOptions(resolution=args.resolution, light_resolution=light)
+        baker.bake(path, options)  # warm
+        start = time.perf_counter()
+        bake = baker.bake(path, options)
+        seconds = time.perf_counter() - start
+        error = compare(bake, ref)["relative_rmse_noise_removed"]
+        reach, extrapolated = seconds_to_reach(curve, error)
+        bakes.append({"light_resolution": light, "seconds": seconds, "error": error,
+                      "reference_seconds": reach, "extrapolated": extrapolated, "sooner": reach / seconds})
+        print(f"  {path.name:18s} default bake, light {light:4d}: {seconds:7.2f} s, error {error:.2e}; reference "
+              f"{reach:9.1f} s{' (extrapolated)' if extrapolated else ''}", file=sys.stderr, flush=True)
+        light *= 2
+    return {"asset": path.name, "texels": int(result.texels.count), "reference_texels": len(ref.rows),
+            "reference_samples": ref.samples, "reference_seconds_sampled": ref.seconds,
+            "reference_noise_rms": ref.history[-1]["noise_rms"], "curve": curve, "bakes": bakes}
+
+
+def seconds_to_reach(curve, error):
+    """The reference's time (all texels) to an RMS noise of `error`: interpolated in log-log
+    along its curve, or beyond its last point with noise ~ 1 / sqrt(time) (then flagged)."""
+    times, noise = np.array([c[0] for c in curve]), np.array([c[1] for c in curve])
+    if error >= noise[0]:
+        return float(times[0] * (noise[0] / error) ** 2), error > noise[0]
+    if error >= noise[-1]:
+        return float(np.exp(np.interp(-np.log(error), -np.log(noise), np.log(times)))), False
+    return float(times[-1] * (noise[-1] / error) ** 2), True
 
 
 def scaling(path, args):
@@ -117,17 +169,20 @@ def scaling(path, args):
     return out
 
 
-def markdown(rows, sizes, scaling_rows, args) -> str:
+def markdown(rows, sizes, scaling_rows, truths, args) -> str:
     exact = {r["asset"]: r["seconds"] for r in rows if r["method"] == "exact"}
     lines = [f"lightmap {args.resolution}², light images {args.light_resolution}² per view; error vs the exact "
-             "gather over texels with indirect light", "",
-             "| asset | texels x VPLs | method | seconds | x exact | rel. RMSE | max rel. err | max bound | chose |",
-             "|---|---|---|---:|---:|---:|---:|---:|---|"]
+             "gather over texels with indirect light; vs reference: direct + indirect against the Monte Carlo "
+             "reference, its noise removed", "",
+             "| asset | texels x VPLs | method | seconds | x exact | rel. RMSE | max rel. err | max bound | chose "
+             "| vs reference |",
+             "|---|---|---|---:|---:|---:|---:|---:|---|---:|"]
     for r in rows:
         speed = exact[r["asset"]] / r["seconds"] if r["asset"] in exact else float("nan")
         texels, vpls = sizes[r["asset"]]
+        truth = f"{r['vs_reference']:.2e}" if "vs_reference" in r else "-"
         lines.append(f"| {r['asset']} | {texels} x {vpls} | {r['method']} | {r['seconds']:.3f} | {speed:.1f} | "
-                     f"{r['rmse']:.2e} | {r['max']:.2e} | {r['max_bound']:.2e} | {r['chosen']} |")
+                     f"{r['rmse']:.2e} | {r['max']:.2e} | {r['max_bound']:.2e} | {r['chosen']} | {truth} |")
     rays = [r for r in rows if r.get("rays")]
     if rays:
         lines += ["", "| asset | method | seconds | x tree 1% | rays | rays/s in the bake | plain embreex rays/s |",
@@ -142,6 +197,16 @@ def markdown(rows, sizes, scaling_rows, args) -> str:
         lines += ["", f"tree 1% with 4x the VPLs ({a['vpls']} -> {b['vpls']}): time x "
                   f"{b['tree_seconds'] / a['tree_seconds']:.2f} (exact x {b['exact_seconds'] / a['exact_seconds']:.2f}); "
                   f"RMSE {a['rmse']:.2e} -> {b['rmse']:.2e}"]
+    for t in truths:
+        lines += ["", f"{t['asset']}: whole default bakes (warm) against the reference ({t['reference_texels']} of "
+                  f"{t['texels']} texels, {t['reference_samples']} samples each, {t['reference_seconds_sampled']:.1f} s; "
+                  f"RMS noise {t['reference_noise_rms']:.2e}); reference seconds scaled to all texels", "",
+                  "| light images | bake seconds | error vs reference | reference seconds to that error | "
+                  "x sooner |", "|---:|---:|---:|---:|---:|"]
+        for b in t["bakes"]:
+            mark = " (extrapolated)" if b["extrapolated"] else ""
+            lines.append(f"| {b['light_resolution']}² | {b['seconds']:.2f} | {b['error']:.2e} | "
+                         f"{b['reference_seconds']:.1f}{mark} | {b['sooner']:.0f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -167,6 +232,32 @@ def plot(rows, path):
     fig.savefig(path, dpi=120)
 
 
+def plot_truth(truths, path):
+    """Error against the truth over time: baker's default bakes and the reference's curve."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(truths), figsize=(4.5 * len(truths), 4), squeeze=False)
+    for ax, t in zip(axes[0], truths):
+        times, noise = zip(*t["curve"])
+        ax.loglog(times, noise, "-", color="tab:gray", label="reference (RMS noise, all texels)")
+        bakes = t["bakes"]
+        ax.loglog([b["seconds"] for b in bakes], [max(b["error"], 1e-9) for b in bakes], "o-", color="tab:red",
+                  label="baker, default, light 64²..")
+        for b in bakes:
+            ax.annotate(f"{b['light_resolution']}²", (b["seconds"], max(b["error"], 1e-9)), fontsize=7,
+                        xytext=(3, 3), textcoords="offset points")
+        ax.set_title(t["asset"])
+        ax.set_xlabel("seconds (whole bake / reference)")
+        ax.set_ylabel("relative RMSE against the truth")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--resolution", type=int, default=128)
@@ -174,22 +265,29 @@ def main() -> None:
     parser.add_argument("--assets", nargs="*", default=None)
     parser.add_argument("--methods", nargs="*", default=list(METHODS), choices=list(METHODS))
     parser.add_argument("--no-scaling", action="store_true", help="skip the 4x-VPL timing")
+    parser.add_argument("--no-reference", action="store_true", help="skip the Monte Carlo reference and its curve")
+    parser.add_argument("--reference-texels", type=int, default=4096)
+    parser.add_argument("--reference-samples", type=int, default=4096)
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "error_vs_time")
     args = parser.parse_args()
     assets = [Path(a) for a in args.assets] if args.assets else sorted((ROOT / "assets").glob("*.glb"))
     args.out.mkdir(parents=True, exist_ok=True)
-    rows, sizes = [], {}
+    rows, sizes, truths = [], {}, []
     for asset in assets:
-        asset_rows, vpls, texels = run_asset(asset, args)
+        asset_rows, vpls, texels, truth = run_asset(asset, args)
         rows += asset_rows
         sizes[asset.name] = (texels, vpls)
+        truths += [truth] if truth else []
     scaling_rows = [] if args.no_scaling else scaling(assets[0], args)
-    table = markdown(rows, sizes, scaling_rows, args)
+    table = markdown(rows, sizes, scaling_rows, truths, args)
     (args.out / "table.md").write_text(table)
-    (args.out / "results.json").write_text(json.dumps({"rows": rows, "scaling": scaling_rows}, indent=2))
+    (args.out / "results.json").write_text(json.dumps({"rows": rows, "scaling": scaling_rows, "reference": truths},
+                                                      indent=2))
     plot(rows, args.out / "error_vs_time.png")
+    if truths:
+        plot_truth(truths, args.out / "reference.png")
     print(table)
-    print(f"wrote {args.out / 'table.md'}, results.json, error_vs_time.png")
+    print(f"wrote {args.out / 'table.md'}, results.json, error_vs_time.png" + (", reference.png" if truths else ""))
 
 
 if __name__ == "__main__":
