@@ -314,22 +314,28 @@ def _photon_sample(tracer, emitters, x: _Points, u, rng, weighted) -> np.ndarray
 
 
 def _compared(value: np.ndarray) -> np.ndarray:
-    """Texels whose error counts: light above 1e-3 of the mean (a relative error of nothing
-    means nothing; the mean, not the brightest, so that texels lit only by the bounce count)."""
+    """Texels whose relative error counts: light above 1e-3 of the mean (a relative error of
+    nothing means nothing; the mean, not the brightest, so that texels lit only by the bounce
+    count). The others are compared by how much light the bake puts where there is none."""
     return value > 1e-3 * value.mean() if len(value) and value.mean() > 0 else np.zeros(len(value), dtype=bool)
 
 
 def compare(result, ref: Reference, irradiance: np.ndarray | None = None) -> dict:
     """The bake's lightmap (or `irradiance` (N, 3) per texel of the result) against the
-    reference, over its texels with light (above 1e-3 of the mean): relative RMSE,
-    95th-percentile relative error, and the reference's own noise. The RMSE's square holds the
+    reference: relative RMSE and 95th-percentile relative error over its texels with light
+    (above 1e-3 of the mean), the reference's own noise there, and the most light the bake
+    puts on a texel the reference finds dark (relative to the mean: a leak through a wall). The RMSE's square holds the
     reference's noise too (their errors are independent): `relative_rmse_noise_removed`
     subtracts its mean square, an estimate of the bake's error against the truth."""
     baked = (result.direct + result.indirect if irradiance is None else irradiance)[ref.rows].sum(axis=1)
     truth = ref.irradiance.sum(axis=1)
     lit = _compared(truth)
-    out = {"texels_compared": int(lit.sum()), "texels_in_lightmap": int(result.texels.count),
-           "samples_per_texel": ref.samples, "rays": ref.rays, "seconds": round(ref.seconds, 3)}
+    mean = float(truth.mean()) if len(truth) else 0.0
+    out = {"texels_compared": int(lit.sum()), "texels_dark": int((~lit).sum()),
+           "texels_in_lightmap": int(result.texels.count), "samples_per_texel": ref.samples, "rays": ref.rays,
+           "seconds": round(ref.seconds, 3),
+           # Light the bake puts where the reference finds (almost) none, relative to the mean.
+           "dark_texels_light_max": float(baked[~lit].max() / mean) if (~lit).any() and mean > 0 else 0.0}
     if not lit.any():
         return {**out, "relative_rmse": 0.0, "relative_rmse_noise_removed": 0.0, "relative_error_p95": 0.0,
                 "reference_noise_median": 0.0, "reference_noise_rms": 0.0, "reference_noise_p95": 0.0}

@@ -1,6 +1,8 @@
 """The Monte Carlo reference: analytic cases, honest noise, and both sampling strategies
 estimating the same integral for every kind of light."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import ASSETS
@@ -119,3 +121,18 @@ def test_a_subset_of_texels_estimates_the_same_values():
     gap = np.abs(part_.irradiance.sum(1) - full.irradiance.sum(1)[part_.rows])
     spread = np.hypot(part_.standard_error, full.standard_error[part_.rows])
     assert np.mean(gap <= 4 * spread + 1e-12) > 0.98
+
+
+def test_light_leaking_into_a_dark_room_counts_as_error():
+    # Texels without light have no relative error of their own; the light a bake puts there
+    # (a wall letting light through) is compared with the mean light instead.
+    from baker.reference import compare
+
+    options = baker.BakeOptions(resolution=64, light_resolution=64)
+    sealed = baker.bake(ASSETS / "two_rooms.glb", options)
+    leaking = baker.bake(ASSETS / "two_rooms.glb", dataclasses.replace(options, indirect_visibility="none"))
+    ref = reference(sealed, max_samples=256, texels=800)
+    good, bad = compare(sealed, ref), compare(leaking, ref)
+    assert good["texels_dark"] > 100  # the dark room
+    assert good["dark_texels_light_max"] < 1e-6 and bad["dark_texels_light_max"] > 1e-3, (good, bad)
+    assert good["relative_rmse_noise_removed"] < 0.06

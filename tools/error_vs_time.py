@@ -135,7 +135,7 @@ def against_reference(path, args, result, ref):
         error = compare(bake, ref)["relative_rmse_noise_removed"]
         reach, extrapolated = seconds_to_reach(curve, error)
         bakes.append({"light_resolution": light, "seconds": seconds, "error": error,
-                      "reference_seconds": reach, "extrapolated": extrapolated, "sooner": reach / seconds})
+                      "reference_seconds": reach, "extrapolated": bool(extrapolated), "sooner": reach / seconds})
         print(f"  {path.name:18s} default bake, light {light:4d}: {seconds:7.2f} s, error {error:.2e}; reference "
               f"{reach:9.1f} s{' (extrapolated)' if extrapolated else ''}", file=sys.stderr, flush=True)
         light *= 2
