@@ -90,24 +90,7 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
     step = min(round_samples, max(1, _BATCH_SAMPLES // max(len(rows), 1)))  # samples traced together
     tiled = x.take(np.tile(np.arange(len(rows)), step))  # numpy's overhead is per call: batch them
     while samples < max_samples and lights:
-        # A round's samples are stratified over a grid x grid of the unit square (each texel
-        # jittered on its own), so the round's mean is the unit of independence: the standard
-        # error comes from the spread of the round means.
-        n = len(rows)
-        cells = rng.permutation(grid * grid) if grid * grid == round_samples else None
-        this_round = np.zeros((n, 3))
-        for first in range(0, round_samples, step):
-            ks = range(first, min(first + step, round_samples))
-            points = tiled if len(ks) == step else tiled.take(np.s_[:n * len(ks)])
-            sample = np.zeros((n * len(ks), 3))
-            if "hemisphere" in strategies:
-                sample += _hemisphere_sample(tracer, emitters, points, _unit_square(rng, n, cells, ks, grid),
-                                             weighted="photon" in strategies)
-            if "photon" in strategies:
-                flipped = None if cells is None else cells[::-1]
-                sample += _photon_sample(tracer, emitters, points, _unit_square(rng, n, flipped, ks, grid), rng,
-                                         weighted="hemisphere" in strategies)
-            this_round += sample.reshape(len(ks), n, 3).sum(axis=0)
+        this_round = _sample_round(tracer, emitters, tiled, len(rows), round_samples, step, grid, strategies, rng)
         samples += round_samples
         rounds += 1
         total += this_round
@@ -124,6 +107,28 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
             break
     return Reference(rows, direct + total / max(samples, 1), direct, error, samples, rounds, tracer.rays,
                      time.perf_counter() - began, history)
+
+
+def _sample_round(tracer, emitters, tiled, n, round_samples, step, grid, strategies, rng) -> np.ndarray:
+    """The sum (n, 3) of one round's samples per texel. A round's samples are stratified over a
+    grid x grid of the unit square (each texel jittered on its own), so the round's mean is the
+    unit of independence: the standard error comes from the spread of the round means.
+    `tiled` holds the texels `step` times over: that many samples are traced together."""
+    cells = rng.permutation(grid * grid) if grid * grid == round_samples else None
+    flipped = None if cells is None else cells[::-1]
+    total = np.zeros((n, 3))
+    for first in range(0, round_samples, step):
+        ks = range(first, min(first + step, round_samples))
+        points = tiled if len(ks) == step else tiled.take(np.s_[:n * len(ks)])
+        sample = np.zeros((n * len(ks), 3))
+        if "hemisphere" in strategies:
+            sample += _hemisphere_sample(tracer, emitters, points, _unit_square(rng, n, cells, ks, grid),
+                                         weighted="photon" in strategies)
+        if "photon" in strategies:
+            sample += _photon_sample(tracer, emitters, points, _unit_square(rng, n, flipped, ks, grid), rng,
+                                     weighted="hemisphere" in strategies)
+        total += sample.reshape(len(ks), n, 3).sum(axis=0)
+    return total
 
 
 def _unit_square(rng, n, cells, ks, grid):
