@@ -100,7 +100,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     # the first that carries light to the texel (a path that carries none says nothing about
     # the node's other VPLs), or the brightest where none does.
     world = frame.centre + tree.position * frame.size
-    targets = (world, tree.normal, vpl_triangle, np.stack([tree.rep_vpl, tree.central_vpl], axis=1), tree.extreme_vpl)
+    targets = (world, tree.normal, occluder.lifted(world, tree.normal, vpl_triangle),
+               np.stack([tree.rep_vpl, tree.central_vpl], axis=1), tree.extreme_vpl)
     samples = options.visibility_samples
     texel_quantiles = _quantile_vpls(tree, samples)
     texel_triangle = texels.texel_triangle

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .kernels.rays import carries as carries_light
-from .kernels.rays import node_ray_masks, node_rays, ray_shares, segments
+from .kernels.rays import lift_points, node_ray_masks, node_rays, ray_shares, segments
 
 RAY_OFFSET = 1e-5  # of the scene's size, along the surface normal at both ends of a ray
 _BATCH_RAYS = 1 << 18
@@ -81,8 +81,8 @@ class Occluder:
         rays to its VPLs at weight quantiles (quantile_vpl (M, S), all, or column[i] alone):
         visible ones over those that carry light, or one ray to its first target's answer where
         none does (kernels.rays.node_ray_masks). targets = (VPL world positions, normals,
-        triangles, node representatives (M, 2), node extremes (M, 6))."""
-        world, vpl_normal, vpl_triangle, representatives, extremes = targets
+        lifted ray ends (`lifted`), node representatives (M, 2), node extremes (M, 6))."""
+        world, vpl_normal, vpl_end, representatives, extremes = targets
         column = np.full(len(texel), -1, dtype=np.int64) if column is None else column
         share = np.empty(len(texel), dtype=np.float32)
         for a in range(0, len(texel), _CHUNK_PAIRS):  # a chunk's rays fit in memory at any cut size
@@ -98,10 +98,17 @@ class Occluder:
             unit = np.empty((rays, 3), dtype=np.float32)
             length = np.empty(rays, dtype=np.float32)
             node_rays(t, m, mask, first_ray, quantile_vpl, texels.position, texels.normal, texels.geometric_normal,
-                      texel_triangle, representatives, extremes, world, vpl_normal, vpl_triangle, self._centroids,
+                      texel_triangle, representatives, extremes, world, vpl_normal, vpl_end, self._centroids,
                       self.centre, self.size, RAY_OFFSET, start, unit, length)
             ray_shares(first_ray, self._cast(start, unit, length), share[pair])
         return share
+
+    def lifted(self, position, normal, triangle) -> np.ndarray:
+        """(n, 3) ray ends at surface points in the local frame, lifted as `blocked` lifts them."""
+        out = np.empty((len(position), 3))
+        lift_points(np.ascontiguousarray(position, dtype=np.float64), np.ascontiguousarray(normal, dtype=np.float64),
+                    np.asarray(triangle, dtype=np.int64), self._centroids, self.centre, self.size, RAY_OFFSET, out)
+        return out
 
     def blocked_towards(self, origin, origin_normal, direction, origin_triangle=None) -> np.ndarray:
         """(n,) bool: does anything lie along the unit `direction` (n, 3) from each point?

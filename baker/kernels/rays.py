@@ -83,11 +83,20 @@ def node_ray_masks(texel, node, column, quantile_vpl, texel_position, texel_norm
 
 
 @njit(parallel=True, cache=True)
+def lift_points(position, normal, triangle, centroids, centre, size, offset, out):
+    """Ray ends (n, 3) in the local frame, lifted as in `segments` (done once per VPL, not per ray)."""
+    for i in prange(position.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = _lift(position[i, 0], position[i, 1], position[i, 2], normal[i, 0],
+                                                normal[i, 1], normal[i, 2], triangle[i], centroids, centre, size,
+                                                offset)
+
+
+@njit(parallel=True, cache=True)
 def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_normal, texel_geometric_normal,
-              texel_triangle, representatives, extremes, vpl_position, vpl_normal, vpl_triangle, centroids, centre,
+              texel_triangle, representatives, extremes, vpl_position, vpl_normal, vpl_end, centroids, centre,
               size, offset, start, unit, length):
-    """The segments node_ray_masks chose, pair i's from row first_ray[i] on, in bit order;
-    ends lifted as in `segments`."""
+    """The segments node_ray_masks chose, pair i's from row first_ray[i] on, in bit order; the
+    texel's end lifted as in `segments`, the VPLs' already (vpl_end, from lift_points)."""
     samples = quantile_vpl.shape[1]
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
@@ -103,9 +112,7 @@ def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_
                                   vpl_normal)
             else:
                 k = quantile_vpl[m, s - 1]
-            bx, by, bz = _lift(vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2], vpl_normal[k, 0],
-                               vpl_normal[k, 1], vpl_normal[k, 2], vpl_triangle[k], centroids, centre, size, offset)
-            _store(row, ax, ay, az, bx, by, bz, start, unit, length)
+            _store(row, ax, ay, az, vpl_end[k, 0], vpl_end[k, 1], vpl_end[k, 2], start, unit, length)
             row += 1
 
 
