@@ -123,7 +123,7 @@ def against_reference(path, args, result, ref):
     """Default bakes at light resolutions 64..args.light_resolution, timed warm, and their
     error against the reference; the reference's curve; how much sooner each bake gets there."""
     scale = result.texels.count / len(ref.rows)  # the reference's time is per texel
-    curve = [(h["seconds"] * scale, h["noise_rms"]) for h in ref.history if h["noise_rms"] > 0]
+    curve = [(h["seconds"] * scale, h["noise_rms"], h["samples"]) for h in ref.history if h["noise_rms"] > 0]
     bakes = []
     light = 64
     while light <= args.light_resolution:
@@ -147,7 +147,7 @@ def against_reference(path, args, result, ref):
 def seconds_to_reach(curve, error):
     """The reference's time (all texels) to an RMS noise of `error`: interpolated in log-log
     along its curve, or beyond its last point with noise ~ 1 / sqrt(time) (then flagged)."""
-    times, noise = np.array([c[0] for c in curve]), np.array([c[1] for c in curve])
+    times, noise = np.array([c[0] for c in curve]), np.array([c[1] for c in curve])  # (seconds, noise, samples)
     if error >= noise[0]:
         return float(times[0] * (noise[0] / error) ** 2), error > noise[0]
     if error >= noise[-1]:
@@ -241,8 +241,11 @@ def plot_truth(truths, path):
 
     fig, axes = plt.subplots(1, len(truths), figsize=(4.5 * len(truths), 4), squeeze=False)
     for ax, t in zip(axes[0], truths):
-        times, noise = zip(*t["curve"])
+        times, noise, samples = zip(*t["curve"])
         ax.loglog(times, noise, "-", color="tab:gray", label="reference (RMS noise, all texels)")
+        for k in sorted({0, len(times) // 4, len(times) // 2, len(times) - 1}):  # its samples per texel
+            ax.annotate(f"{samples[k]} spp", (times[k], noise[k]), fontsize=6, color="tab:gray", xytext=(3, -9),
+                        textcoords="offset points")
         bakes = t["bakes"]
         ax.loglog([b["seconds"] for b in bakes], [max(b["error"], 1e-9) for b in bakes], "o-", color="tab:red",
                   label="baker, default, light 64²..")
