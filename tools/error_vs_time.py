@@ -206,7 +206,7 @@ def markdown(rows, sizes, scaling_rows, truths, args) -> str:
         for b in t["bakes"]:
             mark = " (extrapolated)" if b["extrapolated"] else ""
             lines.append(f"| {b['light_resolution']}² | {b['seconds']:.2f} | {b['error']:.2e} | "
-                         f"{b['reference_seconds']:.1f}{mark} | {b['sooner']:.0f} |")
+                         f"{b['reference_seconds']:.1f}{mark} | {b['sooner']:.1f} |")
     return "\n".join(lines) + "\n"
 
 
