@@ -17,15 +17,19 @@ _NEAR = 1e-3  # texels: how far around a covered centre the surface must go on f
 
 
 @njit(cache=True)
-def _closest_point(px, py, ax, ay, bx, by, cx, cy):
-    """Closest point of triangle abc to p: (barycentric of b, of c, squared distance)."""
-    # Barycentrics of p; inside when all three are >= 0.
+def _plane_barycentric(px, py, ax, ay, bx, by, cx, cy):
+    """Barycentrics (of b, of c) of p in the plane of triangle abc, unclamped."""
     v0x, v0y = bx - ax, by - ay
     v1x, v1y = cx - ax, cy - ay
     v2x, v2y = px - ax, py - ay
     den = v0x * v1y - v1x * v0y
-    u = (v2x * v1y - v1x * v2y) / den
-    v = (v0x * v2y - v2x * v0y) / den
+    return (v2x * v1y - v1x * v2y) / den, (v0x * v2y - v2x * v0y) / den
+
+
+@njit(cache=True)
+def _closest_point(px, py, ax, ay, bx, by, cx, cy):
+    """Closest point of triangle abc to p: (barycentric of b, of c, squared distance)."""
+    u, v = _plane_barycentric(px, py, ax, ay, bx, by, cx, cy)  # inside when all three are >= 0
     if u >= 0.0 and v >= 0.0 and u + v <= 1.0:
         return u, v, 0.0
     best_u, best_v, best_d2 = 0.0, 0.0, np.inf
@@ -117,12 +121,8 @@ def _inside_footprint(i, j, ax, ay, bx, by, cx, cy, u, v):
 @njit(cache=True)
 def _barycentric(px, py, ax, ay, bx, by, cx, cy):
     """Barycentrics (of b, of c) of p, clamped into the triangle."""
-    v0x, v0y = bx - ax, by - ay
-    v1x, v1y = cx - ax, cy - ay
-    v2x, v2y = px - ax, py - ay
-    den = v0x * v1y - v1x * v0y
-    u = max((v2x * v1y - v1x * v2y) / den, 0.0)
-    v = max((v0x * v2y - v2x * v0y) / den, 0.0)
+    u, v = _plane_barycentric(px, py, ax, ay, bx, by, cx, cy)
+    u, v = max(u, 0.0), max(v, 0.0)
     total = u + v
     if total > 1.0:
         u, v = u / total, v / total
