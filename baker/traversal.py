@@ -3,9 +3,10 @@ traversal with or without Embree visibility, and the cost model `auto` uses.
 
 Visibility (issue 5) runs the traversal in two passes over groups of tiles: the cut of every
 tile (nodes to evaluate exactly, nodes to approximate) is recorded; from each of the tile's
-nine probe texels, --visibility-samples rays go to every cut node (to VPLs at the node's
-weight quantiles, see kernels/rays.py) and the share that arrives scales the node's light;
-where the probes see different shares every texel casts its own. Rays are therefore bounded
+nine probe texels one ray goes to every cut node, each probe's to its own weight quantile of
+the node (see kernels/rays.py); where all arrive (or none) the tile sees the whole node (or
+none of it), and where they differ every texel casts --visibility-samples rays to the node's
+quantiles and the share that arrives scales the node's light. Rays are therefore bounded
 by the cut, not by texels x VPLs; visibility is resolved per tile and node except at its
 borders. (One ray to one chosen VPL per probe, five probes, erred by 48% at some texels of a
 64² Cornell box beside its blocks; 4 rays and 9 probes by 2.8%.)
@@ -106,7 +107,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     texel_quantiles = _quantile_vpls(tree, samples)
     texel_triangle = texels.texel_triangle
     longest = int(np.diff(tile_start).max())
-    counts = {"cut_nodes": 0, "blocked": 0, "partly_blocked": 0, "mixed": 0}
+    counts = {"cut_nodes": 0, "blocked": 0, "mixed": 0}
     capacity = _CUT_CAPACITY
     for first in range(0, n_tiles, _GROUP_TILES):
         group = np.arange(first, min(first + _GROUP_TILES, n_tiles), dtype=np.int64)
@@ -143,11 +144,10 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
                      visible, mixed_start, texel_masks, tile_error, out, bound)
         counts["cut_nodes"] += len(node)
         counts["blocked"] += int((code == 0).sum())
-        counts["partly_blocked"] += int(((code > 0) & (code < 1)).sum())
         counts["mixed"] += len(mixed)
-    return {**counts, "probes_per_tile": int(probes.shape[1]), "rays_per_node": samples,
-            "bound": f"certified without visibility; visibility is the share of {samples} rays per tile probe "
-                     "and cut node that reach it, and as many per texel where the probes disagree"}
+    return {**counts, "probes_per_tile": int(probes.shape[1]), "rays_per_texel_where_mixed": samples,
+            "bound": f"certified without visibility; visibility is one ray per tile probe and cut node, and "
+                     f"the share of {samples} rays per texel that arrive where the probes disagree"}
 
 
 def _texel_masks(texels, texel_triangle, order, tile_start, tiles, nodes, targets, quantiles, occluder,
