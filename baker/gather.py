@@ -25,7 +25,8 @@ import numpy as np
 from .gbuffer import TexelGBuffer
 from .kernels.gather import BLOCK, gather_naive, gather_physical, gather_seed
 from .light_gbuffer import LightGBuffers
-from .light_tree import LEAF_PIXELS, TILE_TEXELS, build_light_tree, build_texel_tiles
+from .light_tree import (LEAF_PIXELS, LEAF_PIXELS_WITH_RAYS, TILE_TEXELS, TILE_TEXELS_WITH_RAYS, build_light_tree,
+                         build_texel_tiles)
 from .lights import spot_attenuation
 from .options import BakeOptions
 from .traversal import choose_method, traverse
@@ -46,7 +47,7 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     """
     vpls = light_gbuffers.vpls
     weight = vpl_weights(light_gbuffers, lights, options)
-    reflects = weight.max(axis=1) > 0
+    reflects = (weight[:, 0] > 0) | (weight[:, 1] > 0) | (weight[:, 2] > 0)
     info = {
         "method": options.gather,
         "falloff": options.falloff,
@@ -65,33 +66,44 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     frame = _Frame.of(bounds, options)
     rays_before = occluder.rays if occluder is not None else 0
     seconds_before = occluder.seconds if occluder is not None else 0.0
-    vpl_triangle = light_gbuffers.triangle[vpls.view, vpls.pixel[:, 0], vpls.pixel[:, 1]][reflects]
+    keep = None if reflects.all() else np.flatnonzero(reflects)  # in most scenes every VPL reflects
+
+    def used(values):  # the rows of the VPLs that reflect light
+        return values if keep is None else np.take(values, keep, axis=0)
+
+    position, normal, weight = used(vpls.position), used(vpls.normal), used(weight)
+    vpl_triangle = None  # the soup triangle under each VPL, for rays only
+    if occluder is not None and options.indirect_visibility != "none":
+        vpl_triangle = used(light_gbuffers.triangle[vpls.view, vpls.pixel[:, 0], vpls.pixel[:, 1]])
     use_rays, info["visibility"] = decide_indirect_visibility(
         options, occluder, occluder_missing, (texels.position, texels.geometric_normal, texels.texel_triangle),
-        (vpls.position[reflects], vpls.normal[reflects], vpl_triangle), weight[reflects].sum(axis=1))
+        (position, normal, vpl_triangle), weight)
     if use_rays and method == "auto":
         method = "tree"
         info["auto"] = {"chosen": "tree", "why": "visibility casts its rays along the tree's cut"}
     tree = tiles = None
     if method in ("intensity", "distance", "tree", "auto"):
-        tree = build_light_tree(frame.to_local(vpls.position[reflects]), vpls.normal[reflects], weight[reflects],
-                                frame.area(vpls.area[reflects]), vpls.view[reflects], vpls.pixel[reflects],
-                                ray_targets=use_rays)
-        tiles = build_texel_tiles(frame.to_local(texels.position), texels.normal, texels.instance)
+        texel_position = frame.to_local(texels.position)
+        leaf_pixels = options.leaf_pixels or (LEAF_PIXELS_WITH_RAYS if use_rays else LEAF_PIXELS)
+        tree = build_light_tree(position, normal, weight, used(vpls.area), used(vpls.view), used(vpls.pixel), frame,
+                                leaf_pixels)
+        tile_texels = options.tile_texels or (TILE_TEXELS_WITH_RAYS if use_rays else TILE_TEXELS)
+        tiles = build_texel_tiles(texel_position, texels.normal, texels.instance, tile_texels)
         info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1,
-                        "leaf_pixels": LEAF_PIXELS, "tiles": int(len(tiles.radius)), "tile_texels": TILE_TEXELS}
+                        "leaf_pixels": leaf_pixels, "tiles": int(len(tiles.radius)), "tile_texels": tile_texels}
     if method == "auto":
-        method, info["auto"] = choose_method(texels, tree, tiles, frame, options, int(reflects.sum()))
+        method, info["auto"] = choose_method(texels, texel_position, tree, tiles, frame, options, int(reflects.sum()))
     info["method"] = method
     if method == "naive":
         info["pairs_evaluated"] = int(texels.count) * int(light_gbuffers.triangle.size)
         _naive(texels, light_gbuffers, weight, options, out)
     elif method == "exact":
         info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
-        _exact(texels, vpls, weight[reflects], reflects, options, frame, out, progress)
+        _exact(texels, position, normal, weight, used(vpls.area), options, frame, out, progress)
     else:
-        stats = traverse(texels, tree, tiles, frame, options, method, out, error_bound,
-                         occluder=occluder if use_rays else None, vpl_triangle=vpl_triangle[tree.order])
+        stats = traverse(texels, texel_position, tree, tiles, frame, options, method, out, error_bound,
+                         occluder=occluder if use_rays else None,
+                         vpl_triangle=vpl_triangle[tree.order] if use_rays else None)
         info["visibility"].update(stats.pop("visibility", {}))
         info.update(stats)
     if use_rays:
@@ -161,11 +173,11 @@ def seed_direct(light, position: np.ndarray, normal: np.ndarray, exponent: float
     return (cos * falloff)[:, None] * light.radiant[None, :]
 
 
-def _exact(texels, vpls, weight, reflects, options, frame, out, progress=None) -> None:
+def _exact(texels, position, normal, weight, area, options, frame, out, progress=None) -> None:
     """Blocked float32 gather over the VPLs that reflect light."""
-    args = (texels.position, texels.normal, vpls.position[reflects], vpls.normal[reflects], weight)
+    args = (texels.position, texels.normal, position, normal, weight)
     if options.falloff == "physical":
-        out += gather_exact_physical(*args, vpls.area[reflects], frame.centre, frame.size, progress)
+        out += gather_exact_physical(*args, area, frame.centre, frame.size, progress)
     else:
         out += gather_exact_seed(*args, options.exp, frame.centre, progress)
 

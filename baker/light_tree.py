@@ -1,9 +1,8 @@
 """Quad-trees over the light images (report chapter 2), and tiles of texels to traverse them with.
 
 One quad-tree per light view and facing (the axis direction closest to the normal), over
-its VPLs: a leaf holds the VPLs of a LEAF_PIXELS x
-LEAF_PIXELS block of pixels (the report's several-pixel leaves), a node the 2 x 2 blocks below
-it. Every node keeps what the discards and the error bounds need, computed from its children:
+its VPLs: a leaf holds the VPLs of a block of leaf_pixels x leaf_pixels pixels (the report's
+several-pixel leaves), a node the 2 x 2 blocks below it. Every node keeps what the discards and the error bounds need, computed from its children:
 - the sum and the maximum of its VPLs' weights (intensity discard, report 2.1.1);
 - a bounding box and a bounding sphere of their positions (distance discard, 2.1.2);
 - a cone holding their normals (normal discard, 2.1.3);
@@ -12,7 +11,7 @@ it. Every node keeps what the discards and the error bounds need, computed from 
 VPLs are sorted by view and Morton code of their leaf, so every node's VPLs are one contiguous
 range of the sorted arrays.
 
-Texel tiles group up to TILE_TEXELS texels that are close in space and in normal, with a
+Texel tiles group up to TILE_TEXELS (TILE_TEXELS_WITH_RAYS) texels that are close in space and in normal, with a
 bounding sphere and a normal cone, so that one traversal serves a whole tile.
 Coordinates are the gather's: centred on the scene and divided by its size.
 """
@@ -23,8 +22,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-LEAF_PIXELS = 2
-TILE_TEXELS = 32
+from .kernels.tree_build import LEVEL_FIELDS, leaf_level, parent_level, sort_keys, sorted_vpls, texel_keys
+
+# Measured on the Cornell box at 512² texels (tools/error_vs_time.py), tree at 1%: leaves of
+# 4 x 4 pixels and tiles of 128 texels took 0.59 s against 1.36 s for 2 x 2 and 32 at the
+# same error. With visibility a tile is also the unit whose probe rays stand for all of its
+# texels, and a leaf the unit whose share of rays stands for all of its VPLs: there 2 x 2
+# and 32 (against one ray per texel and VPL, 128²: 1.0% RMSE with 4 x 4 and 128, 0.6% so).
+LEAF_PIXELS, LEAF_PIXELS_WITH_RAYS = 4, 2
+TILE_TEXELS, TILE_TEXELS_WITH_RAYS = 128, 32
+CELL_SPACINGS = 8  # octree cells that bound a tile's extent, in texel spacings
 # arccos near 1 resolves angles only to ~1.5e-8 rad: cones are widened by this much to stay
 # conservative.
 _ANGLE_MARGIN = 1e-7
@@ -55,44 +62,45 @@ class LightTree:
     area_max: np.ndarray  # (M,)
     rep_position: np.ndarray  # (M, 3) weight-averaged position
     rep_area: np.ndarray  # (M,) weight-averaged a
-    rep_vpl: np.ndarray | None  # (M,) int64 the node's brightest VPL (sorted index), ray_targets only
-    central_vpl: np.ndarray | None  # (M,) int64 the VPL nearest the node's mean position (ray_targets)
-    extreme_vpl: np.ndarray | None  # (M, 6) int64 the VPLs farthest along -x, +x, -y, +y, -z, +z (ray_targets)
+    # Visibility rays' ends (sorted VPL indices):
+    rep_vpl: np.ndarray  # (M,) int64 the node's brightest VPL (largest channel sum)
+    central_vpl: np.ndarray  # (M,) int64 the VPL nearest the node's mean position (of its children's)
+    extreme_vpl: np.ndarray  # (M, 6) int64 the VPLs farthest along -x, +x, -y, +y, -z, +z
     roots: np.ndarray  # (R,) int64 the root node of every (view, facing) with VPLs
     depth: int  # levels above the leaves
 
 
-def build_light_tree(position, normal, weight, area, view, pixel, ray_targets: bool = False) -> LightTree:
-    """Build the forest from VPL arrays (positions already normalized, area = A / pi).
-    ray_targets: also find each node's brightest, central and extreme VPLs (visibility rays' ends)."""
-    leaf = pixel // LEAF_PIXELS
-    code = _morton(leaf[:, 0], leaf[:, 1])
+def build_light_tree(position, normal, weight, area, view, pixel, frame=None, leaf_pixels=LEAF_PIXELS) -> LightTree:
+    """Build the forest from VPL arrays: world positions and patch areas, which the tree keeps
+    in the gather's frame (gather._Frame: local positions, area A / pi in local units), or
+    already so when frame is None."""
     # One tree per view and facing: a node never spans a crease (a wall and the floor beside
     # it), so its representative, which has one normal, fits all of its VPLs.
-    forest = view.astype(np.int64) * _FACINGS + _facing(normal)
-    order = np.lexsort((code, forest))
-    forest, code = forest[order], code[order]
-    position, normal, weight, area = position[order], normal[order], weight[order], area[order]
-    scalar = weight.sum(axis=1)
+    key = sort_keys(view, np.asarray(normal, dtype=np.float64), pixel, leaf_pixels, _FACINGS)
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    centre, size, area_scale = ((np.zeros(3), 1.0, 1.0) if frame is None else
+                                (np.asarray(frame.centre, dtype=np.float64), frame.size, frame.area(1.0)))
+    position, normal, weight, area = sorted_vpls(order, *(np.asarray(a, dtype=np.float64) for a in
+                                                          (position, normal, weight, area)), centre, size, area_scale)
 
     # Level 0: the leaves, groups of equal (tree, code).
-    key = forest * (1 << 40) + code
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     stops = np.r_[starts[1:], len(key)]
-    levels = [_leaf_level(starts, stops, position, normal, weight, scalar, area)]
+    levels = [leaf_level(starts, stops, position, normal, weight, area, _ANGLE_MARGIN)]
     level_keys = [key[starts]]
-    trees = len(np.unique(forest))
+    trees = int(np.count_nonzero(np.diff(key >> 40))) + 1  # key is sorted
     mask = (1 << 40) - 1
     # Parents: nodes whose codes agree above their lowest 2 bits, per tree, until one per tree.
     while len(level_keys[-1]) > trees:
         child_keys = level_keys[-1]
         parent_keys = (child_keys >> 40 << 40) | ((child_keys & mask) >> 2)
         first = np.flatnonzero(np.r_[True, parent_keys[1:] != parent_keys[:-1]])
-        levels.append(_parent_level(first, levels[-1]))
+        counts = np.diff(np.r_[first, len(child_keys)])
+        levels.append(parent_level(first, counts, levels[-1], position, weight, _ANGLE_MARGIN))
         level_keys.append(parent_keys[first])
 
-    for below, lvl in zip([None, *levels], levels) if ray_targets else ():
-        _add_ray_targets(lvl, below, position, scalar)
+    levels = [dict(zip(LEVEL_FIELDS, lvl)) for lvl in levels]
     # Flatten: top level first, so roots come first and children after their parents.
     offsets, total = [], 0
     for lvl in reversed(levels):
@@ -118,124 +126,18 @@ def build_light_tree(position, normal, weight, area, view, pixel, ray_targets: b
         cone_axis=flat["cone_axis"], cone_angle=flat["cone_angle"],
         area_min=flat["area_min"], area_max=flat["area_max"],
         rep_position=flat["rep_position"], rep_area=flat["rep_area"],
-        rep_vpl=flat["rep_vpl"].astype(np.int64) if ray_targets else None,
-        central_vpl=flat["central_vpl"].astype(np.int64) if ray_targets else None,
-        extreme_vpl=flat["extreme_vpl"].astype(np.int64) if ray_targets else None,
+        rep_vpl=flat["rep_vpl"], central_vpl=flat["central_vpl"], extreme_vpl=flat["extreme_vpl"],
         roots=np.arange(len(top["vpl_start"]), dtype=np.int64) + offsets[-1],
         depth=len(levels) - 1,
     )
 
 
-def _leaf_level(starts, stops, position, normal, weight, scalar, area) -> dict:
-    groups = np.repeat(np.arange(len(starts)), stops - starts)
-    n = len(starts)
-
-    def reduce(values, ufunc):
-        return _grouped(values, starts, ufunc)
-
-    weight_sum = reduce(weight, np.add)
-    scalar_sum = weight_sum.sum(axis=1)
-    box_min = reduce(position, np.minimum)
-    box_max = reduce(position, np.maximum)
-    centre = 0.5 * (box_min + box_max)
-    radius = reduce(np.linalg.norm(position - centre[groups], axis=1), np.maximum)
-    axis, angle = _cone_of(reduce(normal * scalar[:, None], np.add), normal, groups, starts)
-    return {
-        "vpl_start": starts.astype(np.int64), "vpl_stop": stops.astype(np.int64),
-        "weight_sum": weight_sum, "weight_max": reduce(weight.max(axis=1), np.maximum),
-        "box_min": box_min, "box_max": box_max, "sphere_centre": centre, "sphere_radius": radius,
-        "cone_axis": axis, "cone_angle": angle,
-        "area_min": reduce(area, np.minimum), "area_max": reduce(area, np.maximum),
-        "rep_position": reduce(position * scalar[:, None], np.add) / scalar_sum[:, None],
-        "rep_area": reduce(area * scalar, np.add) / scalar_sum,
-        "first_child": np.zeros(n, dtype=np.int64), "children": np.zeros(n, dtype=np.int64),
-    }
-
-
-def _parent_level(first, child: dict) -> dict:
-    """Aggregate consecutive child nodes [first[i], first[i+1]) into parent i, from their bounds."""
-    n = len(first)
-    counts = np.diff(np.r_[first, len(child["vpl_start"])])
-    groups = np.repeat(np.arange(n), counts)
-
-    def reduce(values, ufunc):
-        return _grouped(values, first, ufunc)
-
-    weight_sum = reduce(child["weight_sum"], np.add)
-    scalar_child = child["weight_sum"].sum(axis=1)
-    scalar_sum = weight_sum.sum(axis=1)
-    box_min = reduce(child["box_min"], np.minimum)
-    box_max = reduce(child["box_max"], np.maximum)
-    centre = 0.5 * (box_min + box_max)
-    # A sphere around the children's spheres, from their centres and radii (not from the VPLs).
-    radius = reduce(np.linalg.norm(child["sphere_centre"] - centre[groups], axis=1) + child["sphere_radius"],
-                    np.maximum)
-    # The cone around the children's cones: axis along their weighted axes, angle wide enough
-    # to hold each child cone.
-    axis_sum = reduce(child["cone_axis"] * scalar_child[:, None], np.add)
-    length = np.linalg.norm(axis_sum, axis=1, keepdims=True)
-    axis = np.where(length > 1e-12, axis_sum / np.where(length > 1e-12, length, 1.0), 0.0)
-    cos_to_child = np.clip(np.einsum("nc,nc->n", axis[groups], child["cone_axis"]), -1.0, 1.0)
-    spread = np.arccos(cos_to_child) + child["cone_angle"]
-    spread = np.where(np.linalg.norm(child["cone_axis"], axis=1) > 0, spread, np.pi)
-    angle = np.minimum(reduce(spread, np.maximum) + _ANGLE_MARGIN, np.pi)
-    angle = np.where(length[:, 0] > 1e-12, angle, np.pi)
-    return {
-        "vpl_start": child["vpl_start"][first], "vpl_stop": child["vpl_stop"][np.r_[first[1:], len(child["vpl_start"])] - 1],
-        "weight_sum": weight_sum, "weight_max": reduce(child["weight_max"], np.maximum),
-        "box_min": box_min, "box_max": box_max, "sphere_centre": centre, "sphere_radius": radius,
-        "cone_axis": axis, "cone_angle": angle,
-        "area_min": reduce(child["area_min"], np.minimum),
-        "area_max": reduce(child["area_max"], np.maximum),
-        "rep_position": reduce(child["rep_position"] * scalar_child[:, None], np.add) / scalar_sum[:, None],
-        "rep_area": reduce(child["rep_area"] * scalar_child, np.add) / scalar_sum,
-        "first_child": first.astype(np.int64), "children": counts.astype(np.int64),
-    }
-
-
 _FACINGS = 6  # +-x, +-y, +-z
-
-
-def _facing(normal: np.ndarray) -> np.ndarray:
-    """Which of the six axis directions each normal is closest to (0..5)."""
-    axis = np.argmax(np.abs(normal), axis=1)
-    return axis * 2 + (normal[np.arange(len(normal)), axis] > 0)
 
 
 def _grouped(values, starts, ufunc):
     """Reduce consecutive runs of rows of `values`, run i starting at starts[i] (none empty)."""
     return ufunc.reduceat(np.asarray(values, dtype=np.float64), starts, axis=0)
-
-
-def _add_ray_targets(level: dict, below: dict | None, position: np.ndarray, scalar: np.ndarray) -> None:
-    """The level's brightest VPL, central VPL (nearest its mean) and six extreme VPLs (farthest
-    along -x +x -y +y -z +z): over its VPLs for the leaves, over the children's picks above (so
-    a parent's central VPL is the nearest of its children's, its brightest the brightest
-    child's)."""
-    n = len(level["vpl_start"])
-    if below is None:
-        candidates = np.arange(len(position))[:, None].repeat(7, axis=1)
-        groups = np.repeat(np.arange(n), level["vpl_stop"] - level["vpl_start"])
-        starts = level["vpl_start"]
-        level["rep_vpl"] = _brightest(scalar, groups, starts)
-    else:
-        candidates = np.concatenate([below["central_vpl"][:, None], below["extreme_vpl"]], axis=1)
-        groups = np.repeat(np.arange(n), level["children"])
-        starts = level["first_child"]
-        level["rep_vpl"] = below["rep_vpl"][_brightest(below["weight_max"], groups, starts)]
-    central = candidates[:, 0]
-    pick = _brightest(-np.linalg.norm(position[central] - level["rep_position"][groups], axis=1), groups, starts)
-    level["central_vpl"] = central[pick]
-    extremes = []
-    for j, (axis, sign) in enumerate((a, s) for a in range(3) for s in (-1.0, 1.0)):
-        column = candidates[:, 1 + j]
-        extremes.append(column[_brightest(sign * position[column, axis], groups, starts)])
-    level["extreme_vpl"] = np.stack(extremes, axis=1)
-
-
-def _brightest(values, groups, starts):
-    """Index of the largest value in each consecutive run (runs start at `starts`)."""
-    return np.lexsort((-values, groups))[starts]
 
 
 def _cone_of(weighted_sum, normal, groups, starts):
@@ -246,17 +148,6 @@ def _cone_of(weighted_sum, normal, groups, starts):
     cos = np.clip(np.einsum("nc,nc->n", axis[groups], normal), -1.0, 1.0)
     angle = _grouped(np.arccos(cos), starts, np.maximum)
     return axis, np.where(ok, np.minimum(angle + _ANGLE_MARGIN, np.pi), np.pi)
-
-
-def _morton(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Interleave the bits of x and y (< 2^20): nodes of a quad-tree become code ranges."""
-    def spread(v):
-        v = v.astype(np.int64) & 0xFFFFF
-        out = np.zeros_like(v)
-        for bit in range(20):
-            out |= ((v >> bit) & 1) << (2 * bit)
-        return out
-    return spread(x) | (spread(y) << 1)
 
 
 @dataclass(frozen=True)
@@ -277,15 +168,25 @@ def build_texel_tiles(position: np.ndarray, normal: np.ndarray, instance: np.nda
     """Tiles of texels close in space (Morton order), in normal (one of six axis buckets) and
     on one mesh instance (so a tile does not reach across a wall to a separate room, where one
     occlusion ray for the whole tile would be wrong)."""
-    dominant = _facing(normal) + _FACINGS * (0 if instance is None else instance.astype(np.int64))
-    lo, hi = position.min(0), position.max(0)
-    cells = np.clip(((position - lo) / np.maximum(hi - lo, 1e-300) * 1023).astype(np.int64), 0, 1023)
-    code = _morton3(cells)
-    order = np.lexsort((code, dominant))
-    bucket = dominant[order]
-    # A new tile every tile_texels texels, and wherever the normal bucket changes.
+    lo = position.min(0)
+    extent = max(float((position.max(0) - lo).max()), 1e-300)
+    offset = np.zeros(len(position), np.int64) if instance is None else instance.astype(np.int64) * _FACINGS
+    key = texel_keys(position, normal, offset, lo, extent, _FACINGS)
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    bucket, code = key >> 32, key & ((1 << 32) - 1)
+    # A run of the Morton order can leap across the scene where texels are sparse (a tile
+    # spanning half the ceiling cost as much as 1% of all tiles together): tiles also break at
+    # the borders of octree cells about CELL_SPACINGS texel spacings wide (the spacing is the
+    # median step between neighbours in that order).
+    step = np.linalg.norm(np.diff(position[order], axis=0), axis=1)
+    spacing = float(np.median(step)) if len(step) else 0.0
+    level = int(np.clip(np.ceil(np.log2(max(CELL_SPACINGS * spacing * 1024 / extent, 1.0))), 0, 10))
+    cell = code >> (3 * level)
+    # A new tile every tile_texels texels, and wherever the normal bucket or the cell changes.
     index = np.arange(len(order))
-    run_start = np.maximum.accumulate(np.where(np.r_[True, bucket[1:] != bucket[:-1]], index, 0))
+    new_run = np.r_[True, (bucket[1:] != bucket[:-1]) | (cell[1:] != cell[:-1])]
+    run_start = np.maximum.accumulate(np.where(new_run, index, 0))
     starts = np.flatnonzero((index - run_start) % tile_texels == 0)
     tile_start = np.r_[starts, len(order)].astype(np.int64)
     groups = np.repeat(np.arange(len(starts)), np.diff(tile_start))
@@ -298,11 +199,3 @@ def build_texel_tiles(position: np.ndarray, normal: np.ndarray, instance: np.nda
     thickness = _grouped(np.abs(np.einsum("nc,nc->n", p - centre[groups], axis[groups])), starts, np.maximum)
     return TexelTiles(order, tile_start, centre, radius * (1 + 1e-9) + 1e-15, axis, angle,
                       thickness * (1 + 1e-9) + 1e-12)
-
-
-def _morton3(cells: np.ndarray) -> np.ndarray:
-    out = np.zeros(len(cells), dtype=np.int64)
-    for bit in range(10):
-        for axis in range(3):
-            out |= ((cells[:, axis] >> bit) & 1) << (3 * bit + axis)
-    return out

@@ -83,6 +83,18 @@ class BakeOptions:
                   "reflected flux seen from one scene diagonal away) are held to --tolerance of that "
                   "floor, absolutely, instead of to --tolerance of their own (near-zero) value"},
     )
+    leaf_pixels: int = field(
+        default=0,
+        metadata={"help": "intensity / distance / tree: a light-tree leaf holds the VPLs of this many "
+                  "pixels squared of a light image; 0 picks 4, or 2 when rays are cast (a leaf's share "
+                  "of rays stands for all of its VPLs)"},
+    )
+    tile_texels: int = field(
+        default=0,
+        metadata={"help": "intensity / distance / tree: texels per tile, the receivers that share one "
+                  "traversal of the light trees (and, with embree, one set of probe rays); 0 picks "
+                  "128, or 32 when rays are cast (their shadows are resolved per tile)"},
+    )
     discard_threshold: float = field(
         default=1e-7,
         metadata={"help": "distance: what the discarded nodes may add up to at most, relative to a "
@@ -96,9 +108,9 @@ class BakeOptions:
     )
     visibility_samples: int = field(
         default=4,
-        metadata={"help": "second bounce with embree: rays per texel tile probe and cut node; the share "
-                  "that reaches the node's VPLs (the first ray to a representative, the others to its "
-                  "weight quantiles) scales its light, so a node half behind a wall counts half"},
+        metadata={"help": "second bounce with embree: where a tile's probe rays disagree about a cut "
+                  "node, rays per texel to the node's VPLs at its weight quantiles; the share that "
+                  "arrives scales the node's light, so a node half behind a wall counts half"},
     )
     direct_shadows: str = field(
         default="auto",
@@ -166,6 +178,10 @@ class BakeOptions:
                  f"--indirect-visibility must be one of {', '.join(VISIBILITIES)}, got {self.indirect_visibility!r}")
         _require(self.direct_shadows in SHADOWS,
                  f"--direct-shadows must be one of {', '.join(SHADOWS)}, got {self.direct_shadows!r}")
+        _require(isinstance(self.leaf_pixels, int) and 0 <= self.leaf_pixels <= 1024,
+                 f"--leaf-pixels must be an integer from 0 (automatic) to 1024, got {self.leaf_pixels!r}")
+        _require(isinstance(self.tile_texels, int) and 0 <= self.tile_texels <= 65536,
+                 f"--tile-texels must be an integer from 0 (automatic) to 65536, got {self.tile_texels!r}")
         _require(isinstance(self.visibility_samples, int) and 1 <= self.visibility_samples <= 64,
                  f"--visibility-samples must be an integer from 1 to 64, got {self.visibility_samples!r}")
         _require(self.indirect_visibility != "embree" or self.gather in ("tree", "auto"),

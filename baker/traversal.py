@@ -35,12 +35,12 @@ _GROUP_TILES = 512  # tiles whose cuts are held (and rays cast) at once, with vi
 _CUT_CAPACITY = 4096  # cut nodes a tile's row holds at first; longer cuts run again
 
 
-def traverse(texels, tree, tiles, frame, options, method, out, error_bound, tile_subset=None,
+def traverse(texels, position, tree, tiles, frame, options, method, out, error_bound, tile_subset=None,
              occluder=None, vpl_triangle=None) -> dict:
     """Run the tree gather over all tiles (or `tile_subset`), adding to out and error_bound;
-    with an occluder, nodes blocked from a tile are left out (see the module); vpl_triangle
-    (K,) gives the soup triangle of every tree VPL, for the rays' ends."""
-    position = frame.to_local(texels.position)
+    position: the texels' in the frame's coordinates. With an occluder, nodes blocked from a
+    tile are left out (see the module); vpl_triangle (K,) gives the soup triangle of every
+    tree VPL, for the rays' ends."""
     tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
     seed = float(options.exp) if options.falloff == "seed" else 0.0
     tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
@@ -219,7 +219,7 @@ def _chunks(tiles: int) -> int:
     return max(1, min(tiles, 64 * numba.get_num_threads()))
 
 
-def choose_method(texels, tree, tiles, frame, options, vpl_count) -> tuple[str, dict]:
+def choose_method(texels, position, tree, tiles, frame, options, vpl_count) -> tuple[str, dict]:
     """Cost model: run the tree on a sample of tiles and compare its work with the exact sum's."""
     n_tiles = len(tiles.radius)
     if n_tiles < _MIN_TILES:
@@ -229,7 +229,8 @@ def choose_method(texels, tree, tiles, frame, options, vpl_count) -> tuple[str, 
     sample = np.sort(rng.choice(n_tiles, size=max(16, n_tiles // 50), replace=False))
     scratch_out = np.zeros((texels.count, 3))
     scratch_bound = np.zeros(texels.count)
-    stats = traverse(texels, tree, tiles, frame, options, "tree", scratch_out, scratch_bound, tile_subset=sample)
+    stats = traverse(texels, position, tree, tiles, frame, options, "tree", scratch_out, scratch_bound,
+                     tile_subset=sample)
     tree_cost = stats["cost_pairs"] / max(stats["texels"], 1)
     exact_cost = float(vpl_count)
     choice = "tree" if tree_cost < 0.5 * exact_cost else "exact"

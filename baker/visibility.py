@@ -146,7 +146,7 @@ def decide_indirect_visibility(options, occluder, missing, texel_points, vpl_poi
     """Whether the second bounce casts rays, and why. With `auto`, sampled texel-VPL paths
     that carry light (both cosines positive; VPLs drawn by weight) are tested: rays are worth
     casting only where some are blocked (never for one convex object over a plane). The
-    points are (position, normal, soup triangle) arrays."""
+    points are (position, normal, soup triangle) arrays; vpl_weight (K, 3) the VPLs' weights."""
     asked = options.indirect_visibility
     if asked == "none":
         return False, {"mode": "none", "why": "--indirect-visibility none: light passes through walls"}
@@ -160,7 +160,8 @@ def decide_indirect_visibility(options, occluder, missing, texel_points, vpl_poi
     vpl_position, vpl_normal, vpl_triangle = vpl_points
     rng = np.random.default_rng(0)
     texel = rng.integers(0, len(texel_position), _SAMPLED_PATHS)
-    vpl = rng.choice(len(vpl_weight), size=_SAMPLED_PATHS, p=vpl_weight / vpl_weight.sum())
+    scalar = vpl_weight.sum(axis=1)
+    vpl = rng.choice(len(scalar), size=_SAMPLED_PATHS, p=scalar / scalar.sum())
     offset = vpl_position[vpl] - texel_position[texel]
     carries = np.empty(_SAMPLED_PATHS, dtype=np.bool_)
     carries_light(texel_position[texel], texel_normal[texel], vpl_position[vpl], vpl_normal[vpl], carries)

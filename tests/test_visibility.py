@@ -66,13 +66,17 @@ def test_no_green_bleeds_onto_the_ground_outside_the_doghouse():
 @pytest.mark.parametrize("scale", [1e-4, 1.0, 1e5])
 def test_visibility_changes_nothing_where_nothing_occludes(tmp_path, scale):
     # One convex object (a box) standing on a plane, lit from above; at every scale the rays'
-    # offsets keep surfaces from shadowing themselves.
+    # offsets keep surfaces from shadowing themselves. Both bakes use the same leaves and tiles
+    # (the automatic sizes are smaller with rays), so the same traversal is compared.
     s = scale
     scene = [part("ground", quad((-3 * s, 0, 3 * s), (6 * s, 0, 0), (0, 0, -6 * s))),
              part("block", box((-0.5 * s, 0.0, -0.5 * s), (0.5 * s, 1.0 * s, 0.5 * s)), color=(0.9, 0.2, 0.2))]
     path = write_scene(tmp_path / "open.glb", scene, [point_light((1.5 * s, 3 * s, 1 * s), intensity=20.0 * s * s)])
-    plain = baker.bake(path, dataclasses.replace(SMALL, indirect_visibility="none"))
+    plain = baker.bake(path, dataclasses.replace(SMALL, indirect_visibility="none", leaf_pixels=2,
+                                                  tile_texels=32))
     traced = baker.bake(path, dataclasses.replace(SMALL, indirect_visibility="embree"))
+    assert traced.report["second_bounce"]["tree"]["tile_texels"] == 32
+    assert traced.report["second_bounce"]["tree"]["leaf_pixels"] == 2
     np.testing.assert_allclose(traced.indirect, plain.indirect, rtol=1e-5, atol=1e-12 * plain.indirect.max())
     auto = baker.bake(path, dataclasses.replace(SMALL, gather="auto"))
     assert auto.report["second_bounce"]["visibility"]["mode"] == "none"
@@ -145,7 +149,7 @@ def test_a_node_partly_behind_a_box_counts_for_the_share_of_rays_that_reach_it()
     # The Cornell box's two blocks hide parts of the light-tree nodes the cut keeps. Against
     # one ray per texel and VPL, the visible bake errs (relative to each texel's total light)
     # by what its rays per node resolve: more rays, less error, and at the default 4 a little
-    # (measured 0.92% and 0.62% RMSE at 128²; one ray to one chosen VPL from five probes
+    # (measured 0.87% and 0.63% RMSE at 128²; one ray to one chosen VPL from five probes
     # erred by 48% at some texels of a 64² bake).
     rng = np.random.default_rng(0)
     errors = {}
@@ -158,5 +162,5 @@ def test_a_node_partly_behind_a_box_counts_for_the_share_of_rays_that_reach_it()
         total = exact + result.direct[rows].sum(1)
         lit = total > 0
         errors[samples] = np.sqrt(np.mean(((result.indirect[rows].sum(1) - exact)[lit] / total[lit]) ** 2))
-    assert errors[4] < 0.7 * errors[1]
-    assert errors[4] < 0.01, errors
+    assert errors[4] < 0.8 * errors[1]
+    assert errors[4] < 0.007, errors

@@ -1,0 +1,231 @@
+"""The light quad-trees' per-node reductions (numba): one pass over each node's VPLs for the
+leaves, one over each node's children above them. The VPL count grows with the square of the
+light images' size, so this pass must cost little beside the traversal (numpy's grouped
+reductions took as long as the whole traversal at 6 x 512² VPLs).
+
+Every level is one tuple of arrays, in the order of LEVEL_FIELDS (see light_tree.py for what
+each holds). The ray targets (brightest, central and six extreme VPLs) are always computed:
+they cost one comparison per VPL.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+LEVEL_FIELDS = ("vpl_start", "vpl_stop", "weight_sum", "weight_max", "box_min", "box_max", "sphere_centre",
+                "sphere_radius", "cone_axis", "cone_angle", "area_min", "area_max", "rep_position", "rep_area",
+                "rep_vpl", "central_vpl", "extreme_vpl", "first_child", "children")
+
+
+@njit(cache=True)
+def _empty_level(n):
+    return (np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)),
+            np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n),
+            np.zeros((n, 3)), np.zeros(n), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros((n, 6), np.int64),
+            np.zeros(n, np.int64), np.zeros(n, np.int64))
+
+
+@njit(cache=True, error_model="numpy")
+def _close_cone(sx, sy, sz):
+    """Unit axis of a cone from its weighted sum of directions; zero when they cancel."""
+    length = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if length <= 1e-12:
+        return 0.0, 0.0, 0.0, False
+    return sx / length, sy / length, sz / length, True
+
+
+@njit(parallel=True, cache=True)
+def leaf_level(starts, stops, position, normal, weight, area, margin):
+    """Leaves: node i holds the VPLs starts[i]:stops[i] (sorted arrays)."""
+    level = _empty_level(starts.shape[0])
+    # Each loop body is a function of its own: written inline, numba's parallel loop
+    # mis-compiled it (every cone angle came out 0).
+    for i in prange(starts.shape[0]):
+        _leaf(i, starts[i], stops[i], position, normal, weight, area, margin, level)
+    return level
+
+
+@njit(cache=True, error_model="numpy")
+def _leaf(i, s, e, position, normal, weight, area, margin, level):
+    (vpl_start, vpl_stop, weight_sum, weight_max, box_min, box_max, centre, radius, axis, angle, area_min,
+     area_max, rep_position, rep_area, rep_vpl, central_vpl, extreme_vpl, _, _) = level
+    vpl_start[i], vpl_stop[i] = s, e
+    scalar_sum, brightest = 0.0, -1.0
+    ax, ay, az, a_sum = 0.0, 0.0, 0.0, 0.0
+    area_min[i], area_max[i] = math.inf, -math.inf
+    for c in range(3):
+        box_min[i, c], box_max[i, c] = math.inf, -math.inf
+    for k in range(s, e):
+        scalar = weight[k, 0] + weight[k, 1] + weight[k, 2]
+        scalar_sum += scalar
+        for c in range(3):
+            weight_sum[i, c] += weight[k, c]
+            weight_max[i] = max(weight_max[i], weight[k, c])
+            box_min[i, c] = min(box_min[i, c], position[k, c])
+            box_max[i, c] = max(box_max[i, c], position[k, c])
+            rep_position[i, c] += position[k, c] * scalar
+        ax += normal[k, 0] * scalar
+        ay += normal[k, 1] * scalar
+        az += normal[k, 2] * scalar
+        a_sum += area[k] * scalar
+        area_min[i] = min(area_min[i], area[k])
+        area_max[i] = max(area_max[i], area[k])
+        if scalar > brightest:
+            brightest, rep_vpl[i] = scalar, k
+        for c in range(3):  # extremes: first VPL farthest along -axis, then +axis
+            if k == s or position[k, c] < position[extreme_vpl[i, 2 * c], c]:
+                extreme_vpl[i, 2 * c] = k
+            if k == s or position[k, c] > position[extreme_vpl[i, 2 * c + 1], c]:
+                extreme_vpl[i, 2 * c + 1] = k
+    for c in range(3):
+        rep_position[i, c] /= scalar_sum
+        centre[i, c] = 0.5 * (box_min[i, c] + box_max[i, c])
+    rep_area[i] = a_sum / scalar_sum
+    ux, uy, uz, ok = _close_cone(ax, ay, az)
+    axis[i, 0], axis[i, 1], axis[i, 2] = ux, uy, uz
+    lowest_cos, nearest = 1.0, math.inf
+    for k in range(s, e):
+        dx, dy, dz = position[k, 0] - centre[i, 0], position[k, 1] - centre[i, 1], position[k, 2] - centre[i, 2]
+        radius[i] = max(radius[i], math.sqrt(dx * dx + dy * dy + dz * dz))
+        lowest_cos = min(lowest_cos, ux * normal[k, 0] + uy * normal[k, 1] + uz * normal[k, 2])
+        dx = position[k, 0] - rep_position[i, 0]
+        dy = position[k, 1] - rep_position[i, 1]
+        dz = position[k, 2] - rep_position[i, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 < nearest:
+            nearest, central_vpl[i] = d2, k
+    angle[i] = min(math.acos(max(-1.0, lowest_cos)) + margin, math.pi) if ok else math.pi  # the widest normal
+
+
+@njit(parallel=True, cache=True)
+def parent_level(first, counts, child, position, weight, margin):
+    """Parents: node i aggregates children first[i]:first[i] + counts[i] of the level below,
+    from their bounds, not from their VPLs."""
+    level = _empty_level(first.shape[0])
+    for i in prange(first.shape[0]):
+        _parent(i, first[i], first[i] + counts[i], child, position, weight, margin, level)
+    return level
+
+
+@njit(cache=True, error_model="numpy")
+def _parent(i, s, e, child, position, weight, margin, level):
+    (c_start, c_stop, c_weight_sum, c_weight_max, c_box_min, c_box_max, c_centre, c_radius, c_axis, c_angle,
+     c_area_min, c_area_max, c_rep_position, c_rep_area, c_rep_vpl, c_central, c_extreme, _, _) = child
+    (vpl_start, vpl_stop, weight_sum, weight_max, box_min, box_max, centre, radius, axis, angle, area_min,
+     area_max, rep_position, rep_area, rep_vpl, central_vpl, extreme_vpl, first_child, children) = level
+    first_child[i], children[i] = s, e - s
+    vpl_start[i], vpl_stop[i] = c_start[s], c_stop[e - 1]
+    scalar_sum, brightest = 0.0, -1.0
+    ax, ay, az, a_sum = 0.0, 0.0, 0.0, 0.0
+    area_min[i], area_max[i] = math.inf, -math.inf
+    for c in range(3):
+        box_min[i, c], box_max[i, c] = math.inf, -math.inf
+    for j in range(s, e):
+        scalar = c_weight_sum[j, 0] + c_weight_sum[j, 1] + c_weight_sum[j, 2]
+        scalar_sum += scalar
+        weight_max[i] = max(weight_max[i], c_weight_max[j])
+        for c in range(3):
+            weight_sum[i, c] += c_weight_sum[j, c]
+            box_min[i, c] = min(box_min[i, c], c_box_min[j, c])
+            box_max[i, c] = max(box_max[i, c], c_box_max[j, c])
+            rep_position[i, c] += c_rep_position[j, c] * scalar
+        ax += c_axis[j, 0] * scalar
+        ay += c_axis[j, 1] * scalar
+        az += c_axis[j, 2] * scalar
+        a_sum += c_rep_area[j] * scalar
+        area_min[i] = min(area_min[i], c_area_min[j])
+        area_max[i] = max(area_max[i], c_area_max[j])
+        k = c_rep_vpl[j]
+        vpl_scalar = weight[k, 0] + weight[k, 1] + weight[k, 2]
+        if vpl_scalar > brightest:
+            brightest, rep_vpl[i] = vpl_scalar, k
+        for c in range(3):
+            low, high = c_extreme[j, 2 * c], c_extreme[j, 2 * c + 1]
+            if j == s or position[low, c] < position[extreme_vpl[i, 2 * c], c]:
+                extreme_vpl[i, 2 * c] = low
+            if j == s or position[high, c] > position[extreme_vpl[i, 2 * c + 1], c]:
+                extreme_vpl[i, 2 * c + 1] = high
+    for c in range(3):
+        rep_position[i, c] /= scalar_sum
+        centre[i, c] = 0.5 * (box_min[i, c] + box_max[i, c])
+    rep_area[i] = a_sum / scalar_sum
+    ux, uy, uz, ok = _close_cone(ax, ay, az)
+    axis[i, 0], axis[i, 1], axis[i, 2] = ux, uy, uz
+    widest, nearest = 0.0, math.inf
+    for j in range(s, e):
+        dx, dy, dz = c_centre[j, 0] - centre[i, 0], c_centre[j, 1] - centre[i, 1], c_centre[j, 2] - centre[i, 2]
+        radius[i] = max(radius[i], math.sqrt(dx * dx + dy * dy + dz * dz) + c_radius[j])
+        # The cone around the children's cones: wide enough to hold each one.
+        if c_axis[j, 0] == 0.0 and c_axis[j, 1] == 0.0 and c_axis[j, 2] == 0.0:
+            widest = math.pi
+        else:
+            cos = min(1.0, max(-1.0, ux * c_axis[j, 0] + uy * c_axis[j, 1] + uz * c_axis[j, 2]))
+            widest = max(widest, math.acos(cos) + c_angle[j])
+        k = c_central[j]
+        dx = position[k, 0] - rep_position[i, 0]
+        dy = position[k, 1] - rep_position[i, 1]
+        dz = position[k, 2] - rep_position[i, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 < nearest:
+            nearest, central_vpl[i] = d2, k
+    angle[i] = min(widest + margin, math.pi) if ok else math.pi
+
+
+@njit(cache=True, inline="always")
+def _facing(normal, i):
+    """Which of the six axis directions (0..5: -x +x -y +y -z +z) normal i is closest to."""
+    axis = 0
+    for c in range(1, 3):
+        if abs(normal[i, c]) > abs(normal[i, axis]):
+            axis = c
+    return axis * 2 + (1 if normal[i, axis] > 0.0 else 0)
+
+
+@njit(parallel=True, cache=True)
+def sort_keys(view, normal, pixel, leaf_pixels, facings):
+    """Each VPL's tree (view x facing, the axis direction nearest its normal) above bit 40,
+    and below it the Morton code of its leaf (pixel // leaf_pixels) in that tree's image."""
+    out = np.empty(view.shape[0], np.int64)
+    for i in prange(view.shape[0]):
+        facing = _facing(normal, i)
+        x, y = pixel[i, 0] // leaf_pixels, pixel[i, 1] // leaf_pixels
+        code = 0
+        for bit in range(20):
+            code |= ((x >> bit) & 1) << (2 * bit)
+            code |= ((y >> bit) & 1) << (2 * bit + 1)
+        out[i] = (np.int64(view[i]) * facings + facing) << 40 | code
+    return out
+
+
+@njit(parallel=True, cache=True)
+def sorted_vpls(order, position, normal, weight, area, centre, size, area_scale):
+    """The VPL arrays in tree order, in one parallel pass (numpy's fancy indexing is
+    single-threaded): positions to (p - centre) / size, areas times area_scale."""
+    n = order.shape[0]
+    out_position, out_normal, out_weight, out_area = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
+    for i in prange(n):
+        k = order[i]
+        for c in range(3):
+            out_position[i, c] = (position[k, c] - centre[c]) / size
+            out_normal[i, c] = normal[k, c]
+            out_weight[i, c] = weight[k, c]
+        out_area[i] = area[k] * area_scale
+    return out_position, out_normal, out_weight, out_area
+
+
+@njit(parallel=True, cache=True)
+def texel_keys(position, normal, bucket_offset, lo, extent, facings):
+    """Each texel's normal bucket (the axis direction nearest its normal, + bucket_offset:
+    facings x its instance) above bit 32, and below it the Morton code of its cell in a
+    1024³ cubic grid over the texels."""
+    out = np.empty(position.shape[0], np.int64)
+    for i in prange(position.shape[0]):
+        bucket = bucket_offset[i] + _facing(normal, i)
+        code = 0
+        for c in range(3):
+            cell = min(1023, max(0, int((position[i, c] - lo[c]) / extent * 1023)))
+            for bit in range(10):
+                code |= ((cell >> bit) & 1) << (3 * bit + c)
+        out[i] = np.int64(bucket) << 32 | code
+    return out
