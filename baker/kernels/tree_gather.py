@@ -36,6 +36,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .gather import BLOCK, _physical_term, _seed_term
+
 MODE_TREE = 0
 MODE_INTENSITY = 1
 MODE_DISTANCE = 2
@@ -234,37 +236,53 @@ def _heap_pop(keys, items, lows, highs, size):
     return item, lo, hi, size
 
 
-BATCH = 2048  # cut entries (representatives or single VPLs) evaluated together
+BATCH = 16 * BLOCK  # cut entries (representatives or single VPLs) evaluated together
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
-def _flush(batch, n, texel_position, texel_normal, texel_order, first, count, seed_exponent, acc):
-    """Add the n batched entries (x, y, z, nx, ny, nz, w0, w1, w2, a per row of `batch`) to
-    every texel of the tile: one branch-free loop, so the compiler vectorizes it."""
+def _flush(batch, n, texel_position, texel_normal, texel_order, first, count, centre, seed_exponent, acc):
+    """Add the n batched entries (x, y, z, nx, ny, nz, w0, w1, w2, a per row of `batch`,
+    float32, positions relative to the tile's centre) to every texel of the tile with the exact
+    gather's terms, in its manner: float32 over blocks of BLOCK entries with a constant trip
+    count (LLVM vectorizes it 16 wide), the block sums in float64. Offsets from the tile's
+    centre keep float32's digits where they matter, for a texel and a VPL close together."""
+    padded = -(-n // BLOCK) * BLOCK
+    for k in range(n, padded):  # pad the last block with entries that weigh nothing
+        for row in range(10):
+            batch[row, k] = 1.0 if row == 9 else 0.0
     bx, by, bz, bnx, bny, bnz = batch[0], batch[1], batch[2], batch[3], batch[4], batch[5]
     bw0, bw1, bw2, ba = batch[6], batch[7], batch[8], batch[9]
+    zero = np.float32(0.0)
+    physical = seed_exponent == 0.0
+    half_exponent = np.float32(0.5 * seed_exponent)
+    scale = 1.0 / math.pi if physical else 1.0
     for j in range(count):
         i = texel_order[first + j]
-        px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
-        nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
-        e0 = 0.0
-        e1 = 0.0
-        e2 = 0.0
-        for k in range(n):
-            dx, dy, dz = bx[k] - px, by[k] - py, bz[k] - pz
-            d2 = max(dx * dx + dy * dy + dz * dz, 1e-150)  # coincident points: both cosines are 0
-            cp = max(nx * dx + ny * dy + nz * dz, 0.0)
-            cc = max(-(bnx[k] * dx + bny[k] * dy + bnz[k] * dz), 0.0)
-            if seed_exponent > 0.0:
-                g = cp * cc / (d2 * (1.0 + d2 ** (0.5 * seed_exponent)))
-            else:
-                g = cp * cc / (math.pi * d2 * (d2 + ba[k]))
-            e0 += bw0[k] * g
-            e1 += bw1[k] * g
-            e2 += bw2[k] * g
-        acc[j, 0] += e0
-        acc[j, 1] += e1
-        acc[j, 2] += e2
+        px = np.float32(texel_position[i, 0] - centre[0])
+        py = np.float32(texel_position[i, 1] - centre[1])
+        pz = np.float32(texel_position[i, 2] - centre[2])
+        nx, ny, nz = np.float32(texel_normal[i, 0]), np.float32(texel_normal[i, 1]), np.float32(texel_normal[i, 2])
+        a0, a1, a2 = 0.0, 0.0, 0.0
+        for block in range(padded // BLOCK):
+            base = block * BLOCK
+            s0, s1, s2 = zero, zero, zero
+            for jj in range(BLOCK):
+                k = base + jj
+                if physical:
+                    g = _physical_term(px, py, pz, zero, zero, zero, nx, ny, nz, bx[k], by[k], bz[k], zero, zero,
+                                       zero, bnx[k], bny[k], bnz[k], ba[k])
+                else:
+                    g = _seed_term(px, py, pz, zero, zero, zero, nx, ny, nz, bx[k], by[k], bz[k], zero, zero, zero,
+                                   bnx[k], bny[k], bnz[k], half_exponent)
+                s0 += bw0[k] * g
+                s1 += bw1[k] * g
+                s2 += bw2[k] * g
+            a0 += s0
+            a1 += s1
+            a2 += s2
+        acc[j, 0] += a0 * scale
+        acc[j, 1] += a1 * scale
+        acc[j, 2] += a2 * scale
 
 
 @njit(cache=True, error_model="numpy")
@@ -296,7 +314,7 @@ def tree_gather(tiles, tree, params, n_chunks, out, bound, stats):
     max_count = _max_tile(tile_start)
     for chunk in prange(n_chunks):
         keys, items, lows, highs = _heap_scratch()
-        batch = np.empty((10, BATCH))
+        batch = np.empty((10, BATCH), dtype=np.float32)
         acc = np.empty((max_count, 3))
         cut = np.empty(0, dtype=np.int64)
         for t in range(chunk * n_tiles // n_chunks, (chunk + 1) * n_tiles // n_chunks):
@@ -320,7 +338,7 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_cou
     capacity = cut_nodes.shape[1]
     for chunk in prange(n_chunks):
         keys, items, lows, highs = _heap_scratch()
-        batch = np.empty((10, 1))
+        batch = np.empty((10, 1), dtype=np.float32)
         acc = np.empty((1, 3))
         for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             row = cut_nodes[g]
@@ -346,7 +364,7 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
     n = group.shape[0]
     max_count = _max_tile(tile_start)
     for chunk in prange(n_chunks):
-        batch = np.empty((10, BATCH))
+        batch = np.empty((10, BATCH), dtype=np.float32)
         acc = np.empty((max_count, 3))
         for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             t = group[g]
@@ -418,11 +436,13 @@ def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc, share=1.0):
     """Queue node m's VPLs (times `share`, the part of them seen) for exact evaluation,
     flushing full batches; return the batch size."""
     vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop = tree[0], tree[1], tree[2], tree[3], tree[4], tree[5]
+    c = tiles[4][t]
     for k in range(vpl_start[m], vpl_stop[m]):
         if n == BATCH:
             _flush_tile(t, tiles, params, batch, n, acc)
             n = 0
-        n = _add_entry(batch, n, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2], vpl_normal[k, 0],
+        n = _add_entry(batch, n, vpl_position[k, 0] - c[0], vpl_position[k, 1] - c[1], vpl_position[k, 2] - c[2],
+                       vpl_normal[k, 0],
                        vpl_normal[k, 1], vpl_normal[k, 2], share * vpl_weight[k, 0], share * vpl_weight[k, 1],
                        share * vpl_weight[k, 2], vpl_area[k])
     return n
@@ -433,10 +453,12 @@ def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0):
     """Queue node m's representative (its weight sum times `share` at its mean position,
     normal the cone axis)."""
     weight_sum, cone_axis, rep_position, rep_area = tree[8], tree[14], tree[20], tree[21]
+    c = tiles[4][t]
     if n == BATCH:
         _flush_tile(t, tiles, params, batch, n, acc)
         n = 0
-    return _add_entry(batch, n, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
+    return _add_entry(batch, n, rep_position[m, 0] - c[0], rep_position[m, 1] - c[1], rep_position[m, 2] - c[2],
+                      cone_axis[m, 0],
                       cone_axis[m, 1], cone_axis[m, 2], share * weight_sum[m, 0], share * weight_sum[m, 1],
                       share * weight_sum[m, 2], rep_area[m])
 
@@ -445,7 +467,8 @@ def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0):
 def _flush_tile(t, tiles, params, batch, n, acc):
     texel_position, texel_normal, texel_order, tile_start = tiles[0], tiles[1], tiles[2], tiles[3]
     first = tile_start[t]
-    _flush(batch, n, texel_position, texel_normal, texel_order, first, tile_start[t + 1] - first, params[3], acc)
+    _flush(batch, n, texel_position, texel_normal, texel_order, first, tile_start[t + 1] - first, tiles[4][t],
+           params[3], acc)
 
 
 @njit(cache=True, error_model="numpy")
