@@ -46,7 +46,7 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     says why there is none.
     """
     vpls = light_gbuffers.vpls
-    weight = vpl_weights(light_gbuffers, lights, options)
+    all_weight = weight = vpl_weights(light_gbuffers, lights, options)
     reflects = (weight[:, 0] > 0) | (weight[:, 1] > 0) | (weight[:, 2] > 0)
     info = {
         "method": options.gather,
@@ -96,7 +96,7 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     info["method"] = method
     if method == "naive":
         info["pairs_evaluated"] = int(texels.count) * int(light_gbuffers.triangle.size)
-        _naive(texels, light_gbuffers, weight, options, out)
+        _naive(texels, light_gbuffers, all_weight, options, out)  # every pixel, as the report's loop
     elif method == "exact":
         info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
         _exact(texels, position, normal, weight, used(vpls.area), options, frame, out, progress)

@@ -122,6 +122,20 @@ def test_naive_and_exact_give_the_same_answer():
         assert naive.report["second_bounce"]["pairs_evaluated"] > exact.report["second_bounce"]["pairs_evaluated"]
 
 
+def test_every_method_agrees_where_some_vpls_reflect_nothing(tmp_path):
+    # A black block in a white room: its VPLs are culled for the fast methods but not for the
+    # naive loop over every pixel, which must still pair each weight with its own pixel.
+    scene = [part("room", box((-2, 0, -2), (2, 3, 2), inward=True), color=(0.8, 0.8, 0.8)),
+             part("block", box((-0.5, 0, -0.5), (0.5, 1, 0.5)), color=(0.0, 0.0, 0.0))]
+    path = write_scene(tmp_path / "black_block.glb", scene, [point_light((1.0, 2.5, 0.5), intensity=10.0)])
+    results = {g: baker.bake(path, baker.BakeOptions(resolution=32, light_resolution=48, gather=g))
+               for g in ("naive", "exact", "intensity")}
+    assert 0 < results["exact"].report["second_bounce"]["vpls_used"] < results["exact"].report["second_bounce"]["vpls"]
+    for g in ("naive", "intensity"):
+        np.testing.assert_allclose(results[g].indirect, results["exact"].indirect, rtol=1e-5,
+                                   atol=1e-7 * results["exact"].indirect.max())
+
+
 def test_black_albedo_everywhere_skips_the_second_bounce(tmp_path):
     path = write_scene(tmp_path / "black.glb", [part("room", box((-1, 0, -1), (1, 2, 1), inward=True), (0, 0, 0))],
                        [point_light((0, 1, 0))])
