@@ -101,11 +101,12 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     # the first that carries light to the texel (a path that carries none says nothing about
     # the node's other VPLs), or the brightest where none does.
     world = frame.centre + tree.position * frame.size
-    targets = (world, tree.normal, occluder.lifted(world, tree.normal, vpl_triangle),
-               np.stack([tree.rep_vpl, tree.central_vpl], axis=1), tree.extreme_vpl)
+    texel_triangle = texels.texel_triangle
+    targets = (occluder.lifted(texels.position, texels.geometric_normal, texel_triangle), world, tree.normal,
+               occluder.lifted(world, tree.normal, vpl_triangle), np.stack([tree.rep_vpl, tree.central_vpl], axis=1),
+               tree.extreme_vpl)
     samples = options.visibility_samples
     texel_quantiles = _quantile_vpls(tree, samples)
-    texel_triangle = texels.texel_triangle
     longest = int(np.diff(tile_start).max())
     counts = {"cut_nodes": 0, "blocked": 0, "mixed": 0}
     capacity = _CUT_CAPACITY
@@ -128,8 +129,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         # sees all of the node, or none of it.
         probe = probes[group[rows]]
         column = np.tile(np.arange(probe.shape[1]), len(probe))
-        share = occluder.visible_share(probe.reshape(-1), np.repeat(node, probe.shape[1]), texels, texel_triangle,
-                                       targets, probe_quantiles, column).reshape(probe.shape)
+        share = occluder.visible_share(probe.reshape(-1), np.repeat(node, probe.shape[1]), texels, targets,
+                                       probe_quantiles, column).reshape(probe.shape)
         # Where they differ (-1, mixed), every texel of the tile finds its own share with
         # --visibility-samples rays.
         agree = (share == share[:, :1]).all(axis=1)
@@ -138,8 +139,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         visible[rows, cols] = code
         mixed = np.flatnonzero(~agree)
         mixed_start = np.searchsorted(rows[mixed], np.arange(len(group) + 1)).astype(np.int64)
-        texel_masks = _texel_masks(texels, texel_triangle, order, tile_start, group[rows[mixed]], node[mixed],
-                                   targets, texel_quantiles, occluder, longest)
+        texel_masks = _texel_masks(texels, order, tile_start, group[rows[mixed]], node[mixed], targets,
+                                   texel_quantiles, occluder, longest)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, tile_error, out, bound)
         counts["cut_nodes"] += len(node)
@@ -150,8 +151,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
                      f"the share of {samples} rays per texel that arrive where the probes disagree"}
 
 
-def _texel_masks(texels, texel_triangle, order, tile_start, tiles, nodes, targets, quantiles, occluder,
-                 longest) -> np.ndarray:
+def _texel_masks(texels, order, tile_start, tiles, nodes, targets, quantiles, occluder, longest) -> np.ndarray:
     """(len(tiles), longest) float32: the share of the node paired with each tile that each of
     its texels sees."""
     counts = tile_start[tiles + 1] - tile_start[tiles]
@@ -162,7 +162,7 @@ def _texel_masks(texels, texel_triangle, order, tile_start, tiles, nodes, target
     slot = np.arange(len(entry)) - np.repeat(np.cumsum(counts) - counts, counts)
     texel = order[tile_start[tiles][entry] + slot]
     node = nodes[entry]
-    masks[entry, slot] = occluder.visible_share(texel, node, texels, texel_triangle, targets, quantiles)
+    masks[entry, slot] = occluder.visible_share(texel, node, texels, targets, quantiles)
     return masks
 
 

@@ -17,11 +17,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .kernels.rays import carries as carries_light
-from .kernels.rays import lift_points, node_ray_masks, node_rays, ray_shares, segments
+from .kernels.rays import lift_points, node_ray_masks, node_rays, probe_rays, ray_shares, segments
 
 RAY_OFFSET = 1e-5  # of the scene's size, along the surface normal at both ends of a ray
 _BATCH_RAYS = 1 << 18
 _CHUNK_PAIRS = 1 << 19  # texel-node pairs whose rays are set up and cast together
+
+
+def _rays(n):
+    """Room for n segments as Embree takes them: start, unit direction (n, 3), length (n,)."""
+    return np.empty((n, 3), dtype=np.float32), np.empty((n, 3), dtype=np.float32), np.empty(n, dtype=np.float32)
 
 
 def embree_missing() -> str | None:
@@ -76,30 +81,31 @@ class Occluder:
                  self._centroids, self.centre, self.size, RAY_OFFSET, start, unit, length)
         return self._cast(start, unit, length)
 
-    def visible_share(self, texel, node, texels, texel_triangle, targets, quantile_vpl, column=None) -> np.ndarray:
+    def visible_share(self, texel, node, texels, targets, quantile_vpl, column=None) -> np.ndarray:
         """(n,) float32: the share of light-tree node node[i]'s light texel[i] sees, estimated by
-        rays to its VPLs at weight quantiles (quantile_vpl (M, S), all, or column[i] alone):
-        visible ones over those that carry light, or one ray to its first target's answer where
-        none does (kernels.rays.node_ray_masks). targets = (VPL world positions, normals,
-        lifted ray ends (`lifted`), node representatives (M, 2), node extremes (M, 6))."""
-        world, vpl_normal, vpl_end, representatives, extremes = targets
-        column = np.full(len(texel), -1, dtype=np.int64) if column is None else column
+        rays to its VPLs at weight quantiles (quantile_vpl (M, S)): visible ones over those
+        that carry light, or one ray to its first target's answer where none does
+        (kernels.rays.node_ray_masks); with column, one ray to quantile column[i] alone (or
+        to the first target where that carries none), so the share is 0 or 1. targets =
+        (texel ray ends, VPL world positions, normals, VPL ray ends, node representatives
+        (M, 2), node extremes (M, 6)); ray ends come from `lifted`."""
+        texel_end, world, vpl_normal, vpl_end, representatives, extremes = targets
         share = np.empty(len(texel), dtype=np.float32)
+        ends = (texels.position, texels.normal, texel_end, representatives, extremes, world, vpl_normal, vpl_end)
         for a in range(0, len(texel), _CHUNK_PAIRS):  # a chunk's rays fit in memory at any cut size
             pair = slice(a, min(a + _CHUNK_PAIRS, len(texel)))
             t, m = texel[pair], node[pair]
+            if column is not None:
+                start, unit, length = _rays(len(t))
+                probe_rays(t, m, column[pair], quantile_vpl, *ends, start, unit, length)
+                share[pair] = ~self._cast(start, unit, length)
+                continue
             mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
-            node_ray_masks(t, m, column[pair], quantile_vpl, texels.position, texels.normal, world, vpl_normal, mask,
-                           count)
+            node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, world, vpl_normal, mask, count)
             first_ray = np.zeros(len(t) + 1, dtype=np.int64)
             np.cumsum(count, out=first_ray[1:])
-            rays = int(first_ray[-1])
-            start = np.empty((rays, 3), dtype=np.float32)
-            unit = np.empty((rays, 3), dtype=np.float32)
-            length = np.empty(rays, dtype=np.float32)
-            node_rays(t, m, mask, first_ray, quantile_vpl, texels.position, texels.normal, texels.geometric_normal,
-                      texel_triangle, representatives, extremes, world, vpl_normal, vpl_end, self._centroids,
-                      self.centre, self.size, RAY_OFFSET, start, unit, length)
+            start, unit, length = _rays(int(first_ray[-1]))
+            node_rays(t, m, mask, first_ray, quantile_vpl, *ends, start, unit, length)
             ray_shares(first_ray, self._cast(start, unit, length), share[pair])
         return share
 

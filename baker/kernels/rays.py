@@ -55,14 +55,13 @@ def _first_target(t, m, texel_position, texel_normal, representatives, extremes,
 
 
 @njit(parallel=True, cache=True)
-def node_ray_masks(texel, node, column, quantile_vpl, texel_position, texel_normal, vpl_position, vpl_normal, mask,
-                   count):
+def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_position, vpl_normal, mask, count):
     """Which rays pair i (texel[i], node[i]) casts, as bits of mask[i]: bit s (1..S) for the
     VPL at the node's weight quantile (s - 0.5) / S (quantile_vpl (M, S)) where it carries
     light to the texel, so the share of the node's light that is blocked can be estimated, not
-    only whether one VPL is (only quantile column[i] where that is not -1); bit 0 alone where
-    none does (then one ray to the node's first target decides: a path that carries no light
-    says nothing about the others). count[i]: how many bits are set."""
+    only whether one VPL is; bit 0 alone where none does (then one ray to the node's first
+    target decides: a path that carries no light says nothing about the others). count[i]:
+    how many bits are set."""
     samples = quantile_vpl.shape[1]
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
@@ -71,8 +70,6 @@ def node_ray_masks(texel, node, column, quantile_vpl, texel_position, texel_norm
         bits = 0
         n = 0
         for s in range(samples):
-            if column[i] >= 0 and s != column[i]:
-                continue
             k = quantile_vpl[m, s]
             if _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
                         vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
@@ -92,17 +89,13 @@ def lift_points(position, normal, triangle, centroids, centre, size, offset, out
 
 
 @njit(parallel=True, cache=True)
-def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_normal, texel_geometric_normal,
-              texel_triangle, representatives, extremes, vpl_position, vpl_normal, vpl_end, centroids, centre,
-              size, offset, start, unit, length):
-    """The segments node_ray_masks chose, pair i's from row first_ray[i] on, in bit order; the
-    texel's end lifted as in `segments`, the VPLs' already (vpl_end, from lift_points)."""
+def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
+              extremes, vpl_position, vpl_normal, vpl_end, start, unit, length):
+    """The segments node_ray_masks chose, pair i's from row first_ray[i] on, in bit order,
+    between ends already lifted (texel_end, vpl_end, from lift_points)."""
     samples = quantile_vpl.shape[1]
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
-        ax, ay, az = _lift(texel_position[t, 0], texel_position[t, 1], texel_position[t, 2],
-                           texel_geometric_normal[t, 0], texel_geometric_normal[t, 1], texel_geometric_normal[t, 2],
-                           texel_triangle[t], centroids, centre, size, offset)
         row = first_ray[i]
         for s in range(samples + 1):
             if not (mask[i] >> s) & 1:
@@ -112,8 +105,26 @@ def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_
                                   vpl_normal)
             else:
                 k = quantile_vpl[m, s - 1]
-            _store(row, ax, ay, az, vpl_end[k, 0], vpl_end[k, 1], vpl_end[k, 2], start, unit, length)
+            _store(row, texel_end[t, 0], texel_end[t, 1], texel_end[t, 2], vpl_end[k, 0], vpl_end[k, 1],
+                   vpl_end[k, 2], start, unit, length)
             row += 1
+
+
+@njit(parallel=True, cache=True)
+def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
+               extremes, vpl_position, vpl_normal, vpl_end, start, unit, length):
+    """One segment per pair (node_ray_masks and node_rays for one quantile, fused): from
+    texel[i] to node[i]'s VPL at quantile column[i] where that carries light to the texel,
+    else to the node's first target."""
+    for i in prange(texel.shape[0]):
+        t, m = texel[i], node[i]
+        k = quantile_vpl[m, column[i]]
+        if not _carries(texel_position[t, 0], texel_position[t, 1], texel_position[t, 2], texel_normal[t, 0],
+                        texel_normal[t, 1], texel_normal[t, 2], vpl_position[k, 0], vpl_position[k, 1],
+                        vpl_position[k, 2], vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+            k = _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position, vpl_normal)
+        _store(i, texel_end[t, 0], texel_end[t, 1], texel_end[t, 2], vpl_end[k, 0], vpl_end[k, 1], vpl_end[k, 2],
+               start, unit, length)
 
 
 @njit(parallel=True, cache=True)
