@@ -19,6 +19,7 @@ import math
 import numba
 import numpy as np
 
+from .kernels.cut_pairs import mixed_pairs, probe_pairs, probe_texels, probe_verdicts
 from .kernels.tree_gather import (
     MODE_DISTANCE,
     MODE_INTENSITY,
@@ -94,7 +95,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     """Both passes of the visible gather (see the module), group of tiles by group."""
     position, _, order, tile_start = tile_arrays[:4]
     n_tiles = len(tile_start) - 1
-    probes = _probe_texels(position, order, tile_start, tile_arrays[4], tile_arrays[6])  # (T, P)
+    probes = probe_texels(position, order, tile_start, tile_arrays[4], tile_arrays[6])  # (T, 9)
     probe_quantiles = _quantile_vpls(tree, probes.shape[1])  # each probe aims at its own part of the node
     # Each node's ray targets, real surface points: its brightest VPL, the VPL nearest its mean,
     # and its six VPLs farthest along the axes (the texel's side of a node that straddles it):
@@ -113,8 +114,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     for first in range(0, n_tiles, _GROUP_TILES):
         group = np.arange(first, min(first + _GROUP_TILES, n_tiles), dtype=np.int64)
         while True:  # the row length that held the last group's cuts, longer where one did not fit
-            cut_nodes = np.zeros((len(group), capacity), dtype=np.int32)
-            cut_exact = np.zeros((len(group), capacity), dtype=np.uint8)
+            cut_nodes = np.empty((len(group), capacity), dtype=np.int32)  # tree_cut fills each row's cut
+            cut_exact = np.empty((len(group), capacity), dtype=np.uint8)
             cut_count = np.zeros(len(group), dtype=np.int64)
             tile_error = np.zeros(len(group))
             tree_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
@@ -122,29 +123,22 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             if cut_count.max(initial=0) <= capacity:
                 break
             capacity = int(cut_count.max())
-        rows, cols = np.nonzero(np.arange(capacity)[None, :] < cut_count[:, None])  # row-major: tile by tile
-        node = cut_nodes[rows, cols].astype(np.int64)
         # One ray from each probe texel of the tile (its centre and its extremes), each to a
         # VPL at its own weight quantile of the node: where all arrive, or none, the whole tile
         # sees all of the node, or none of it.
-        probe = probes[group[rows]]
-        column = np.tile(np.arange(probe.shape[1]), len(probe))
-        share = occluder.visible_share(probe.reshape(-1), np.repeat(node, probe.shape[1]), texels, targets,
-                                       probe_quantiles, column).reshape(probe.shape)
+        texel, node, column = probe_pairs(cut_nodes, cut_count, group, probes)
+        share = occluder.visible_share(texel, node, texels, targets, probe_quantiles, column)
         # Where they differ (-1, mixed), every texel of the tile finds its own share with
         # --visibility-samples rays.
-        agree = (share == share[:, :1]).all(axis=1)
-        code = np.where(agree, share[:, 0], -1.0).astype(np.float32)
-        visible = np.zeros((len(group), capacity), dtype=np.float32)
-        visible[rows, cols] = code
-        mixed = np.flatnonzero(~agree)
-        mixed_start = np.searchsorted(rows[mixed], np.arange(len(group) + 1)).astype(np.int64)
-        texel_masks = _texel_masks(texels, order, tile_start, group[rows[mixed]], node[mixed], targets,
-                                   texel_quantiles, occluder, longest)
+        visible = np.empty((len(group), capacity), dtype=np.float32)
+        mixed, mixed_row, mixed_start, blocked = probe_verdicts(share.reshape(-1, probes.shape[1]), cut_count,
+                                                                visible)
+        texel_masks = _texel_masks(texels, order, tile_start, group[mixed_row], node[mixed * probes.shape[1]],
+                                   targets, texel_quantiles, occluder, longest)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, tile_error, out, bound)
-        counts["cut_nodes"] += len(node)
-        counts["blocked"] += int((code == 0).sum())
+        counts["cut_nodes"] += int(cut_count.sum())
+        counts["blocked"] += int(blocked)
         counts["mixed"] += len(mixed)
     return {**counts, "probes_per_tile": int(probes.shape[1]), "rays_per_texel_where_mixed": samples,
             "bound": f"certified without visibility; visibility is one ray per tile probe and cut node, and "
@@ -154,14 +148,10 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
 def _texel_masks(texels, order, tile_start, tiles, nodes, targets, quantiles, occluder, longest) -> np.ndarray:
     """(len(tiles), longest) float32: the share of the node paired with each tile that each of
     its texels sees."""
-    counts = tile_start[tiles + 1] - tile_start[tiles]
     masks = np.zeros((len(tiles), longest), dtype=np.float32)
     if len(tiles) == 0:
         return masks
-    entry = np.repeat(np.arange(len(tiles)), counts)
-    slot = np.arange(len(entry)) - np.repeat(np.cumsum(counts) - counts, counts)
-    texel = order[tile_start[tiles][entry] + slot]
-    node = nodes[entry]
+    texel, node, entry, slot = mixed_pairs(tiles, nodes, order, tile_start)
     masks[entry, slot] = occluder.visible_share(texel, node, texels, targets, quantiles)
     return masks
 
@@ -175,29 +165,6 @@ def _quantile_vpls(tree, samples) -> np.ndarray:
     goal = low[:, None] + span[:, None] * (np.arange(samples) + 0.5)[None, :] / samples
     index = np.searchsorted(cumulative, goal)  # the first VPL whose running sum reaches the goal
     return np.clip(index, tree.vpl_start[:, None], tree.vpl_stop[:, None] - 1).astype(np.int64)
-
-
-def _probe_texels(position, order, tile_start, centre, axis) -> np.ndarray:
-    """(T, 9) texels each tile casts its rays from: the one nearest its centre, and the ones
-    farthest out both ways along four directions across the tile (perpendicular to its normal
-    cone axis, 45 degrees apart), so an occluder's edge that cuts off a corner is seen."""
-    tile_of = np.repeat(np.arange(len(tile_start) - 1), np.diff(tile_start))
-    p = position[order] - centre[tile_of]
-    a = axis[tile_of]
-    helper = np.where(np.abs(a[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
-    u = np.cross(a, helper)
-    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
-    v = np.cross(a, u)
-    first, last = tile_start[:-1], tile_start[1:] - 1
-    # Rounded to 1e-6 of the scene, so that ties (texels on a regular grid) break the same way
-    # at every scene scale, by texel order, not by rounding noise.
-    pu, pv = np.einsum("nc,nc->n", p, u), np.einsum("nc,nc->n", p, v)
-    columns = [np.round(c, 6) for c in (np.linalg.norm(p, axis=1), pu, pv, pu + pv, pu - pv)]
-    picks = [np.lexsort((columns[0], tile_of))[first]]
-    for values in columns[1:]:
-        ranked = np.lexsort((values, tile_of))
-        picks += [ranked[first], ranked[last]]
-    return order[np.stack(picks, axis=1)]
 
 
 def _floor(tree, options) -> float:

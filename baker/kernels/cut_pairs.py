@@ -1,0 +1,117 @@
+"""Bookkeeping between the tree's cut and the visibility rays (numba): which (texel, node)
+pairs cast rays, and what their answers mean for the cut. Plain loops over what numpy did
+with a dozen temporary arrays per group of tiles (0.8 s of a 4 s bake at 512²)."""
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True)
+def _offsets(counts):
+    out = np.zeros(counts.shape[0] + 1, np.int64)
+    for i in range(counts.shape[0]):
+        out[i + 1] = out[i] + counts[i]
+    return out
+
+
+@njit(parallel=True, cache=True)
+def probe_pairs(cut_nodes, cut_count, group, probes):
+    """Every cut node of every tile in `group`, once per probe texel of the tile: (texel,
+    node, probe column) per ray, row g's nodes in cut order, probe by probe."""
+    first = _offsets(cut_count)
+    n_probes = probes.shape[1]
+    n = first[-1] * n_probes
+    texel, node, column = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    for g in prange(group.shape[0]):
+        for k in range(cut_count[g]):
+            base = (first[g] + k) * n_probes
+            for p in range(n_probes):
+                texel[base + p] = probes[group[g], p]
+                node[base + p] = cut_nodes[g, k]
+                column[base + p] = p
+    return texel, node, column
+
+
+@njit(cache=True)
+def probe_verdicts(share, cut_count, visible):
+    """From the probes' answers (pairs x probes, in probe_pairs' order): visible[g, k] = the
+    share all of tile g's probes agree on for its cut node k, or -1 where they differ.
+    Returns (the pairs that differ, numbered as probe_pairs numbers cut nodes; the row of
+    each; the first of each row's in that list, (G + 1,); how many agree on 0)."""
+    n_probes = share.shape[1]
+    mixed, mixed_row = np.empty(share.shape[0], np.int64), np.empty(share.shape[0], np.int64)
+    mixed_start = np.zeros(cut_count.shape[0] + 1, np.int64)
+    n_mixed = 0
+    blocked = 0
+    pair = 0
+    for g in range(cut_count.shape[0]):
+        mixed_start[g] = n_mixed
+        for k in range(cut_count[g]):
+            agree = True
+            for p in range(1, n_probes):
+                if share[pair, p] != share[pair, 0]:
+                    agree = False
+            if agree:
+                visible[g, k] = share[pair, 0]
+                blocked += share[pair, 0] == 0.0
+            else:
+                visible[g, k] = -1.0
+                mixed[n_mixed], mixed_row[n_mixed] = pair, g
+                n_mixed += 1
+            pair += 1
+    mixed_start[cut_count.shape[0]] = n_mixed
+    return mixed[:n_mixed], mixed_row[:n_mixed], mixed_start, blocked
+
+
+@njit(parallel=True, cache=True)
+def mixed_pairs(tiles, nodes, texel_order, tile_start):
+    """Every texel of every tile in `tiles` with the node paired with it: (texel, node, entry,
+    slot), entry the pair's index, slot the texel's place in its tile."""
+    counts = np.empty(tiles.shape[0], np.int64)
+    for e in range(tiles.shape[0]):
+        counts[e] = tile_start[tiles[e] + 1] - tile_start[tiles[e]]
+    first = _offsets(counts)
+    n = first[-1]
+    texel, node, entry, slot = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    for e in prange(tiles.shape[0]):
+        for j in range(counts[e]):
+            i = first[e] + j
+            texel[i] = texel_order[tile_start[tiles[e]] + j]
+            node[i] = nodes[e]
+            entry[i] = e
+            slot[i] = j
+    return texel, node, entry, slot
+
+
+@njit(parallel=True, cache=True)
+def probe_texels(position, order, tile_start, centre, axis):
+    """(T, 9) texels each tile casts its probe rays from: the one nearest its centre (first
+    of equals in tile order), then for each of four directions across the tile (u, v, u + v,
+    u - v, perpendicular to its normal cone axis) the one lowest (first of equals) and the
+    one highest (last of equals) along it. Values are rounded to 1e-6 of the scene first, so
+    that ties (texels on a regular grid) break the same way at every scene scale."""
+    n_tiles = tile_start.shape[0] - 1
+    out = np.empty((n_tiles, 9), np.int64)
+    for t in prange(n_tiles):
+        ax, ay, az = axis[t, 0], axis[t, 1], axis[t, 2]
+        hx, hy = (1.0, 0.0) if abs(ax) < 0.9 else (0.0, 1.0)
+        ux, uy, uz = -az * hy, az * hx, ax * hy - ay * hx  # axis x helper (helper z = 0)
+        norm = max(np.sqrt(ux * ux + uy * uy + uz * uz), 1e-300)
+        ux, uy, uz = ux / norm, uy / norm, uz / norm
+        vx, vy, vz = ay * uz - az * uy, az * ux - ax * uz, ax * uy - ay * ux
+        best = np.empty(9)
+        for j in range(tile_start[t], tile_start[t + 1]):
+            i = order[j]
+            px, py, pz = position[i, 0] - centre[t, 0], position[i, 1] - centre[t, 1], position[i, 2] - centre[t, 2]
+            pu, pv = px * ux + py * uy + pz * uz, px * vx + py * vy + pz * vz
+            r = np.rint(np.sqrt(px * px + py * py + pz * pz) * 1e6)
+            if j == tile_start[t] or r < best[0]:
+                best[0], out[t, 0] = r, i
+            for d in range(4):
+                value = pu if d == 0 else pv if d == 1 else pu + pv if d == 2 else pu - pv
+                value = np.rint(value * 1e6)
+                if j == tile_start[t] or value < best[1 + 2 * d]:
+                    best[1 + 2 * d], out[t, 1 + 2 * d] = value, i
+                if j == tile_start[t] or value >= best[2 + 2 * d]:
+                    best[2 + 2 * d], out[t, 2 + 2 * d] = value, i
+    return out
