@@ -67,6 +67,8 @@ def _bad_inputs(tmp_path):
         ("resolution 0", good, ["--resolution", "0"], "--resolution must be at least 1"),
         ("negative padding", good, ["--padding", "-1"], "--padding must be 0 or more"),
         ("bad number", good, ["--resolution", "many"], "invalid int value"),
+        ("negative leaf", good, ["--leaf-pixels", "-2"], "--leaf-pixels must be an integer from 0"),
+        ("huge tiles", good, ["--tile-texels", "100000"], "--tile-texels must be an integer from 0"),
         ("bad lights file", good, ["--lights", tmp_path / "nolights.json"], "no such file"),
         ("out not exr", good, ["--out-mesh", tmp_path / "x.obj"], "--out-mesh must name a .glb"),
     ]

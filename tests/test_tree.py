@@ -8,7 +8,7 @@ from conftest import ASSETS
 
 import baker
 from baker.gather import indirect_light
-from baker.light_tree import build_light_tree
+from baker.light_tree import CELL_SPACINGS, build_light_tree, build_texel_tiles
 
 BUNDLED = sorted(p.name for p in ASSETS.glob("*.glb"))
 SMALL = baker.BakeOptions(resolution=48, light_resolution=64)
@@ -16,17 +16,24 @@ SMALL = baker.BakeOptions(resolution=48, light_resolution=64)
 
 @pytest.fixture(scope="module")
 def exact_bakes():
-    """Bakes whose indirect light is the float64 double loop: the tree gather sums in float64
-    too, so it is compared with the exact sum without the float32 kernel's rounding (which is
-    ~1e-8 of the brightest texel, and so large relative to nearly unlit texels)."""
+    """Bakes whose indirect light is the float64 double loop, the plainest sum to compare the
+    tree gather with (its float32 blocks are offset from each tile's centre, so they keep more
+    digits for nearly unlit texels than the exact kernel's scene-wide coordinates)."""
     return {asset: baker.bake(ASSETS / asset, dataclasses.replace(SMALL, gather="naive")) for asset in BUNDLED}
 
 
-def test_every_node_bounds_its_vpls(exact_bakes):
+@pytest.mark.parametrize("leaf_pixels", [1, 2, 4])
+def test_every_node_bounds_its_vpls(exact_bakes, leaf_pixels):
     result = exact_bakes["cornell_box.glb"]
     vpls = result.light_gbuffers.vpls
     weight = vpls.albedo * vpls.flux
-    tree = build_light_tree(vpls.position, vpls.normal, weight, vpls.area / np.pi, vpls.view, vpls.pixel)
+    tree = build_light_tree(vpls.position, vpls.normal, weight, vpls.area / np.pi, vpls.view, vpls.pixel,
+                            leaf_pixels=leaf_pixels)
+    leaves = tree.child_count == 0
+    block = vpls.pixel[tree.order] // leaf_pixels
+    for m in np.flatnonzero(leaves)[:200]:  # a leaf is one block of pixels of one view
+        a, b = tree.vpl_start[m], tree.vpl_stop[m]
+        assert len(np.unique(block[a:b], axis=0)) == 1 and len(np.unique(vpls.view[tree.order[a:b]])) == 1
     facing = np.argmax(np.abs(vpls.normal), axis=1) * 2 + (vpls.normal.max(axis=1) == np.abs(vpls.normal).max(axis=1))
     assert len(tree.roots) == len(set(zip(vpls.view.tolist(), facing.tolist())))
     for m in range(len(tree.vpl_start)):
@@ -37,6 +44,11 @@ def test_every_node_bounds_its_vpls(exact_bakes):
         angle = np.arccos(np.clip(tree.normal[a:b] @ tree.cone_axis[m], -1, 1))
         assert tree.cone_angle[m] >= np.pi or np.all(angle <= tree.cone_angle[m] + 1e-9)
         np.testing.assert_allclose(tree.weight[a:b].sum(0), tree.weight_sum[m], rtol=1e-12)
+        # The visibility rays' ends: VPLs of the node, the brightest, and the farthest along each axis.
+        assert a <= tree.rep_vpl[m] < b and a <= tree.central_vpl[m] < b
+        assert tree.weight[tree.rep_vpl[m]].sum() == tree.weight[a:b].sum(1).max()
+        np.testing.assert_array_equal(tree.position[tree.extreme_vpl[m], [0, 0, 1, 1, 2, 2]],
+                                      np.ravel([(p[:, c].min(), p[:, c].max()) for c in range(3)]))
         if tree.child_count[m]:
             kids = range(tree.child_start[m], tree.child_start[m] + tree.child_count[m])
             assert tree.vpl_start[kids[0]] == a and tree.vpl_stop[kids[-1]] == b
@@ -52,6 +64,31 @@ def test_lossless_modes_match_the_exact_gather(exact_bakes, asset, method):
                                       result.scene.bounds)
     np.testing.assert_allclose(got, result.indirect, rtol=1e-5, atol=1e-12 * result.indirect.max())
     assert info["method"] == method and info["nodes_approximated"] == 0
+
+
+def test_tiles_hold_every_texel_once_and_stay_small():
+    # Morton runs leap across sparse regions (at 128² a tile of the Cornell box reached 17 texel
+    # spacings from its centre); tiles also break at octree cells at least CELL_SPACINGS and
+    # less than twice that wide, so none reaches beyond such a cell's half-diagonal.
+    result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(SMALL, resolution=128, light_resolution=32,
+                                                                        gather="exact"))
+    position = result.texels.position
+    for tile_texels in (16, 32):
+        tiles = build_texel_tiles(position, result.texels.normal, result.texels.instance, tile_texels)
+        np.testing.assert_array_equal(np.sort(tiles.texel_order), np.arange(result.texels.count))
+        assert np.diff(tiles.tile_start).max() <= tile_texels
+        spacing = np.median(np.linalg.norm(np.diff(position[tiles.texel_order], axis=0), axis=1))
+        assert tiles.radius.max() <= CELL_SPACINGS * np.sqrt(3) * spacing
+
+
+@pytest.mark.parametrize(("leaf_pixels", "tile_texels"), [(1, 7), (8, 300)])
+def test_lossless_modes_match_the_exact_gather_at_any_leaf_and_tile_size(exact_bakes, leaf_pixels, tile_texels):
+    result = exact_bakes["cornell_box.glb"]
+    options = dataclasses.replace(SMALL, gather="distance", leaf_pixels=leaf_pixels, tile_texels=tile_texels)
+    got, _, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
+                                  result.scene.bounds)
+    np.testing.assert_allclose(got, result.indirect, rtol=1e-5, atol=1e-12 * result.indirect.max())
+    assert info["tree"]["leaf_pixels"] == leaf_pixels and info["tree"]["tile_texels"] == tile_texels
 
 
 @pytest.mark.parametrize("tolerance", [0.1, 0.03, 0.01])
