@@ -2,7 +2,8 @@
 
 One quad-tree per light view and facing (the axis direction closest to the normal), over
 its VPLs: a leaf holds the VPLs of a block of leaf_pixels x leaf_pixels pixels (the report's
-several-pixel leaves), a node the 2 x 2 blocks below it. Every node keeps what the discards and the error bounds need, computed from its children:
+several-pixel leaves), a node the 2 x 2 blocks below it. Every node keeps what the discards
+and the error bounds need, computed from its children (kernels/tree_build.py):
 - the sum and the maximum of its VPLs' weights (intensity discard, report 2.1.1);
 - a bounding box and a bounding sphere of their positions (distance discard, 2.1.2);
 - a cone holding their normals (normal discard, 2.1.3);
@@ -11,8 +12,9 @@ several-pixel leaves), a node the 2 x 2 blocks below it. Every node keeps what t
 VPLs are sorted by view and Morton code of their leaf, so every node's VPLs are one contiguous
 range of the sorted arrays.
 
-Texel tiles group up to TILE_TEXELS (TILE_TEXELS_WITH_RAYS) texels that are close in space and in normal, with a
-bounding sphere and a normal cone, so that one traversal serves a whole tile.
+Texel tiles group up to TILE_TEXELS (TILE_TEXELS_WITH_RAYS) texels that are close in space
+and in normal, with a bounding sphere and a normal cone, so that one traversal serves a
+whole tile.
 Coordinates are the gather's: centred on the scene and divided by its size.
 """
 
@@ -24,9 +26,9 @@ import numpy as np
 
 from .kernels.tree_build import LEVEL_FIELDS, leaf_level, parent_level, sort_keys, sorted_vpls, texel_keys
 
-# Measured on the Cornell box at 512² texels (tools/error_vs_time.py), tree at 1%: leaves of
-# 4 x 4 pixels and tiles of 128 texels took 0.59 s against 1.36 s for 2 x 2 and 32 at the
-# same error. With visibility a tile is also the unit whose probe rays stand for all of its
+# Measured on the Cornell box at 512² texels and 6 x 256² VPLs, tree at 1%: leaves of 4 x 4
+# pixels and tiles of 128 texels took 0.59 s against 1.36 s for 2 x 2 and 32, at the same
+# error (0.5% RMSE). With visibility a tile is also the unit whose probe rays stand for all of its
 # texels, and a leaf the unit whose share of rays stands for all of its VPLs: there 2 x 2
 # and 32 (against one ray per texel and VPL, 128²: 1.0% RMSE with 4 x 4 and 128, 0.6% so).
 LEAF_PIXELS, LEAF_PIXELS_WITH_RAYS = 4, 2
