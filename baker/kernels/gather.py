@@ -46,14 +46,14 @@ def _pair(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, 
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _physical_term(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz, a):
+def physical_term(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz, a):
     """cp cc / (d² (d² + a)): pi times the physical term."""
     d2, cp, cc = _pair(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz)
     return cp * cc / (d2 * (d2 + a) + np.float32(1e-30))
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _seed_term(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz, half_exp):
+def seed_term(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz, half_exp):
     """cos θp cos θc / (1 + d^exp) = cp cc / (d² (1 + (d²)^(exp/2)))."""
     d2, cp, cc = _pair(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, mx, my, mz)
     return cp * cc / ((d2 + np.float32(1e-30)) * (np.float32(1.0) + d2**half_exp))
@@ -122,9 +122,9 @@ def _make_gather(term, physical):
 
 
 # Physical: extra = a (K,) float32, a = A / (pi L²) in local units; out gains E L² per texel.
-gather_physical = _make_gather(_physical_term, True)
+gather_physical = _make_gather(physical_term, True)
 # Seed: extra = [exp / 2] (1,) float32, coordinates in scene units.
-gather_seed = _make_gather(_seed_term, False)
+gather_seed = _make_gather(seed_term, False)
 
 
 @njit(parallel=True, cache=True)

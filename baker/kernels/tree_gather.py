@@ -36,7 +36,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .gather import BLOCK, _physical_term, _seed_term
+from .gather import BLOCK, physical_term, seed_term
 
 MODE_TREE = 0
 MODE_INTENSITY = 1
@@ -269,10 +269,10 @@ def _flush(batch, n, texel_position, texel_normal, texel_order, first, count, ce
             for jj in range(BLOCK):
                 k = base + jj
                 if physical:
-                    g = _physical_term(px, py, pz, zero, zero, zero, nx, ny, nz, bx[k], by[k], bz[k], zero, zero,
+                    g = physical_term(px, py, pz, zero, zero, zero, nx, ny, nz, bx[k], by[k], bz[k], zero, zero,
                                        zero, bnx[k], bny[k], bnz[k], ba[k])
                 else:
-                    g = _seed_term(px, py, pz, zero, zero, zero, nx, ny, nz, bx[k], by[k], bz[k], zero, zero, zero,
+                    g = seed_term(px, py, pz, zero, zero, zero, nx, ny, nz, bx[k], by[k], bz[k], zero, zero, zero,
                                    bnx[k], bny[k], bnz[k], half_exponent)
                 s0 += bw0[k] * g
                 s1 += bw1[k] * g
@@ -442,9 +442,8 @@ def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc, share=1.0):
             _flush_tile(t, tiles, params, batch, n, acc)
             n = 0
         n = _add_entry(batch, n, vpl_position[k, 0] - c[0], vpl_position[k, 1] - c[1], vpl_position[k, 2] - c[2],
-                       vpl_normal[k, 0],
-                       vpl_normal[k, 1], vpl_normal[k, 2], share * vpl_weight[k, 0], share * vpl_weight[k, 1],
-                       share * vpl_weight[k, 2], vpl_area[k])
+                       vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2], share * vpl_weight[k, 0],
+                       share * vpl_weight[k, 1], share * vpl_weight[k, 2], vpl_area[k])
     return n
 
 
@@ -458,9 +457,8 @@ def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0):
         _flush_tile(t, tiles, params, batch, n, acc)
         n = 0
     return _add_entry(batch, n, rep_position[m, 0] - c[0], rep_position[m, 1] - c[1], rep_position[m, 2] - c[2],
-                      cone_axis[m, 0],
-                      cone_axis[m, 1], cone_axis[m, 2], share * weight_sum[m, 0], share * weight_sum[m, 1],
-                      share * weight_sum[m, 2], rep_area[m])
+                      cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], share * weight_sum[m, 0],
+                      share * weight_sum[m, 1], share * weight_sum[m, 2], rep_area[m])
 
 
 @njit(cache=True, error_model="numpy")
