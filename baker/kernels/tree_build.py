@@ -27,12 +27,43 @@ def _empty_level(n):
 
 
 @njit(cache=True, error_model="numpy")
-def _close_cone(sx, sy, sz):
-    """Unit axis of a cone from its weighted sum of directions; zero when they cancel."""
-    length = math.sqrt(sx * sx + sy * sy + sz * sz)
+def _close_node(i, scalar_sum, a_sum, ax, ay, az, level):
+    """After node i's sums: its means, its box's centre, and its cone's unit axis from the
+    weighted sum of directions (zero when they cancel). Returns (axis, whether it has one)."""
+    _, _, _, _, box_min, box_max, centre, _, axis, _, _, _, rep_position, rep_area = level[:14]
+    for c in range(3):
+        rep_position[i, c] /= scalar_sum
+        centre[i, c] = 0.5 * (box_min[i, c] + box_max[i, c])
+    rep_area[i] = a_sum / scalar_sum
+    length = math.sqrt(ax * ax + ay * ay + az * az)
     if length <= 1e-12:
+        axis[i, 0], axis[i, 1], axis[i, 2] = 0.0, 0.0, 0.0
         return 0.0, 0.0, 0.0, False
-    return sx / length, sy / length, sz / length, True
+    axis[i, 0], axis[i, 1], axis[i, 2] = ax / length, ay / length, az / length
+    return ax / length, ay / length, az / length, True
+
+
+@njit(cache=True, inline="always")
+def _extend_extreme(i, d, k, first, position, extreme_vpl):
+    """VPL k as node i's farthest along direction d (-x +x -y +y -z +z): the first of
+    equals along -, the first along + too."""
+    c = d // 2
+    if first or (position[k, c] < position[extreme_vpl[i, d], c] if d % 2 == 0 else
+                 position[k, c] > position[extreme_vpl[i, d], c]):
+        extreme_vpl[i, d] = k
+
+
+@njit(cache=True, inline="always")
+def _nearer(i, k, nearest, position, rep_position, central_vpl):
+    """VPL k as node i's central VPL if it is nearer its mean than `nearest` (squared); the new nearest."""
+    dx = position[k, 0] - rep_position[i, 0]
+    dy = position[k, 1] - rep_position[i, 1]
+    dz = position[k, 2] - rep_position[i, 2]
+    d2 = dx * dx + dy * dy + dz * dz
+    if d2 < nearest:
+        central_vpl[i] = k
+        return d2
+    return nearest
 
 
 @njit(parallel=True, cache=True)
@@ -48,8 +79,8 @@ def leaf_level(starts, stops, position, normal, weight, area, margin):
 
 @njit(cache=True, error_model="numpy")
 def _leaf(i, s, e, position, normal, weight, area, margin, level):
-    (vpl_start, vpl_stop, weight_sum, weight_max, box_min, box_max, centre, radius, axis, angle, area_min,
-     area_max, rep_position, rep_area, rep_vpl, central_vpl, extreme_vpl, _, _) = level
+    (vpl_start, vpl_stop, weight_sum, weight_max, box_min, box_max, centre, radius, _, angle, area_min,
+     area_max, rep_position, _, rep_vpl, central_vpl, extreme_vpl, _, _) = level
     vpl_start[i], vpl_stop[i] = s, e
     scalar_sum, brightest = 0.0, -1.0
     ax, ay, az, a_sum = 0.0, 0.0, 0.0, 0.0
@@ -73,28 +104,15 @@ def _leaf(i, s, e, position, normal, weight, area, margin, level):
         area_max[i] = max(area_max[i], area[k])
         if scalar > brightest:
             brightest, rep_vpl[i] = scalar, k
-        for c in range(3):  # extremes: first VPL farthest along -axis, then +axis
-            if k == s or position[k, c] < position[extreme_vpl[i, 2 * c], c]:
-                extreme_vpl[i, 2 * c] = k
-            if k == s or position[k, c] > position[extreme_vpl[i, 2 * c + 1], c]:
-                extreme_vpl[i, 2 * c + 1] = k
-    for c in range(3):
-        rep_position[i, c] /= scalar_sum
-        centre[i, c] = 0.5 * (box_min[i, c] + box_max[i, c])
-    rep_area[i] = a_sum / scalar_sum
-    ux, uy, uz, ok = _close_cone(ax, ay, az)
-    axis[i, 0], axis[i, 1], axis[i, 2] = ux, uy, uz
+        for d in range(6):
+            _extend_extreme(i, d, k, k == s, position, extreme_vpl)
+    ux, uy, uz, ok = _close_node(i, scalar_sum, a_sum, ax, ay, az, level)
     lowest_cos, nearest = 1.0, math.inf
     for k in range(s, e):
         dx, dy, dz = position[k, 0] - centre[i, 0], position[k, 1] - centre[i, 1], position[k, 2] - centre[i, 2]
         radius[i] = max(radius[i], math.sqrt(dx * dx + dy * dy + dz * dz))
         lowest_cos = min(lowest_cos, ux * normal[k, 0] + uy * normal[k, 1] + uz * normal[k, 2])
-        dx = position[k, 0] - rep_position[i, 0]
-        dy = position[k, 1] - rep_position[i, 1]
-        dz = position[k, 2] - rep_position[i, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        if d2 < nearest:
-            nearest, central_vpl[i] = d2, k
+        nearest = _nearer(i, k, nearest, position, rep_position, central_vpl)
     angle[i] = min(math.acos(max(-1.0, lowest_cos)) + margin, math.pi) if ok else math.pi  # the widest normal
 
 
@@ -112,8 +130,8 @@ def parent_level(first, counts, child, position, weight, margin):
 def _parent(i, s, e, child, position, weight, margin, level):
     (c_start, c_stop, c_weight_sum, c_weight_max, c_box_min, c_box_max, c_centre, c_radius, c_axis, c_angle,
      c_area_min, c_area_max, c_rep_position, c_rep_area, c_rep_vpl, c_central, c_extreme, _, _) = child
-    (vpl_start, vpl_stop, weight_sum, weight_max, box_min, box_max, centre, radius, axis, angle, area_min,
-     area_max, rep_position, rep_area, rep_vpl, central_vpl, extreme_vpl, first_child, children) = level
+    (vpl_start, vpl_stop, weight_sum, weight_max, box_min, box_max, centre, radius, _, angle, area_min,
+     area_max, rep_position, _, rep_vpl, central_vpl, extreme_vpl, first_child, children) = level
     first_child[i], children[i] = s, e - s
     vpl_start[i], vpl_stop[i] = c_start[s], c_stop[e - 1]
     scalar_sum, brightest = 0.0, -1.0
@@ -140,18 +158,9 @@ def _parent(i, s, e, child, position, weight, margin, level):
         vpl_scalar = weight[k, 0] + weight[k, 1] + weight[k, 2]
         if vpl_scalar > brightest:
             brightest, rep_vpl[i] = vpl_scalar, k
-        for c in range(3):
-            low, high = c_extreme[j, 2 * c], c_extreme[j, 2 * c + 1]
-            if j == s or position[low, c] < position[extreme_vpl[i, 2 * c], c]:
-                extreme_vpl[i, 2 * c] = low
-            if j == s or position[high, c] > position[extreme_vpl[i, 2 * c + 1], c]:
-                extreme_vpl[i, 2 * c + 1] = high
-    for c in range(3):
-        rep_position[i, c] /= scalar_sum
-        centre[i, c] = 0.5 * (box_min[i, c] + box_max[i, c])
-    rep_area[i] = a_sum / scalar_sum
-    ux, uy, uz, ok = _close_cone(ax, ay, az)
-    axis[i, 0], axis[i, 1], axis[i, 2] = ux, uy, uz
+        for d in range(6):
+            _extend_extreme(i, d, c_extreme[j, d], j == s, position, extreme_vpl)
+    ux, uy, uz, ok = _close_node(i, scalar_sum, a_sum, ax, ay, az, level)
     widest, nearest = 0.0, math.inf
     for j in range(s, e):
         dx, dy, dz = c_centre[j, 0] - centre[i, 0], c_centre[j, 1] - centre[i, 1], c_centre[j, 2] - centre[i, 2]
@@ -162,13 +171,7 @@ def _parent(i, s, e, child, position, weight, margin, level):
         else:
             cos = min(1.0, max(-1.0, ux * c_axis[j, 0] + uy * c_axis[j, 1] + uz * c_axis[j, 2]))
             widest = max(widest, math.acos(cos) + c_angle[j])
-        k = c_central[j]
-        dx = position[k, 0] - rep_position[i, 0]
-        dy = position[k, 1] - rep_position[i, 1]
-        dz = position[k, 2] - rep_position[i, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        if d2 < nearest:
-            nearest, central_vpl[i] = d2, k
+        nearest = _nearer(i, c_central[j], nearest, position, rep_position, central_vpl)
     angle[i] = min(widest + margin, math.pi) if ok else math.pi
 
 
