@@ -31,7 +31,9 @@ from .kernels.tree_gather import (
 
 _MODES = {"tree": MODE_TREE, "intensity": MODE_INTENSITY, "distance": MODE_DISTANCE}
 _LEAF_PAIR_COST, _BOUND_COST, _APPROX_COST = 1.0, 600.0, 1.0
-_MIN_TILES = 256  # auto: below this many tiles (~8000 texels) the exact sum is cheaper, measured
+# auto: below this many texels the exact sum is cheaper whatever the VPLs (measured: 845
+# texels of the Cornell box x 7.8e4 VPLs, exact 35 ms, tree 45 ms; 1997 texels, 66 vs 45 ms).
+_MIN_TEXELS = 1024
 _GROUP_TILES = 512  # tiles whose cuts are held (and rays cast) at once, with visibility
 _CUT_CAPACITY = 4096  # cut nodes a tile's row holds at first; longer cuts run again
 
@@ -189,8 +191,8 @@ def _chunks(tiles: int) -> int:
 def choose_method(texels, position, tree, tiles, frame, options, vpl_count) -> tuple[str, dict]:
     """Cost model: run the tree on a sample of tiles and compare its work with the exact sum's."""
     n_tiles = len(tiles.radius)
-    if n_tiles < _MIN_TILES:
-        why = f"only {n_tiles} texel tiles: too few to repay the tree's traversal (a small lightmap): exact"
+    if texels.count < _MIN_TEXELS:
+        why = f"only {texels.count} texels: too few to repay the tree's traversal (a small lightmap): exact"
         return "exact", {"chosen": "exact", "why": why, "sampled_tiles": 0}
     rng = np.random.default_rng(0)
     sample = np.sort(rng.choice(n_tiles, size=max(16, n_tiles // 50), replace=False))

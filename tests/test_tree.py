@@ -114,6 +114,16 @@ def test_auto_chooses_exact_where_the_tree_cannot_prune_and_says_so():
     assert "exact" in info["auto"]["why"]
 
 
+def test_auto_takes_the_tree_for_a_small_lightmap_with_many_vpls():
+    # 2000 texels x 8e4 VPLs: the tree took 38 ms, the exact sum 146 ms (tile counts are no
+    # measure of that: a tile holds 128 texels, fewer at chart borders).
+    result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(SMALL, resolution=64, light_resolution=128,
+                                                                        gather="auto", indirect_visibility="none"))
+    info = result.report["second_bounce"]
+    assert result.texels.count < 2500 and info["vpls_used"] > 50000
+    assert info["method"] == "tree" and info["auto"]["sampled_tiles"] > 0, info["auto"]
+
+
 def test_auto_never_loses_accuracy_against_the_tolerance():
     # Large enough (192², 6x128²) that auto picks the tree; the reference is the exact kernel.
     options = baker.BakeOptions(resolution=192, light_resolution=128, gather="exact")
