@@ -71,9 +71,7 @@ class Occluder:
         slip through the seam."""
         n = len(origin)
         none = np.full(n, -1, dtype=np.int64)
-        start = np.empty((n, 3), dtype=np.float32)
-        unit = np.empty((n, 3), dtype=np.float32)
-        length = np.empty(n, dtype=np.float32)
+        start, unit, length = _rays(n)
         segments(*(np.ascontiguousarray(a, dtype=np.float64) for a in (origin, origin_normal)),
                  none if origin_triangle is None else np.asarray(origin_triangle, dtype=np.int64),
                  *(np.ascontiguousarray(a, dtype=np.float64) for a in (target, target_normal)),
