@@ -26,15 +26,47 @@ def _empty_level(n):
             np.zeros(n, np.int64), np.zeros(n, np.int64))
 
 
+@njit(cache=True, inline="always")
+def _open_node(i, level):
+    """Node i's boxes and area range start empty (every other sum starts at _empty_level's 0)."""
+    _, _, _, _, box_min, box_max, _, _, _, _, area_min, area_max = level[:12]
+    area_min[i], area_max[i] = math.inf, -math.inf
+    for c in range(3):
+        box_min[i, c], box_max[i, c] = math.inf, -math.inf
+
+
+@njit(cache=True, inline="always")
+def _absorb(i, level, j, weight, weight_max, low, high, point, direction, mean_area, area_low, area_high):
+    """Add member j to node i's sums: a VPL (its weight, its position as box and point, its
+    normal, its area) or a child node (its weight sum, box, mean position, cone axis, mean
+    area and area range). Means and the axis are weighted by the member's channel sum, which
+    is returned; _close_node divides them out."""
+    (_, _, weight_sum, node_weight_max, box_min, box_max, _, _, axis, _, area_min, area_max, rep_position,
+     rep_area) = level[:14]
+    scalar = weight[j, 0] + weight[j, 1] + weight[j, 2]
+    node_weight_max[i] = max(node_weight_max[i], weight_max)
+    for c in range(3):
+        weight_sum[i, c] += weight[j, c]
+        box_min[i, c] = min(box_min[i, c], low[j, c])
+        box_max[i, c] = max(box_max[i, c], high[j, c])
+        rep_position[i, c] += point[j, c] * scalar
+        axis[i, c] += direction[j, c] * scalar
+    rep_area[i] += mean_area[j] * scalar
+    area_min[i] = min(area_min[i], area_low[j])
+    area_max[i] = max(area_max[i], area_high[j])
+    return scalar
+
+
 @njit(cache=True, error_model="numpy")
-def _close_node(i, scalar_sum, a_sum, ax, ay, az, level):
+def _close_node(i, scalar_sum, level):
     """After node i's sums: its means, its box's centre, and its cone's unit axis from the
     weighted sum of directions (zero when they cancel). Returns (axis, whether it has one)."""
     _, _, _, _, box_min, box_max, centre, _, axis, _, _, _, rep_position, rep_area = level[:14]
     for c in range(3):
         rep_position[i, c] /= scalar_sum
         centre[i, c] = 0.5 * (box_min[i, c] + box_max[i, c])
-    rep_area[i] = a_sum / scalar_sum
+    rep_area[i] /= scalar_sum
+    ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
     length = math.sqrt(ax * ax + ay * ay + az * az)
     if length <= 1e-12:
         axis[i, 0], axis[i, 1], axis[i, 2] = 0.0, 0.0, 0.0
@@ -79,34 +111,20 @@ def leaf_level(starts, stops, position, normal, weight, area, margin):
 
 @njit(cache=True, error_model="numpy")
 def _leaf(i, s, e, position, normal, weight, area, margin, level):
-    (vpl_start, vpl_stop, weight_sum, weight_max, box_min, box_max, centre, radius, _, angle, area_min,
-     area_max, rep_position, _, rep_vpl, central_vpl, extreme_vpl, _, _) = level
+    vpl_start, vpl_stop, centre, radius, angle = level[0], level[1], level[6], level[7], level[9]
+    rep_position, rep_vpl, central_vpl, extreme_vpl = level[12], level[14], level[15], level[16]
     vpl_start[i], vpl_stop[i] = s, e
+    _open_node(i, level)
     scalar_sum, brightest = 0.0, -1.0
-    ax, ay, az, a_sum = 0.0, 0.0, 0.0, 0.0
-    area_min[i], area_max[i] = math.inf, -math.inf
-    for c in range(3):
-        box_min[i, c], box_max[i, c] = math.inf, -math.inf
     for k in range(s, e):
-        scalar = weight[k, 0] + weight[k, 1] + weight[k, 2]
+        scalar = _absorb(i, level, k, weight, max(weight[k, 0], weight[k, 1], weight[k, 2]), position, position,
+                         position, normal, area, area, area)
         scalar_sum += scalar
-        for c in range(3):
-            weight_sum[i, c] += weight[k, c]
-            weight_max[i] = max(weight_max[i], weight[k, c])
-            box_min[i, c] = min(box_min[i, c], position[k, c])
-            box_max[i, c] = max(box_max[i, c], position[k, c])
-            rep_position[i, c] += position[k, c] * scalar
-        ax += normal[k, 0] * scalar
-        ay += normal[k, 1] * scalar
-        az += normal[k, 2] * scalar
-        a_sum += area[k] * scalar
-        area_min[i] = min(area_min[i], area[k])
-        area_max[i] = max(area_max[i], area[k])
         if scalar > brightest:
             brightest, rep_vpl[i] = scalar, k
         for d in range(6):
             _extend_extreme(i, d, k, k == s, position, extreme_vpl)
-    ux, uy, uz, ok = _close_node(i, scalar_sum, a_sum, ax, ay, az, level)
+    ux, uy, uz, ok = _close_node(i, scalar_sum, level)
     lowest_cos, nearest = 1.0, math.inf
     for k in range(s, e):
         dx, dy, dz = position[k, 0] - centre[i, 0], position[k, 1] - centre[i, 1], position[k, 2] - centre[i, 2]
@@ -130,37 +148,23 @@ def parent_level(first, counts, child, position, weight, margin):
 def _parent(i, s, e, child, position, weight, margin, level):
     (c_start, c_stop, c_weight_sum, c_weight_max, c_box_min, c_box_max, c_centre, c_radius, c_axis, c_angle,
      c_area_min, c_area_max, c_rep_position, c_rep_area, c_rep_vpl, c_central, c_extreme, _, _) = child
-    (vpl_start, vpl_stop, weight_sum, weight_max, box_min, box_max, centre, radius, _, angle, area_min,
-     area_max, rep_position, _, rep_vpl, central_vpl, extreme_vpl, first_child, children) = level
+    vpl_start, vpl_stop, centre, radius, angle = level[0], level[1], level[6], level[7], level[9]
+    rep_position, rep_vpl, central_vpl, extreme_vpl = level[12], level[14], level[15], level[16]
+    first_child, children = level[17], level[18]
     first_child[i], children[i] = s, e - s
     vpl_start[i], vpl_stop[i] = c_start[s], c_stop[e - 1]
+    _open_node(i, level)
     scalar_sum, brightest = 0.0, -1.0
-    ax, ay, az, a_sum = 0.0, 0.0, 0.0, 0.0
-    area_min[i], area_max[i] = math.inf, -math.inf
-    for c in range(3):
-        box_min[i, c], box_max[i, c] = math.inf, -math.inf
     for j in range(s, e):
-        scalar = c_weight_sum[j, 0] + c_weight_sum[j, 1] + c_weight_sum[j, 2]
-        scalar_sum += scalar
-        weight_max[i] = max(weight_max[i], c_weight_max[j])
-        for c in range(3):
-            weight_sum[i, c] += c_weight_sum[j, c]
-            box_min[i, c] = min(box_min[i, c], c_box_min[j, c])
-            box_max[i, c] = max(box_max[i, c], c_box_max[j, c])
-            rep_position[i, c] += c_rep_position[j, c] * scalar
-        ax += c_axis[j, 0] * scalar
-        ay += c_axis[j, 1] * scalar
-        az += c_axis[j, 2] * scalar
-        a_sum += c_rep_area[j] * scalar
-        area_min[i] = min(area_min[i], c_area_min[j])
-        area_max[i] = max(area_max[i], c_area_max[j])
+        scalar_sum += _absorb(i, level, j, c_weight_sum, c_weight_max[j], c_box_min, c_box_max, c_rep_position,
+                              c_axis, c_rep_area, c_area_min, c_area_max)
         k = c_rep_vpl[j]
         vpl_scalar = weight[k, 0] + weight[k, 1] + weight[k, 2]
         if vpl_scalar > brightest:
             brightest, rep_vpl[i] = vpl_scalar, k
         for d in range(6):
             _extend_extreme(i, d, c_extreme[j, d], j == s, position, extreme_vpl)
-    ux, uy, uz, ok = _close_node(i, scalar_sum, a_sum, ax, ay, az, level)
+    ux, uy, uz, ok = _close_node(i, scalar_sum, level)
     widest, nearest = 0.0, math.inf
     for j in range(s, e):
         dx, dy, dz = c_centre[j, 0] - centre[i, 0], c_centre[j, 1] - centre[i, 1], c_centre[j, 2] - centre[i, 2]
