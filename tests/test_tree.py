@@ -9,6 +9,7 @@ from conftest import ASSETS
 import baker
 from baker.gather import indirect_light
 from baker.light_tree import CELL_SPACINGS, build_light_tree, build_texel_tiles
+from baker.scene_builder import part, point_light, quad, write_scene
 
 BUNDLED = sorted(p.name for p in ASSETS.glob("*.glb"))
 SMALL = baker.BakeOptions(resolution=48, light_resolution=64)
@@ -99,10 +100,26 @@ def test_approximation_error_stays_within_its_bound(exact_bakes, asset, toleranc
     got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
                                       result.scene.bounds)
     error = np.abs(got.sum(1) - result.indirect.sum(1))
-    # The bound is certified: the measured error of every texel is within it (up to float rounding).
-    assert np.all(error <= bound * (1 + 1e-9) + 1e-9 * result.indirect.sum(1).max())
+    # The bound is certified: the measured error of every texel is within it, up to the
+    # rounding of the tree's float32 evaluation, relative to the texel's own value (measured
+    # at most 9e-7 in the lossless modes, which are held to 1e-5 too).
+    value = result.indirect.sum(1)
+    assert np.all(error <= bound * (1 + 1e-9) + 1e-5 * value + 1e-9 * value.max())
     if tolerance == 0.1:
         assert info["nodes_approximated"] > 0  # the approximation does happen
+
+
+def test_a_surface_and_its_own_light_are_proved_to_exchange_nothing(tmp_path):
+    # A lit floor alone: every VPL lies on the receivers' plane and faces as they do, so no
+    # pair exchanges light, though the nodes touch the tiles (no distance bound holds). The
+    # bound on both cosines from the normals alone proves it at the roots: no pair is evaluated.
+    floor = part("floor", quad((-2, 0, 2), (4, 0, 0), (0, 0, -4)))
+    path = write_scene(tmp_path / "floor.glb", [floor], [point_light((0.3, 1.0, -0.2), intensity=5.0)])
+    result = baker.bake(path, dataclasses.replace(SMALL, resolution=64, gather="tree", indirect_visibility="none"))
+    info = result.report["second_bounce"]
+    assert info["vpls_used"] > 1000 and info["texels"] == result.texels.count
+    assert info["pairs_evaluated"] == 0 and info["nodes_approximated"] > 0
+    assert np.all(result.indirect == 0.0)
 
 
 def test_auto_chooses_exact_where_the_tree_cannot_prune_and_says_so():

@@ -4,7 +4,9 @@ For a tile (bounding sphere, normal cone) and a node (box, sphere, normal cone, 
 every factor of a VPL's contribution G to any texel of the tile has an interval:
   d in [d_min, d_max]                       (box against the tile's sphere)
   cos θp, cos θc from the angle between each normal cone and the cone of directions between
-  the two spheres (half-angle asin((r + s) / distance)), clamped at 0
+  the two spheres (half-angle asin((r + s) / distance)), clamped at 0, and their product
+  at most sin²(ψ / 2), ψ the widest angle between a texel's and a VPL's normal (a surface
+  and the VPLs on it exchange nothing, however close)
 so the node's contribution to every texel lies in [W lo, W hi], W its weight sum, and
   physical: G = cos θp cos θc / (pi (d² + a)),    seed: G = cos θp cos θc / (1 + d^exp).
 A node with hi = 0 contributes exactly nothing to the tile (normal discard: lossless).
@@ -167,13 +169,37 @@ def _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_a
             return 0.0, 0.0
         if d_min > 0.0:
             cc_hi = min(cc_hi, h / d_min + cone_sin[m])
+    both_hi = cp_hi * cc_hi
+    if tangle < math.pi and cone_angle[m] < math.pi:
+        both_hi = min(both_hi, _alike_bound(ta, cone_axis[m], tangle + cone_angle[m]))
     if seed_exponent > 0.0:
-        hi = cp_hi * cc_hi / (1.0 + d_min**seed_exponent)
+        hi = both_hi / (1.0 + d_min**seed_exponent)
         lo = cp_lo * cc_lo / (1.0 + d_max**seed_exponent)
     else:
-        hi = cp_hi * cc_hi / (math.pi * (d_min * d_min + area_min[m]))
+        hi = both_hi / (math.pi * (d_min * d_min + area_min[m]))
         lo = cp_lo * cc_lo / (math.pi * (d_max * d_max + area_max[m]))
     return lo, hi
+
+
+@njit(cache=True, error_model="numpy")
+def _alike_bound(tile_axis, node_axis, spread):
+    """Upper bound of cos θp cos θc for texel normals and VPL normals that lie within
+    `spread` (both cones' half-angles added) of lying parallel: both cosines are positive only
+    if the direction leaves the texel's normal by θp and the VPL's reversed normal by θc with
+    θp + θc >= pi - ψ, ψ the largest angle between the normals, so the product is at most
+    sin²(ψ / 2). A tile and a node of the same surface (a floor and the floor's VPLs under it)
+    touch, so their distances bound nothing; this proves what they exchange negligible."""
+    dot = tile_axis[0] * node_axis[0] + tile_axis[1] * node_axis[1] + tile_axis[2] * node_axis[2]
+    if dot <= 0.0:
+        return 1.0
+    cx = tile_axis[1] * node_axis[2] - tile_axis[2] * node_axis[1]
+    cy = tile_axis[2] * node_axis[0] - tile_axis[0] * node_axis[2]
+    cz = tile_axis[0] * node_axis[1] - tile_axis[1] * node_axis[0]
+    psi = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot) + spread  # atan2: exact for small angles
+    if psi >= math.pi:
+        return 1.0
+    half = math.sin(0.5 * psi)
+    return half * half
 
 
 @njit(cache=True, error_model="numpy")
