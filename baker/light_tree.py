@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels.tree_build import LEVEL_FIELDS, leaf_level, parent_level, sort_keys, sorted_vpls, texel_keys
+from .kernels.tree_build import (LEVEL_FIELDS, empty_levels, leaf_level, parent_level, sort_keys,
+                                 texel_keys)
 
 # Measured on the Cornell box at 512² texels and 6 x 256² VPLs, tree at 1%: leaves of 4 x 4
 # pixels and tiles of 128 texels took 0.59 s against 1.36 s for 2 x 2 and 32, at the same
@@ -78,50 +79,43 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
     already so when frame is None."""
     # One tree per view and facing: a node never spans a crease (a wall and the floor beside
     # it), so its representative, which has one normal, fits all of its VPLs.
-    key = sort_keys(view, np.asarray(normal, dtype=np.float64), pixel, leaf_pixels, _FACINGS)
+    key = np.empty(len(view), np.int64)
+    sort_keys(view, np.asarray(normal, dtype=np.float64), pixel, leaf_pixels, _FACINGS, key)
     order = np.argsort(key, kind="stable")
     key = key[order]
     centre, size, area_scale = ((np.zeros(3), 1.0, 1.0) if frame is None else
                                 (np.asarray(frame.centre, dtype=np.float64), frame.size, frame.area(1.0)))
-    position, normal, weight, area = sorted_vpls(order, *(np.asarray(a, dtype=np.float64) for a in
-                                                          (position, normal, weight, area)), centre, size, area_scale)
+    vpls = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (position, normal, weight, area))
 
-    # Level 0: the leaves, groups of equal (tree, code).
+    # Level 0: the leaves, groups of equal (tree, code); parents: nodes whose codes agree
+    # above their lowest 2 bits, per tree, until one per tree. The levels' sizes first, so
+    # that every level is a slice of one set of arrays, top level first (roots first,
+    # children after their parents).
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-    stops = np.r_[starts[1:], len(key)]
-    levels = [leaf_level(starts, stops, position, normal, weight, area, _ANGLE_MARGIN)]
-    level_keys = [key[starts]]
+    groups = [(starts, np.r_[starts[1:], len(key)])]  # (leaf starts, stops), then (first child, count)
+    level_key = key[starts]
     trees = int(np.count_nonzero(np.diff(key >> 40))) + 1  # key is sorted
     mask = (1 << 40) - 1
-    # Parents: nodes whose codes agree above their lowest 2 bits, per tree, until one per tree.
-    while len(level_keys[-1]) > trees:
-        child_keys = level_keys[-1]
-        parent_keys = (child_keys >> 40 << 40) | ((child_keys & mask) >> 2)
-        first = np.flatnonzero(np.r_[True, parent_keys[1:] != parent_keys[:-1]])
-        counts = np.diff(np.r_[first, len(child_keys)])
-        levels.append(parent_level(first, counts, levels[-1], position, weight, _ANGLE_MARGIN))
-        level_keys.append(parent_keys[first])
-
-    levels = [dict(zip(LEVEL_FIELDS, lvl)) for lvl in levels]
-    # Flatten: top level first, so roots come first and children after their parents.
-    offsets, total = [], 0
-    for lvl in reversed(levels):
-        offsets.append(total)
-        total += len(lvl["vpl_start"])
-    offsets = offsets[::-1]  # offsets[l] is where level l starts
-    flat = {name: np.concatenate([lvl[name] for lvl in reversed(levels)]) for name in levels[0]}
-    child_start = np.zeros(total, dtype=np.int64)
-    child_count = np.zeros(total, dtype=np.int64)
+    while len(level_key) > trees:
+        parent_key = (level_key >> 40 << 40) | ((level_key & mask) >> 2)
+        first = np.flatnonzero(np.r_[True, parent_key[1:] != parent_key[:-1]])
+        groups.append((first, np.diff(np.r_[first, len(level_key)])))
+        level_key = parent_key[first]
+    sizes = [len(g[0]) for g in groups]
+    offsets = np.cumsum([0] + sizes[::-1])[::-1][1:]  # offsets[l] is where level l starts
+    flat = empty_levels(int(sum(sizes)))
+    levels = [tuple(field[o:o + n] for field in flat) for o, n in zip(offsets, sizes)]
+    position, normal, weight, area = sorted_vpls = (np.empty((len(key), 3)), np.empty((len(key), 3)),
+                                                    np.empty((len(key), 3)), np.empty(len(key)))
+    leaf_level(*groups[0], order, vpls, centre, size, area_scale, _ANGLE_MARGIN, levels[0], sorted_vpls)
     for l in range(1, len(levels)):
-        lvl = levels[l]
-        base = offsets[l]
-        child_start[base:base + len(lvl["vpl_start"])] = lvl["first_child"] + offsets[l - 1]
-        child_count[base:base + len(lvl["vpl_start"])] = lvl["children"]
-    top = levels[-1]
+        parent_level(*groups[l], levels[l - 1], _ANGLE_MARGIN, levels[l])
+        levels[l][LEVEL_FIELDS.index("first_child")][:] += offsets[l - 1]  # an index into the flat arrays
+    flat = dict(zip(LEVEL_FIELDS, flat))
     return LightTree(
         position=position, normal=normal, weight=weight, area=area, order=order,
         vpl_start=flat["vpl_start"], vpl_stop=flat["vpl_stop"],
-        child_start=child_start, child_count=child_count,
+        child_start=flat["first_child"], child_count=flat["children"],
         weight_sum=flat["weight_sum"], weight_max=flat["weight_max"],
         box_min=flat["box_min"], box_max=flat["box_max"],
         sphere_centre=flat["sphere_centre"], sphere_radius=flat["sphere_radius"],
@@ -129,7 +123,7 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
         area_min=flat["area_min"], area_max=flat["area_max"],
         rep_position=flat["rep_position"], rep_area=flat["rep_area"],
         rep_vpl=flat["rep_vpl"], central_vpl=flat["central_vpl"], extreme_vpl=flat["extreme_vpl"],
-        roots=np.arange(len(top["vpl_start"]), dtype=np.int64) + offsets[-1],
+        roots=np.arange(sizes[-1], dtype=np.int64),
         depth=len(levels) - 1,
     )
 

@@ -15,20 +15,27 @@ from numba import njit, prange
 
 LEVEL_FIELDS = ("vpl_start", "vpl_stop", "weight_sum", "weight_max", "box_min", "box_max", "sphere_centre",
                 "sphere_radius", "cone_axis", "cone_angle", "area_min", "area_max", "rep_position", "rep_area",
-                "rep_vpl", "central_vpl", "extreme_vpl", "first_child", "children")
+                "rep_vpl", "central_vpl", "extreme_vpl", "first_child", "children",
+                # for the parents only: their children's ray targets' values, read in order
+                # rather than at random from the VPL arrays
+                "extreme_value", "brightest", "central_position")
 
 
-@njit(cache=True)
-def _empty_level(n):
-    return (np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)),
-            np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n),
-            np.zeros((n, 3)), np.zeros(n), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros((n, 6), np.int64),
-            np.zeros(n, np.int64), np.zeros(n, np.int64))
+def empty_levels(n):
+    """Zeroed arrays for n nodes, in the order of LEVEL_FIELDS: all levels at once, each
+    level a slice of them, so the flat tree needs no copy. Allocated by numpy, which asks
+    for huge pages: faulting in 4 KiB pages cost more than filling them (this and every
+    array the build fills)."""
+    shapes = {"weight_sum": 3, "box_min": 3, "box_max": 3, "sphere_centre": 3, "cone_axis": 3, "rep_position": 3,
+              "extreme_vpl": 6, "extreme_value": 6, "central_position": 3}
+    integers = {"vpl_start", "vpl_stop", "rep_vpl", "central_vpl", "extreme_vpl", "first_child", "children"}
+    return tuple(np.zeros((n, shapes[f]) if f in shapes else n, np.int64 if f in integers else np.float64)
+                 for f in LEVEL_FIELDS)
 
 
 @njit(cache=True, inline="always")
 def _open_node(i, level):
-    """Node i's boxes and area range start empty (every other sum starts at _empty_level's 0)."""
+    """Node i's boxes and area range start empty (every other sum starts at empty_levels' 0)."""
     _, _, _, _, box_min, box_max, _, _, _, _, area_min, area_max = level[:12]
     area_min[i], area_max[i] = math.inf, -math.inf
     for c in range(3):
@@ -76,43 +83,62 @@ def _close_node(i, scalar_sum, level):
 
 
 @njit(cache=True, inline="always")
-def _extend_extreme(i, d, k, first, position, extreme_vpl):
-    """VPL k as node i's farthest along direction d (-x +x -y +y -z +z): the first of
-    equals along -, the first along + too."""
-    c = d // 2
-    if first or (position[k, c] < position[extreme_vpl[i, d], c] if d % 2 == 0 else
-                 position[k, c] > position[extreme_vpl[i, d], c]):
+def _extend_extreme(i, d, k, value, first, level):
+    """VPL k, whose coordinate along direction d (-x +x -y +y -z +z) is `value`, as node i's
+    farthest that way: the first of equals along -, the first along + too."""
+    extreme_vpl, extreme_value = level[16], level[19]
+    if first or (value < extreme_value[i, d] if d % 2 == 0 else value > extreme_value[i, d]):
         extreme_vpl[i, d] = k
+        extreme_value[i, d] = value
 
 
 @njit(cache=True, inline="always")
-def _nearer(i, k, nearest, position, rep_position, central_vpl):
-    """VPL k as node i's central VPL if it is nearer its mean than `nearest` (squared); the new nearest."""
-    dx = position[k, 0] - rep_position[i, 0]
-    dy = position[k, 1] - rep_position[i, 1]
-    dz = position[k, 2] - rep_position[i, 2]
+def _nearer(i, k, point, j, nearest, level):
+    """VPL k, at point[j], as node i's central VPL if it is nearer its mean than `nearest`
+    (squared); the new nearest."""
+    rep_position, central_vpl, central_position = level[12], level[15], level[21]
+    dx = point[j, 0] - rep_position[i, 0]
+    dy = point[j, 1] - rep_position[i, 1]
+    dz = point[j, 2] - rep_position[i, 2]
     d2 = dx * dx + dy * dy + dz * dz
     if d2 < nearest:
         central_vpl[i] = k
+        for c in range(3):
+            central_position[i, c] = point[j, c]
         return d2
     return nearest
 
 
 @njit(parallel=True, cache=True)
-def leaf_level(starts, stops, position, normal, weight, area, margin):
-    """Leaves: node i holds the VPLs starts[i]:stops[i] (sorted arrays)."""
-    level = _empty_level(starts.shape[0])
+def leaf_level(starts, stops, order, vpls, centre, size, area_scale, margin, level, sorted_vpls):
+    """Fill `level` (empty_levels' arrays, or slices of them) with the leaves: node i holds
+    the VPLs starts[i]:stops[i] in tree order, VPL k of which is input VPL order[k]. vpls:
+    the input's (position, normal, weight, area), which fill sorted_vpls in tree order in the
+    same pass, positions as (p - centre) / size and areas times area_scale."""
     # Each loop body is a function of its own: written inline, numba's parallel loop
     # mis-compiled it (every cone angle came out 0).
     for i in prange(starts.shape[0]):
-        _leaf(i, starts[i], stops[i], position, normal, weight, area, margin, level)
-    return level
+        _gather_vpls(starts[i], stops[i], order, vpls, centre, size, area_scale, sorted_vpls)
+        _leaf(i, starts[i], stops[i], sorted_vpls[0], sorted_vpls[1], sorted_vpls[2], sorted_vpls[3], margin, level)
+
+
+@njit(cache=True, inline="always")
+def _gather_vpls(s, e, order, vpls, centre, size, area_scale, out):
+    position, normal, weight, area = vpls
+    out_position, out_normal, out_weight, out_area = out
+    for k in range(s, e):
+        j = order[k]
+        for c in range(3):
+            out_position[k, c] = (position[j, c] - centre[c]) / size
+            out_normal[k, c] = normal[j, c]
+            out_weight[k, c] = weight[j, c]
+        out_area[k] = area[j] * area_scale
 
 
 @njit(cache=True, error_model="numpy")
 def _leaf(i, s, e, position, normal, weight, area, margin, level):
     vpl_start, vpl_stop, centre, radius, angle = level[0], level[1], level[6], level[7], level[9]
-    rep_position, rep_vpl, central_vpl, extreme_vpl = level[12], level[14], level[15], level[16]
+    rep_vpl, node_brightest = level[14], level[20]
     vpl_start[i], vpl_stop[i] = s, e
     _open_node(i, level)
     scalar_sum, brightest = 0.0, -1.0
@@ -123,34 +149,33 @@ def _leaf(i, s, e, position, normal, weight, area, margin, level):
         if scalar > brightest:
             brightest, rep_vpl[i] = scalar, k
         for d in range(6):
-            _extend_extreme(i, d, k, k == s, position, extreme_vpl)
+            _extend_extreme(i, d, k, position[k, d // 2], k == s, level)
+    node_brightest[i] = brightest
     ux, uy, uz, ok = _close_node(i, scalar_sum, level)
     lowest_cos, nearest = 1.0, math.inf
     for k in range(s, e):
         dx, dy, dz = position[k, 0] - centre[i, 0], position[k, 1] - centre[i, 1], position[k, 2] - centre[i, 2]
         radius[i] = max(radius[i], math.sqrt(dx * dx + dy * dy + dz * dz))
         lowest_cos = min(lowest_cos, ux * normal[k, 0] + uy * normal[k, 1] + uz * normal[k, 2])
-        nearest = _nearer(i, k, nearest, position, rep_position, central_vpl)
+        nearest = _nearer(i, k, position, k, nearest, level)
     angle[i] = min(math.acos(max(-1.0, lowest_cos)) + margin, math.pi) if ok else math.pi  # the widest normal
 
 
 @njit(parallel=True, cache=True)
-def parent_level(first, counts, child, position, weight, margin):
-    """Parents: node i aggregates children first[i]:first[i] + counts[i] of the level below,
-    from their bounds, not from their VPLs."""
-    level = _empty_level(first.shape[0])
+def parent_level(first, counts, child, margin, level):
+    """Fill `level` with parents: node i aggregates children first[i]:first[i] + counts[i] of
+    the level `child` below, from their bounds, not from their VPLs."""
     for i in prange(first.shape[0]):
-        _parent(i, first[i], first[i] + counts[i], child, position, weight, margin, level)
-    return level
+        _parent(i, first[i], first[i] + counts[i], child, margin, level)
 
 
 @njit(cache=True, error_model="numpy")
-def _parent(i, s, e, child, position, weight, margin, level):
+def _parent(i, s, e, child, margin, level):
     (c_start, c_stop, c_weight_sum, c_weight_max, c_box_min, c_box_max, c_centre, c_radius, c_axis, c_angle,
-     c_area_min, c_area_max, c_rep_position, c_rep_area, c_rep_vpl, c_central, c_extreme, _, _) = child
+     c_area_min, c_area_max, c_rep_position, c_rep_area, c_rep_vpl, c_central, c_extreme, _, _, c_extreme_value,
+     c_brightest, c_central_position) = child
     vpl_start, vpl_stop, centre, radius, angle = level[0], level[1], level[6], level[7], level[9]
-    rep_position, rep_vpl, central_vpl, extreme_vpl = level[12], level[14], level[15], level[16]
-    first_child, children = level[17], level[18]
+    rep_vpl, first_child, children, node_brightest = level[14], level[17], level[18], level[20]
     first_child[i], children[i] = s, e - s
     vpl_start[i], vpl_stop[i] = c_start[s], c_stop[e - 1]
     _open_node(i, level)
@@ -158,12 +183,11 @@ def _parent(i, s, e, child, position, weight, margin, level):
     for j in range(s, e):
         scalar_sum += _absorb(i, level, j, c_weight_sum, c_weight_max[j], c_box_min, c_box_max, c_rep_position,
                               c_axis, c_rep_area, c_area_min, c_area_max)
-        k = c_rep_vpl[j]
-        vpl_scalar = weight[k, 0] + weight[k, 1] + weight[k, 2]
-        if vpl_scalar > brightest:
-            brightest, rep_vpl[i] = vpl_scalar, k
+        if c_brightest[j] > brightest:
+            brightest, rep_vpl[i] = c_brightest[j], c_rep_vpl[j]
         for d in range(6):
-            _extend_extreme(i, d, c_extreme[j, d], j == s, position, extreme_vpl)
+            _extend_extreme(i, d, c_extreme[j, d], c_extreme_value[j, d], j == s, level)
+    node_brightest[i] = brightest
     ux, uy, uz, ok = _close_node(i, scalar_sum, level)
     widest, nearest = 0.0, math.inf
     for j in range(s, e):
@@ -175,7 +199,7 @@ def _parent(i, s, e, child, position, weight, margin, level):
         else:
             cos = min(1.0, max(-1.0, ux * c_axis[j, 0] + uy * c_axis[j, 1] + uz * c_axis[j, 2]))
             widest = max(widest, math.acos(cos) + c_angle[j])
-        nearest = _nearer(i, c_central[j], nearest, position, rep_position, central_vpl)
+        nearest = _nearer(i, c_central[j], c_central_position, j, nearest, level)
     angle[i] = min(widest + margin, math.pi) if ok else math.pi
 
 
@@ -190,10 +214,10 @@ def _facing(normal, i):
 
 
 @njit(parallel=True, cache=True)
-def sort_keys(view, normal, pixel, leaf_pixels, facings):
-    """Each VPL's tree (view x facing, the axis direction nearest its normal) above bit 40,
-    and below it the Morton code of its leaf (pixel // leaf_pixels) in that tree's image."""
-    out = np.empty(view.shape[0], np.int64)
+def sort_keys(view, normal, pixel, leaf_pixels, facings, out):
+    """Fill out (K,) int64 with each VPL's tree (view x facing, the axis direction nearest its
+    normal) above bit 40, and below it the Morton code of its leaf (pixel // leaf_pixels) in
+    that tree's image."""
     for i in prange(view.shape[0]):
         facing = _facing(normal, i)
         x, y = pixel[i, 0] // leaf_pixels, pixel[i, 1] // leaf_pixels
@@ -202,23 +226,6 @@ def sort_keys(view, normal, pixel, leaf_pixels, facings):
             code |= ((x >> bit) & 1) << (2 * bit)
             code |= ((y >> bit) & 1) << (2 * bit + 1)
         out[i] = (np.int64(view[i]) * facings + facing) << 40 | code
-    return out
-
-
-@njit(parallel=True, cache=True)
-def sorted_vpls(order, position, normal, weight, area, centre, size, area_scale):
-    """The VPL arrays in tree order, in one parallel pass (numpy's fancy indexing is
-    single-threaded): positions to (p - centre) / size, areas times area_scale."""
-    n = order.shape[0]
-    out_position, out_normal, out_weight, out_area = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
-    for i in prange(n):
-        k = order[i]
-        for c in range(3):
-            out_position[i, c] = (position[k, c] - centre[c]) / size
-            out_normal[i, c] = normal[k, c]
-            out_weight[i, c] = weight[k, c]
-        out_area[i] = area[k] * area_scale
-    return out_position, out_normal, out_weight, out_area
 
 
 @njit(parallel=True, cache=True)
