@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -228,12 +229,32 @@ _NO_VPLS = (np.zeros(0, np.int32), np.zeros((0, 2), np.int32), np.zeros(0, np.in
             np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0))
 
 
+@lru_cache(maxsize=4)
+def _morton_pixels(res: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every (row, col) of a res x res image in Morton order (row in the even bits): a view's
+    VPLs are listed so, so that every square block of pixels a quad-tree node covers is one
+    run of them and the tree's build reads them in order, not a row of the image apart."""
+    bits = max(1, (res - 1).bit_length())
+    code = np.arange(1 << (2 * bits), dtype=np.int64)
+    rows = np.zeros_like(code)
+    cols = np.zeros_like(code)
+    for bit in range(bits):
+        rows |= ((code >> (2 * bit)) & 1) << bit
+        cols |= ((code >> (2 * bit + 1)) & 1) << bit
+    inside = (rows < res) & (cols < res)
+    rows, cols = rows[inside], cols[inside]
+    rows.flags.writeable = cols.flags.writeable = False  # shared by every call (cached)
+    return rows, cols
+
+
 def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary, soup: TriangleSoup):
     """The VPLs of one view: ({why: count} of hit pixels that are no VPL, ((K,) view ids,
     (K, 2) pixels, triangles, barycentrics, (K, 3) flux reaching each patch, (K,) patch areas))
     for the K hit pixels that are VPLs: inside the view's own domain, facing the light, with
     non-zero flux."""
-    rows, cols = np.nonzero(triangle >= 0)
+    rows, cols = _morton_pixels(res)
+    hit = triangle[rows, cols] >= 0
+    rows, cols = rows[hit], cols[hit]
     tri = triangle[rows, cols]
     d = distance[rows, cols]
     pixel = 2.0 * view.half / res
