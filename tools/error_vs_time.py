@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -155,18 +156,26 @@ def seconds_to_reach(curve, error):
     return float(times[-1] * (noise[-1] / error) ** 2), True
 
 
-def scaling(path, args):
-    """Tree at 1% with light images of R and 2R (4x the VPLs): seconds of each."""
-    out = []
+def scaling(path, args, repeats=5):
+    """Tree at 1% with light images of R and 2R (4x the VPLs): the exact sum's seconds once
+    each, the tree's best of `repeats` runs taken in turn on the two bakes (the machine's
+    load drifts; side by side, both see the same)."""
+    runs = []
     for light_resolution in (args.light_resolution, 2 * args.light_resolution):
         options = baker.BakeOptions(resolution=args.resolution, light_resolution=light_resolution, gather="exact",
                                     indirect_visibility="none")
         result = baker.bake(path, options)
-        seconds, metrics = measure(result, dataclasses.replace(options, **METHODS["tree 1%"]), result.indirect)
-        exact_seconds, _ = measure(result, dataclasses.replace(options, gather="exact"), result.indirect)
-        out.append({"light_resolution": light_resolution, "vpls": int(len(result.light_gbuffers.vpls.view)),
-                    "tree_seconds": seconds, "exact_seconds": exact_seconds, "rmse": metrics["rmse"]})
-    return out
+        exact_seconds, _ = measure(result, options, result.indirect)
+        runs.append((result, dataclasses.replace(options, **METHODS["tree 1%"]), exact_seconds))
+    best = [math.inf, math.inf]
+    for _ in range(repeats):
+        for i, (result, options, _) in enumerate(runs):
+            seconds, metrics = measure(result, options, result.indirect)
+            best[i] = min(best[i], seconds)
+    return [{"light_resolution": options.light_resolution, "vpls": int(len(result.light_gbuffers.vpls.view)),
+             "tree_seconds": seconds, "exact_seconds": exact_seconds, "repeats": repeats,
+             "rmse": measure(result, options, result.indirect)[1]["rmse"]}
+            for (result, options, exact_seconds), seconds in zip(runs, best)]
 
 
 def markdown(rows, sizes, scaling_rows, truths, args) -> str:
@@ -194,7 +203,7 @@ def markdown(rows, sizes, scaling_rows, truths, args) -> str:
                          f"{r['rays'] / max(r['ray_seconds'], 1e-9):.3g} | {r['plain_rays_per_s']:.3g} |")
     if scaling_rows:
         a, b = scaling_rows
-        lines += ["", f"tree 1% with 4x the VPLs ({a['vpls']} -> {b['vpls']}): time x "
+        lines += ["", f"tree 1% with 4x the VPLs ({a['vpls']} -> {b['vpls']}; best of {a['repeats']}, in turn): time x "
                   f"{b['tree_seconds'] / a['tree_seconds']:.2f} (exact x {b['exact_seconds'] / a['exact_seconds']:.2f}); "
                   f"RMSE {a['rmse']:.2e} -> {b['rmse']:.2e}"]
     for t in truths:

@@ -220,12 +220,19 @@ def sort_keys(view, normal, pixel, leaf_pixels, facings, out):
     that tree's image."""
     for i in prange(view.shape[0]):
         facing = _facing(normal, i)
-        x, y = pixel[i, 0] // leaf_pixels, pixel[i, 1] // leaf_pixels
-        code = 0
-        for bit in range(20):
-            code |= ((x >> bit) & 1) << (2 * bit)
-            code |= ((y >> bit) & 1) << (2 * bit + 1)
+        code = _spread_bits(np.int64(pixel[i, 0] // leaf_pixels)) | _spread_bits(np.int64(pixel[i, 1] // leaf_pixels)) << 1
         out[i] = (np.int64(view[i]) * facings + facing) << 40 | code
+
+
+@njit(cache=True, inline="always")
+def _spread_bits(x):
+    """The low 20 bits of x moved to the even bits 0, 2, ..., 38 (a Morton code's half)."""
+    x &= 0xFFFFF
+    x = (x | (x << 16)) & 0x0000FFFF0000FFFF
+    x = (x | (x << 8)) & 0x00FF00FF00FF00FF
+    x = (x | (x << 4)) & 0x0F0F0F0F0F0F0F0F
+    x = (x | (x << 2)) & 0x3333333333333333
+    return (x | (x << 1)) & 0x5555555555555555
 
 
 @njit(parallel=True, cache=True)
