@@ -86,7 +86,7 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
         texel_position = frame.to_local(texels.position)
         leaf_pixels = options.leaf_pixels or (LEAF_PIXELS_WITH_RAYS if use_rays else LEAF_PIXELS)
         tree = build_light_tree(position, normal, weight, used(vpls.area), used(vpls.view), used(vpls.pixel), frame,
-                                leaf_pixels)
+                                leaf_pixels, ray_targets=use_rays)
         tile_texels = options.tile_texels or (TILE_TEXELS_WITH_RAYS if use_rays else TILE_TEXELS)
         tiles = build_texel_tiles(texel_position, texels.normal, texels.instance, tile_texels)
         info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1,

@@ -9,8 +9,8 @@ and the error bounds need, computed from its children (kernels/tree_build.py):
 - a cone holding their normals (normal discard, 2.1.3);
 - the range of their patch areas, and a representative VPL (weighted mean position, the cone
   axis, the mean area), which stands for the whole node where it is approximated.
-VPLs are sorted by view and Morton code of their leaf, so every node's VPLs are one contiguous
-range of the sorted arrays.
+VPLs are ordered by view and Morton code of their leaf, so every node's VPLs are one
+contiguous range of that order; the tree keeps the order, not a copy of the VPLs in it.
 
 Texel tiles group up to TILE_TEXELS (TILE_TEXELS_WITH_RAYS) texels that are close in space
 and in normal, with a bounding sphere and a normal cone, so that one traversal serves a
@@ -21,6 +21,7 @@ Coordinates are the gather's: centred on the scene and divided by its size.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -42,13 +43,12 @@ _ANGLE_MARGIN = 1e-7
 
 @dataclass(frozen=True)
 class LightTree:
-    """A forest of quad-trees, one per view and facing, flattened. M nodes, K VPLs (sorted)."""
+    """A forest of quad-trees, one per view and facing, flattened. M nodes, K VPLs, which it
+    numbers in tree order (VPL k of the tree is the caller's VPL order[k])."""
 
-    position: np.ndarray  # (K, 3) float64 VPL positions, sorted
-    normal: np.ndarray  # (K, 3) float64
-    weight: np.ndarray  # (K, 3) float64 reflected flux (or seed weight)
-    area: np.ndarray  # (K,) float64 a = A / pi
-    order: np.ndarray  # (K,) int64: sorted VPL i is input VPL order[i]
+    source: tuple  # the caller's (position (K, 3), normal, weight, area (K,)) float64, world units
+    frame: tuple  # (centre (3,), size, area scale): the tree's units are (p - centre) / size, a scale
+    order: np.ndarray  # (K,) int64
     vpl_start: np.ndarray  # (M,) int64 first VPL of the node
     vpl_stop: np.ndarray  # (M,) int64 one past its last
     child_start: np.ndarray  # (M,) int64 first child node (children are contiguous)
@@ -65,18 +65,42 @@ class LightTree:
     area_max: np.ndarray  # (M,)
     rep_position: np.ndarray  # (M, 3) weight-averaged position
     rep_area: np.ndarray  # (M,) weight-averaged a
-    # Visibility rays' ends (sorted VPL indices):
+    # Visibility rays' ends (VPLs in tree order; zeros for a tree built without ray targets):
     rep_vpl: np.ndarray  # (M,) int64 the node's brightest VPL (largest channel sum)
     central_vpl: np.ndarray  # (M,) int64 the VPL nearest the node's mean position (of its children's)
     extreme_vpl: np.ndarray  # (M, 6) int64 the VPLs farthest along -x, +x, -y, +y, -z, +z
     roots: np.ndarray  # (R,) int64 the root node of every (view, facing) with VPLs
     depth: int  # levels above the leaves
 
+    # The VPLs in tree order and units, for those who want them so (visibility, tests): the
+    # gather's kernels read `source` through `order`.
+    @cached_property
+    def position(self) -> np.ndarray:
+        return (self.world_position - self.frame[0]) / self.frame[1]
 
-def build_light_tree(position, normal, weight, area, view, pixel, frame=None, leaf_pixels=LEAF_PIXELS) -> LightTree:
-    """Build the forest from VPL arrays: world positions and patch areas, which the tree keeps
-    in the gather's frame (gather._Frame: local positions, area A / pi in local units), or
-    already so when frame is None."""
+    @cached_property
+    def world_position(self) -> np.ndarray:
+        return self.source[0][self.order]
+
+    @cached_property
+    def normal(self) -> np.ndarray:
+        return self.source[1][self.order]
+
+    @cached_property
+    def weight(self) -> np.ndarray:
+        return self.source[2][self.order]
+
+    @cached_property
+    def area(self) -> np.ndarray:
+        return self.source[3][self.order] * self.frame[2]
+
+
+def build_light_tree(position, normal, weight, area, view, pixel, frame=None, leaf_pixels=LEAF_PIXELS,
+                     ray_targets=True) -> LightTree:
+    """Build the forest from VPL arrays: world positions and patch areas, which the tree's
+    nodes hold in the gather's frame (gather._Frame: local positions, area A / pi in local
+    units), or already so when frame is None. ray_targets: find each node's VPLs to aim
+    visibility rays at (a pass over every VPL that a bake without rays does not need)."""
     # One tree per view and facing: a node never spans a crease (a wall and the floor beside
     # it), so its representative, which has one normal, fits all of its VPLs.
     key = np.empty(len(view), np.int64)
@@ -86,6 +110,7 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
     centre, size, area_scale = ((np.zeros(3), 1.0, 1.0) if frame is None else
                                 (np.asarray(frame.centre, dtype=np.float64), frame.size, frame.area(1.0)))
     vpls = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (position, normal, weight, area))
+    tree_frame = (centre, float(size), float(area_scale))
 
     # Level 0: the leaves, groups of equal (tree, code); parents: nodes whose codes agree
     # above their lowest 2 bits, per tree, until one per tree. The levels' sizes first, so
@@ -105,15 +130,13 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
     offsets = np.cumsum([0] + sizes[::-1])[::-1][1:]  # offsets[l] is where level l starts
     flat = empty_levels(int(sum(sizes)))
     levels = [tuple(field[o:o + n] for field in flat) for o, n in zip(offsets, sizes)]
-    position, normal, weight, area = sorted_vpls = (np.empty((len(key), 3)), np.empty((len(key), 3)),
-                                                    np.empty((len(key), 3)), np.empty(len(key)))
-    leaf_level(*groups[0], order, vpls, centre, size, area_scale, _ANGLE_MARGIN, levels[0], sorted_vpls)
+    leaf_level(*groups[0], order, vpls, tree_frame, ray_targets, _ANGLE_MARGIN, levels[0])
     for l in range(1, len(levels)):
-        parent_level(*groups[l], levels[l - 1], _ANGLE_MARGIN, levels[l])
+        parent_level(*groups[l], levels[l - 1], ray_targets, _ANGLE_MARGIN, levels[l])
         levels[l][LEVEL_FIELDS.index("first_child")][:] += offsets[l - 1]  # an index into the flat arrays
     flat = dict(zip(LEVEL_FIELDS, flat))
     return LightTree(
-        position=position, normal=normal, weight=weight, area=area, order=order,
+        source=vpls, frame=tree_frame, order=order,
         vpl_start=flat["vpl_start"], vpl_stop=flat["vpl_stop"],
         child_start=flat["first_child"], child_count=flat["children"],
         weight_sum=flat["weight_sum"], weight_max=flat["weight_max"],

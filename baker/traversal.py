@@ -60,11 +60,12 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
     local_out = np.zeros_like(out)
     local_bound = np.zeros_like(error_bound)
     tile_arrays = (position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
-    tree_arrays = (tree.position, tree.normal, tree.weight, tree.area, tree.vpl_start, tree.vpl_stop,
+    tree_arrays = (*tree.source, tree.vpl_start, tree.vpl_stop,
                    tree.child_start, tree.child_count, tree.weight_sum, tree.weight_max, tree.box_min,
                    tree.box_max, tree.sphere_centre, tree.sphere_radius, tree.cone_axis, tree.cone_angle,
                    np.cos(tree.cone_angle), np.sin(tree.cone_angle), tree.area_min, tree.area_max,
-                   tree.rep_position, tree.rep_area, tree.roots)
+                   tree.rep_position, tree.rep_area, tree.roots, tree.order,
+                   np.array([*tree.frame[0], tree.frame[1], tree.frame[2]], dtype=np.float64))
     params = (np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
     info = {}
     if occluder is None:
@@ -103,7 +104,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     # and its six VPLs farthest along the axes (the texel's side of a node that straddles it):
     # the first that carries light to the texel (a path that carries none says nothing about
     # the node's other VPLs), or the brightest where none does.
-    world = frame.centre + tree.position * frame.size
+    world = tree.world_position
     texel_triangle = texels.texel_triangle
     targets = (occluder.lifted(texels.position, texels.geometric_normal, texel_triangle), world, tree.normal,
                occluder.lifted(world, tree.normal, vpl_triangle), np.stack([tree.rep_vpl, tree.central_vpl], axis=1),

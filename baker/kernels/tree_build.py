@@ -1,11 +1,12 @@
 """The light quad-trees' per-node reductions (numba): one pass over each node's VPLs for the
 leaves, one over each node's children above them. The VPL count grows with the square of the
 light images' size, so this pass must cost little beside the traversal (numpy's grouped
-reductions took as long as the whole traversal at 6 x 512² VPLs).
+reductions took as long as the whole traversal at 6 x 512² VPLs). The VPLs stay where the
+caller has them: the tree holds their order, and the leaves read them through it.
 
 Every level is one tuple of arrays, in the order of LEVEL_FIELDS (see light_tree.py for what
-each holds). The ray targets (brightest, central and six extreme VPLs) are always computed:
-they cost one comparison per VPL.
+each holds). The ray targets (brightest, central and six extreme VPLs) are found only when
+rays will be cast.
 """
 
 import math
@@ -43,24 +44,26 @@ def _open_node(i, level):
 
 
 @njit(cache=True, inline="always")
-def _absorb(i, level, j, weight, weight_max, low, high, point, direction, mean_area, area_low, area_high):
+def _absorb(i, level, j, weight, weight_max, low, high, point, direction, mean_area, area_low, area_high, frame):
     """Add member j to node i's sums: a VPL (its weight, its position as box and point, its
-    normal, its area) or a child node (its weight sum, box, mean position, cone axis, mean
-    area and area range). Means and the axis are weighted by the member's channel sum, which
-    is returned; _close_node divides them out."""
+    normal, its area: the input's, taken into the tree's frame (centre, size, area scale) on
+    the way) or a child node (its weight sum, box, mean position, cone axis, mean area and
+    area range; frame (0, 1, 1)). Means and the axis are weighted by the member's channel sum,
+    which is returned; _close_node divides them out."""
     (_, _, weight_sum, node_weight_max, box_min, box_max, _, _, axis, _, area_min, area_max, rep_position,
      rep_area) = level[:14]
+    shift, size, area_scale = frame
     scalar = weight[j, 0] + weight[j, 1] + weight[j, 2]
     node_weight_max[i] = max(node_weight_max[i], weight_max)
     for c in range(3):
         weight_sum[i, c] += weight[j, c]
-        box_min[i, c] = min(box_min[i, c], low[j, c])
-        box_max[i, c] = max(box_max[i, c], high[j, c])
-        rep_position[i, c] += point[j, c] * scalar
+        box_min[i, c] = min(box_min[i, c], (low[j, c] - shift[c]) / size)
+        box_max[i, c] = max(box_max[i, c], (high[j, c] - shift[c]) / size)
+        rep_position[i, c] += (point[j, c] - shift[c]) / size * scalar
         axis[i, c] += direction[j, c] * scalar
-    rep_area[i] += mean_area[j] * scalar
-    area_min[i] = min(area_min[i], area_low[j])
-    area_max[i] = max(area_max[i], area_high[j])
+    rep_area[i] += mean_area[j] * area_scale * scalar
+    area_min[i] = min(area_min[i], area_low[j] * area_scale)
+    area_max[i] = max(area_max[i], area_high[j] * area_scale)
     return scalar
 
 
@@ -93,84 +96,78 @@ def _extend_extreme(i, d, k, value, first, level):
 
 
 @njit(cache=True, inline="always")
-def _nearer(i, k, point, j, nearest, level):
-    """VPL k, at point[j], as node i's central VPL if it is nearer its mean than `nearest`
-    (squared); the new nearest."""
+def _nearer(i, k, px, py, pz, nearest, level):
+    """VPL k, at (px, py, pz), as node i's central VPL if it is nearer its mean than
+    `nearest` (squared); the new nearest."""
     rep_position, central_vpl, central_position = level[12], level[15], level[21]
-    dx = point[j, 0] - rep_position[i, 0]
-    dy = point[j, 1] - rep_position[i, 1]
-    dz = point[j, 2] - rep_position[i, 2]
+    dx, dy, dz = px - rep_position[i, 0], py - rep_position[i, 1], pz - rep_position[i, 2]
     d2 = dx * dx + dy * dy + dz * dz
     if d2 < nearest:
         central_vpl[i] = k
-        for c in range(3):
-            central_position[i, c] = point[j, c]
+        central_position[i, 0], central_position[i, 1], central_position[i, 2] = px, py, pz
         return d2
     return nearest
 
 
 @njit(parallel=True, cache=True)
-def leaf_level(starts, stops, order, vpls, centre, size, area_scale, margin, level, sorted_vpls):
+def leaf_level(starts, stops, order, vpls, frame, targets, margin, level):
     """Fill `level` (empty_levels' arrays, or slices of them) with the leaves: node i holds
     the VPLs starts[i]:stops[i] in tree order, VPL k of which is input VPL order[k]. vpls:
-    the input's (position, normal, weight, area), which fill sorted_vpls in tree order in the
-    same pass, positions as (p - centre) / size and areas times area_scale."""
+    the input's (position, normal, weight, area), read where they lie (a copy in tree order
+    cost more than the rest of the build), positions and areas taken into the tree's frame
+    (centre, size, area scale): p -> (p - centre) / size, a -> a area_scale. targets: whether
+    to find the rays' targets (brightest, central, extreme VPLs)."""
     # Each loop body is a function of its own: written inline, numba's parallel loop
     # mis-compiled it (every cone angle came out 0).
     for i in prange(starts.shape[0]):
-        _gather_vpls(starts[i], stops[i], order, vpls, centre, size, area_scale, sorted_vpls)
-        _leaf(i, starts[i], stops[i], sorted_vpls[0], sorted_vpls[1], sorted_vpls[2], sorted_vpls[3], margin, level)
-
-
-@njit(cache=True, inline="always")
-def _gather_vpls(s, e, order, vpls, centre, size, area_scale, out):
-    position, normal, weight, area = vpls
-    out_position, out_normal, out_weight, out_area = out
-    for k in range(s, e):
-        j = order[k]
-        for c in range(3):
-            out_position[k, c] = (position[j, c] - centre[c]) / size
-            out_normal[k, c] = normal[j, c]
-            out_weight[k, c] = weight[j, c]
-        out_area[k] = area[j] * area_scale
+        _leaf(i, starts[i], stops[i], order, vpls, frame, targets, margin, level)
 
 
 @njit(cache=True, error_model="numpy")
-def _leaf(i, s, e, position, normal, weight, area, margin, level):
+def _leaf(i, s, e, order, vpls, frame, targets, margin, level):
+    position, normal, weight, area = vpls
+    shift, size, _ = frame
     vpl_start, vpl_stop, centre, radius, angle = level[0], level[1], level[6], level[7], level[9]
     rep_vpl, node_brightest = level[14], level[20]
     vpl_start[i], vpl_stop[i] = s, e
     _open_node(i, level)
     scalar_sum, brightest = 0.0, -1.0
     for k in range(s, e):
-        scalar = _absorb(i, level, k, weight, max(weight[k, 0], weight[k, 1], weight[k, 2]), position, position,
-                         position, normal, area, area, area)
+        j = order[k]
+        scalar = _absorb(i, level, j, weight, max(weight[j, 0], weight[j, 1], weight[j, 2]), position, position,
+                         position, normal, area, area, area, frame)
         scalar_sum += scalar
-        if scalar > brightest:
-            brightest, rep_vpl[i] = scalar, k
-        for d in range(6):
-            _extend_extreme(i, d, k, position[k, d // 2], k == s, level)
+        if targets:
+            if scalar > brightest:
+                brightest, rep_vpl[i] = scalar, k
+            for d in range(6):
+                _extend_extreme(i, d, k, (position[j, d // 2] - shift[d // 2]) / size, k == s, level)
     node_brightest[i] = brightest
     ux, uy, uz, ok = _close_node(i, scalar_sum, level)
     lowest_cos, nearest = 1.0, math.inf
     for k in range(s, e):
-        dx, dy, dz = position[k, 0] - centre[i, 0], position[k, 1] - centre[i, 1], position[k, 2] - centre[i, 2]
+        j = order[k]
+        px, py, pz = ((position[j, 0] - shift[0]) / size, (position[j, 1] - shift[1]) / size,
+                      (position[j, 2] - shift[2]) / size)
+        dx, dy, dz = px - centre[i, 0], py - centre[i, 1], pz - centre[i, 2]
         radius[i] = max(radius[i], math.sqrt(dx * dx + dy * dy + dz * dz))
-        lowest_cos = min(lowest_cos, ux * normal[k, 0] + uy * normal[k, 1] + uz * normal[k, 2])
-        nearest = _nearer(i, k, position, k, nearest, level)
+        lowest_cos = min(lowest_cos, ux * normal[j, 0] + uy * normal[j, 1] + uz * normal[j, 2])
+        if targets:
+            nearest = _nearer(i, k, px, py, pz, nearest, level)
     angle[i] = min(math.acos(max(-1.0, lowest_cos)) + margin, math.pi) if ok else math.pi  # the widest normal
 
 
 @njit(parallel=True, cache=True)
-def parent_level(first, counts, child, margin, level):
+def parent_level(first, counts, child, targets, margin, level):
     """Fill `level` with parents: node i aggregates children first[i]:first[i] + counts[i] of
     the level `child` below, from their bounds, not from their VPLs."""
+    same = (np.zeros(3), 1.0, 1.0)  # the children's values are in the tree's frame already
     for i in prange(first.shape[0]):
-        _parent(i, first[i], first[i] + counts[i], child, margin, level)
+        _parent(i, first[i], first[i] + counts[i], child, targets, margin, same, level)
 
 
 @njit(cache=True, error_model="numpy")
-def _parent(i, s, e, child, margin, level):
+def _parent(i, s, e, child, targets, margin, same, level):
     (c_start, c_stop, c_weight_sum, c_weight_max, c_box_min, c_box_max, c_centre, c_radius, c_axis, c_angle,
      c_area_min, c_area_max, c_rep_position, c_rep_area, c_rep_vpl, c_central, c_extreme, _, _, c_extreme_value,
      c_brightest, c_central_position) = child
@@ -182,11 +179,12 @@ def _parent(i, s, e, child, margin, level):
     scalar_sum, brightest = 0.0, -1.0
     for j in range(s, e):
         scalar_sum += _absorb(i, level, j, c_weight_sum, c_weight_max[j], c_box_min, c_box_max, c_rep_position,
-                              c_axis, c_rep_area, c_area_min, c_area_max)
-        if c_brightest[j] > brightest:
-            brightest, rep_vpl[i] = c_brightest[j], c_rep_vpl[j]
-        for d in range(6):
-            _extend_extreme(i, d, c_extreme[j, d], c_extreme_value[j, d], j == s, level)
+                              c_axis, c_rep_area, c_area_min, c_area_max, same)
+        if targets:
+            if c_brightest[j] > brightest:
+                brightest, rep_vpl[i] = c_brightest[j], c_rep_vpl[j]
+            for d in range(6):
+                _extend_extreme(i, d, c_extreme[j, d], c_extreme_value[j, d], j == s, level)
     node_brightest[i] = brightest
     ux, uy, uz, ok = _close_node(i, scalar_sum, level)
     widest, nearest = 0.0, math.inf
@@ -199,7 +197,9 @@ def _parent(i, s, e, child, margin, level):
         else:
             cos = min(1.0, max(-1.0, ux * c_axis[j, 0] + uy * c_axis[j, 1] + uz * c_axis[j, 2]))
             widest = max(widest, math.acos(cos) + c_angle[j])
-        nearest = _nearer(i, c_central[j], c_central_position, j, nearest, level)
+        if targets:
+            nearest = _nearer(i, c_central[j], c_central_position[j, 0], c_central_position[j, 1],
+                              c_central_position[j, 2], nearest, level)
     angle[i] = min(widest + margin, math.pi) if ok else math.pi
 
 

@@ -324,7 +324,9 @@ def _add_entry(batch, n, x, y, z, nx, ny, nz, w0, w1, w2, a):
 #   tree   (vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop, child_start,
 #           child_count, weight_sum, weight_max, box_min, box_max, sphere_centre, sphere_radius,
 #           cone_axis, cone_angle, cone_cos, cone_sin, area_min, area_max, rep_position, rep_area,
-#           roots)
+#           roots, vpl_order, vpl_frame): the VPLs in the caller's order and units, VPL k of
+#           the tree being row vpl_order[k]; vpl_frame (cx, cy, cz, size, area scale) takes
+#           them into the tree's (see _vpl)
 #   params (mode, tolerance, floor, seed_exponent)
 
 
@@ -417,7 +419,7 @@ def _add_masked(m, exact, mask, tiles, tree, params, t, acc):
     """Node m (its VPLs, or its representative) for the texels of tile t, times each one's
     share of it in `mask`."""
     texel_position, texel_normal, texel_order, tile_start = tiles[0], tiles[1], tiles[2], tiles[3]
-    vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop = tree[0], tree[1], tree[2], tree[3], tree[4], tree[5]
+    vpl_start, vpl_stop = tree[4], tree[5]
     weight_sum, cone_axis, rep_position, rep_area = tree[8], tree[14], tree[20], tree[21]
     seed_exponent = params[3]
     first = tile_start[t]
@@ -429,12 +431,11 @@ def _add_masked(m, exact, mask, tiles, tree, params, t, acc):
         nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
         if exact:
             for k in range(vpl_start[m], vpl_stop[m]):
-                g = mask[j] * _term(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1],
-                                    vpl_position[k, 2], vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2],
-                                    vpl_area[k], seed_exponent)
-                acc[j, 0] += vpl_weight[k, 0] * g
-                acc[j, 1] += vpl_weight[k, 1] * g
-                acc[j, 2] += vpl_weight[k, 2] * g
+                qx, qy, qz, mx, my, mz, w0, w1, w2, a = _vpl(tree, k)
+                g = mask[j] * _term(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz, a, seed_exponent)
+                acc[j, 0] += w0 * g
+                acc[j, 1] += w1 * g
+                acc[j, 2] += w2 * g
         else:
             g = mask[j] * _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
                                 cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
@@ -461,16 +462,25 @@ def _heap_scratch():
 def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc, share=1.0):
     """Queue node m's VPLs (times `share`, the part of them seen) for exact evaluation,
     flushing full batches; return the batch size."""
-    vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop = tree[0], tree[1], tree[2], tree[3], tree[4], tree[5]
+    vpl_start, vpl_stop = tree[4], tree[5]
     c = tiles[4][t]
     for k in range(vpl_start[m], vpl_stop[m]):
         if n == BATCH:
             _flush_tile(t, tiles, params, batch, n, acc)
             n = 0
-        n = _add_entry(batch, n, vpl_position[k, 0] - c[0], vpl_position[k, 1] - c[1], vpl_position[k, 2] - c[2],
-                       vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2], share * vpl_weight[k, 0],
-                       share * vpl_weight[k, 1], share * vpl_weight[k, 2], vpl_area[k])
+        x, y, z, nx, ny, nz, w0, w1, w2, a = _vpl(tree, k)
+        n = _add_entry(batch, n, x - c[0], y - c[1], z - c[2], nx, ny, nz, share * w0, share * w1, share * w2, a)
     return n
+
+
+@njit(cache=True, inline="always")
+def _vpl(tree, k):
+    """VPL k of the tree in its units: position, normal, weight, area (see the tuples above)."""
+    position, normal, weight, area, frame = tree[0], tree[1], tree[2], tree[3], tree[24]
+    j = tree[23][k]
+    size = frame[3]
+    return ((position[j, 0] - frame[0]) / size, (position[j, 1] - frame[1]) / size, (position[j, 2] - frame[2]) / size,
+            normal[j, 0], normal[j, 1], normal[j, 2], weight[j, 0], weight[j, 1], weight[j, 2], area[j] * frame[4])
 
 
 @njit(cache=True, error_model="numpy")
@@ -530,7 +540,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
     _, _, _, tile_start, tile_centre, tile_radius, tile_axis, tile_angle, tile_thickness = tiles
     (_, _, _, _, vpl_start, vpl_stop, child_start, child_count, weight_sum,
      weight_max, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle, cone_cos, cone_sin,
-     area_min, area_max, rep_position, rep_area, roots) = tree
+     area_min, area_max, rep_position, rep_area, roots, _, _) = tree
     mode, tolerance, floor, seed_exponent = params
     n_batch = 0
     n_cut = 0
