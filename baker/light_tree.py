@@ -25,8 +25,14 @@ from functools import cached_property
 
 import numpy as np
 
-from .kernels.tree_build import (LEVEL_FIELDS, empty_levels, leaf_level, parent_level, sort_keys,
-                                 texel_keys)
+from .kernels.tree_build import (
+    LEVEL_FIELDS,
+    empty_levels,
+    leaf_level,
+    parent_level,
+    sort_keys,
+    texel_keys,
+)
 
 # Measured on the Cornell box at 512² texels and 6 x 256² VPLs, tree at 1%: leaves of 4 x 4
 # pixels and tiles of 128 texels took 0.59 s against 1.36 s for 2 x 2 and 32, at the same

@@ -170,8 +170,7 @@ def scaling(path, args, repeats=5):
     best = [math.inf, math.inf]
     for _ in range(repeats):
         for i, (result, options, _) in enumerate(runs):
-            seconds, metrics = measure(result, options, result.indirect)
-            best[i] = min(best[i], seconds)
+            best[i] = min(best[i], measure(result, options, result.indirect)[0])
     return [{"light_resolution": options.light_resolution, "vpls": int(len(result.light_gbuffers.vpls.view)),
              "tree_seconds": seconds, "exact_seconds": exact_seconds, "repeats": repeats,
              "rmse": measure(result, options, result.indirect)[1]["rmse"]}
