@@ -125,7 +125,7 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     groups = [(starts, np.r_[starts[1:], len(key)])]  # (leaf starts, stops), then (first child, count)
     level_key = key[starts]
-    trees = int(np.count_nonzero(np.diff(key >> 40))) + 1  # key is sorted
+    trees = int(np.count_nonzero(np.diff(level_key >> 40))) + 1  # keys are sorted
     mask = (1 << 40) - 1
     while len(level_key) > trees:
         parent_key = (level_key >> 40 << 40) | ((level_key & mask) >> 2)
