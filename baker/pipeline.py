@@ -94,6 +94,9 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     with timer.stage("texel_gbuffer"):
         texels = build_texel_gbuffer(soup, atlas.width, atlas.height)
     if texels.count == 0:
+        if atlas.source == "xatlas":
+            raise UnwrapError(f"{scene.source.name}: a {atlas.width}x{atlas.height} lightmap is too small for its "
+                              "charts (no texel is covered); raise --resolution")
         raise UnwrapError(f"{scene.source.name}: no lightmap texel is covered by any triangle (degenerate UVs)")
     second_bounce = options.bounces == 2
     with timer.stage("light_gbuffers"):

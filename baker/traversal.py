@@ -196,7 +196,9 @@ def choose_method(texels, position, tree, tiles, frame, options, vpl_count) -> t
         why = f"only {texels.count} texels: too few to repay the tree's traversal (a small lightmap): exact"
         return "exact", {"chosen": "exact", "why": why, "sampled_tiles": 0}
     rng = np.random.default_rng(0)
-    sample = np.sort(rng.choice(n_tiles, size=max(16, n_tiles // 50), replace=False))
+    # A 2% sample, at least 16 tiles, and never more than there are (a lightmap of a few
+    # thousand texels can hold fewer than 16 tiles of 128).
+    sample = np.sort(rng.choice(n_tiles, size=min(n_tiles, max(16, n_tiles // 50)), replace=False))
     scratch_out = np.zeros((texels.count, 3))
     scratch_bound = np.zeros(texels.count)
     stats = traverse(texels, position, tree, tiles, frame, options, "tree", scratch_out, scratch_bound,

@@ -172,3 +172,26 @@ def test_error_images_show_the_bound_and_the_approximated_texels(tmp_path):
     mask = np.asarray(Image.open(tmp_path / "lm.approximated.png"))
     assert mask.shape == bound.shape[:2] and mask.max() == 255
     assert np.all(mask[bound[:, :, 0] > 0] == 255)  # a texel with a bound was approximated
+
+
+def test_auto_bakes_every_lightmap_size_and_tile_size_that_holds_the_charts(tmp_path):
+    # A floor and one light: at 40² the lightmap has over 1024 texels (auto samples tiles) but
+    # only 11 tiles of 128, fewer than auto's smallest sample of 16; that crashed. Sizes too
+    # small for the charts end in a BakeError that says so, never in an internal error.
+    path = write_scene(tmp_path / "floor.glb", [part("floor", quad((-10, 0, 10), (20, 0, 0), (0, 0, -20)))],
+                       [point_light((0, 3, 0), intensity=50)])
+    sampled_few_tiles = False
+    for resolution in (1, 2, 3, 5, 8, 16, 33, 40, 48, 64):
+        for tile_texels in (0, 1, 7, 5000):
+            options = baker.BakeOptions(resolution=resolution, light_resolution=32, tile_texels=tile_texels)
+            try:
+                result = baker.bake(path, options)
+            except baker.BakeError as error:
+                assert resolution <= 2 and "too small" in str(error), (resolution, tile_texels, error)
+                continue
+            assert np.all(np.isfinite(result.lightmap)) and result.lightmap.min() > 0
+            info = result.report["second_bounce"]
+            if info["auto"].get("sampled_tiles") and info["tree"]["tiles"] < 16:
+                sampled_few_tiles = True
+                assert info["auto"]["sampled_tiles"] == info["tree"]["tiles"]
+    assert sampled_few_tiles
