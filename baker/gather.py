@@ -7,7 +7,8 @@ Each lit pixel of every light image is a virtual point light (light_gbuffer.py).
 
 Seed mode (the report's equation 1.2): E_p = Σ_l nc_l Σ_pc I_pc cos θp cos θc pc_color /
 (1 + d^exp), with I_pc the light arriving at the pixel by equation 1.1 and nc_l = 200 / |Pc_l|
-(|Pc_l| the pixels light l's images see) unless --nc gives it.
+(|Pc_l| the pixels of light l's images that become VPLs: not the guard band, not back
+faces, not pixels without flux) unless --nc gives it.
 
 Methods: `exact` (default) sums precomputed VPL arrays, culled of VPLs that reflect nothing,
 in a blocked float32 kernel; `naive` is the report's straightforward double loop over every
@@ -147,8 +148,8 @@ def vpl_weights(light_gbuffers: LightGBuffers, lights, options: BakeOptions) -> 
         rows = light_index == index
         if not rows.any():
             continue
-        pixels_seen = light_gbuffers.per_light[index]["pixels_hit"]
-        nc = options.nc if options.nc is not None else SEED_NC_PIXELS / max(pixels_seen, 1)
+        pc = int(rows.sum())  # |Pc|: this light's pixels that are VPLs
+        nc = options.nc if options.nc is not None else SEED_NC_PIXELS / pc
         intensity = seed_direct(light, vpls.position[rows], vpls.normal[rows], options.exp)
         weight[rows] = intensity * vpls.albedo[rows] * nc
     return weight

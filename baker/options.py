@@ -131,7 +131,7 @@ class BakeOptions:
     nc: float | None = field(
         default=None,
         metadata={"help": "seed mode: the normalization constant; default 200 / |Pc|, |Pc| the "
-                  "pixels a light's images see"},
+                  "pixels of a light's images that become VPLs"},
     )
     max_resolution: int = field(
         default=8192,

@@ -166,7 +166,7 @@ def test_seed_mode_reproduces_equation_1_2_on_two_vpls():
     np.testing.assert_allclose(got, 1.6, rtol=1e-6)
 
 
-def test_seed_mode_vpl_intensity_is_equation_1_1_and_nc_is_200_over_pc():
+def test_seed_mode_vpl_intensity_is_equation_1_1():
     from baker.lights import Light
 
     light = Light("l", "point", np.array([0.0, 0, 4]), np.array([0.0, 0, -1]), np.ones(3), 10.0,
@@ -175,12 +175,28 @@ def test_seed_mode_vpl_intensity_is_equation_1_1_and_nc_is_200_over_pc():
     for exponent in (0.5, 2.0, 8.0):
         got = seed_direct(light, np.array([[0.0, 0, 1]]), np.array([[0.0, 0, 1]]), exponent)
         np.testing.assert_allclose(got, 10 / (1 + 3**exponent), rtol=1e-12)
-    options = baker.BakeOptions(resolution=32, light_resolution=32, falloff="seed", exp=2.0)
-    result = baker.bake(ASSETS / "cornell_box.glb", options)
-    pc = result.light_gbuffers.per_light[0]["pixels_hit"]
-    vpls = result.light_gbuffers.vpls
-    light = result.scene.lights[0]
-    from baker.gather import vpl_weights
 
-    expected = seed_direct(light, vpls.position, vpls.normal, 2.0) * vpls.albedo * (200 / pc)
-    np.testing.assert_allclose(vpl_weights(result.light_gbuffers, result.scene.lights, options), expected)
+
+def test_seed_mode_normalization_does_not_move_with_the_shadow_filter_or_the_light_resolution(tmp_path):
+    # nc = 200 / |Pc| divides the sum over the pixels that become VPLs: the total seed weight
+    # (200 times their mean intensity) is the same whatever the guard band's width (it grows
+    # with --pcf-radius) and whatever the light images' size. Counting the guard band's pixels
+    # in |Pc| made it fall 38% from --pcf-radius 0 to 3 at 32².
+    from baker.gather import vpl_weights
+    from baker.geometry import build_soup
+    from baker.light_gbuffer import build_light_gbuffers
+    from baker.scene import load_scene
+    from baker.unwrap import unwrap
+
+    path = write_scene(tmp_path / "room.glb", [part("room", box((-2, 0, -2), (2, 3, 2), inward=True))],
+                       [point_light((0.3, 2.0, -0.2), intensity=10)])
+    scene = load_scene(path)
+    totals = []
+    for light_resolution in (32, 64, 128, 512):
+        for pcf_radius in (0, 1, 2, 3):
+            options = baker.BakeOptions(resolution=16, light_resolution=light_resolution, falloff="seed",
+                                        pcf_radius=pcf_radius)
+            atlas = unwrap(scene, options)
+            light_gbuffers = build_light_gbuffers(scene.lights, build_soup(scene, atlas), scene.bounds, options)
+            totals.append(vpl_weights(light_gbuffers, scene.lights, options).sum())
+    assert max(totals) / min(totals) - 1 < 0.01, totals
