@@ -57,7 +57,7 @@ class MeshInstance:
     uv0: np.ndarray | None  # (V, 2) float64, TEXCOORD_0
     uv1: np.ndarray | None  # (V, 2) float64, TEXCOORD_1 (the asset's own lightmap UVs)
     triangles: np.ndarray  # (F, 3) int64, counter-clockwise in world space, degenerates removed
-    material: int  # index into Scene.materials
+    material: int  # index into Scene.materials (DEFAULT_MATERIAL's, after the asset's, where it names none)
 
     @property
     def mirrored(self) -> bool:
@@ -116,6 +116,8 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None) -> Scene
                     _read_mesh(doc, node_index, node["mesh"], placed, gpu_index, stats, len(materials))
                 )
 
+    if any(inst.material == len(materials) for inst in instances):  # a primitive without a material
+        materials = materials + (DEFAULT_MATERIAL,)
     added = tuple(load_lights_file(lights_file)) if lights_file is not None else ()
     lights.extend(added)
     if not instances:
@@ -134,7 +136,7 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None) -> Scene
         source=doc.path,
         document=doc,
         instances=tuple(instances),
-        materials=materials if materials else (DEFAULT_MATERIAL,),
+        materials=materials,
         lights=tuple(lights),
         bounds=np.stack([mins, maxs]),
         added_lights=added,
@@ -237,9 +239,12 @@ def _read_mesh(doc, node_index, mesh_index, world, gpu_index, stats, material_co
             length = np.linalg.norm(n, axis=1, keepdims=True)
             ok = np.isfinite(length) & (length > 1e-12)
             normals = np.where(ok, n / np.where(ok, length, 1.0), 0.0)  # zero rows: use geometric
-        material = prim.get("material", -1)
-        if not isinstance(material, int) or material >= material_count:
-            raise SceneError(f"{where}: names missing material {material}")
+        if "material" not in prim:
+            material = material_count  # glTF's default (white), which load_scene puts after the asset's own
+        else:
+            material = prim["material"]
+            if isinstance(material, bool) or not isinstance(material, int) or not 0 <= material < material_count:
+                raise SceneError(f"{where}: names missing material {material!r} (the asset has {material_count})")
         yield MeshInstance(
             name=f"{node_name}/{mesh_name}/{prim_index}" + (f"#{gpu_index}" if gpu_index >= 0 else ""),
             node=node_index,
@@ -252,7 +257,7 @@ def _read_mesh(doc, node_index, mesh_index, world, gpu_index, stats, material_co
             uv0=_as_uv(attributes.get("TEXCOORD_0"), len(local), where),
             uv1=_as_uv(attributes.get("TEXCOORD_1"), len(local), where),
             triangles=triangles,
-            material=material if material >= 0 and material_count else 0,
+            material=material,
         )
 
 
@@ -344,6 +349,11 @@ def _read_material(doc: GltfDocument, index: int) -> Material:
     )
 
 
+# Texture extensions whose image baker decodes (Pillow), by the Pillow feature each needs.
+# Any other (KHR_texture_basisu: KTX2) is passed over for the texture's plain `source`.
+_DECODABLE_TEXTURE_EXTENSIONS = {"EXT_texture_webp": "webp", "EXT_texture_avif": "avif"}
+
+
 def _read_texture(doc: GltfDocument, tex_index, where: str):
     from PIL import Image, UnidentifiedImageError
 
@@ -351,11 +361,7 @@ def _read_texture(doc: GltfDocument, tex_index, where: str):
     if not isinstance(tex_index, int) or not 0 <= tex_index < len(textures):
         raise SceneError(f"{where}: names missing texture {tex_index}")
     tex = textures[tex_index]
-    source = tex.get("source")
-    for ext in tex.get("extensions", {}).values():  # EXT_texture_webp and the like
-        source = ext.get("source", source)
-    if not isinstance(source, int) or not 0 <= source < len(doc.get("images")):
-        raise SceneError(f"{where}: texture {tex_index} has no image")
+    source = _texture_source(doc, tex, f"{where}: texture {tex_index}")
     try:
         image = Image.open(io.BytesIO(doc.image_bytes(source)))
         pixels = np.asarray(image.convert("RGB"), dtype=np.uint8)
@@ -366,3 +372,27 @@ def _read_texture(doc: GltfDocument, tex_index, where: str):
         sampler = doc.get("samplers")[tex["sampler"]]
     wrap = (int(sampler.get("wrapS", _WRAP_REPEAT)), int(sampler.get("wrapT", _WRAP_REPEAT)))
     return pixels, wrap
+
+
+def _texture_source(doc: GltfDocument, tex: dict, where: str) -> int:
+    """The image a texture reads: the first extension's source that baker decodes, else the
+    plain `source` (the fallback the extensions' specifications ask assets to carry)."""
+    from PIL import features
+
+    images = len(doc.get("images"))
+    undecodable = []
+    for name, ext in tex.get("extensions", {}).items():
+        if not isinstance(ext, dict) or "source" not in ext:
+            continue
+        feature = _DECODABLE_TEXTURE_EXTENSIONS.get(name)
+        if feature is not None and features.check(feature) and isinstance(ext["source"], int) \
+                and 0 <= ext["source"] < images:
+            return ext["source"]
+        undecodable.append(name)
+    source = tex.get("source")
+    if isinstance(source, int) and 0 <= source < images:
+        return source
+    if undecodable:
+        raise SceneError(f"{where}: its image is only given through {', '.join(undecodable)}, which baker "
+                         "cannot decode, and it has no plain source to fall back to")
+    raise SceneError(f"{where}: has no image")

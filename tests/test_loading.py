@@ -172,3 +172,84 @@ def test_base_color_texture_reaches_the_texels(sun_file):
     # The CesiumLogo texture has dark and light regions, sRGB-decoded into [0, 1].
     assert albedo.min() >= 0 and albedo.max() <= 1
     assert albedo.std(axis=0).max() > 0.05
+
+
+def _png(color, size=4):
+    from io import BytesIO
+
+    from PIL import Image
+
+    buffer = BytesIO()
+    Image.fromarray(np.full((size, size, 3), color, dtype=np.uint8)).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _two_quads(tmp_path, materials, second_material=None, textures=(), images=(), name="quads.glb"):
+    """Two unit quads side by side in one mesh, as two primitives with TEXCOORD_0 (and a sun):
+    the first names material 0, the second `second_material` (or none)."""
+    gltf = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0, 1]}],
+            "nodes": [{"mesh": 0}, {"rotation": [-0.7071068, 0, 0, 0.7071068],
+                                    "extensions": {"KHR_lights_punctual": {"light": 0}}}],
+            "materials": materials, "textures": list(textures),
+            "extensions": {"KHR_lights_punctual": {"lights": [{"type": "directional", "intensity": 1}]}}}
+    builder = GlbBuilder(gltf)
+    gltf["images"] = [{"bufferView": builder.add_view(blob), "mimeType": mime} for blob, mime in images]
+    prims = []
+    for i, material in enumerate([0, second_material]):
+        positions = np.array([[i, 0, 0], [i + 1, 0, 0], [i + 1, 0, -1], [i, 0, -1]], np.float32)
+        prim = {"attributes": {"POSITION": builder.add_accessor(positions, with_bounds=True),
+                               "TEXCOORD_0": builder.add_accessor(np.array([[0, 1], [1, 1], [1, 0], [0, 0]],
+                                                                           np.float32))},
+                "indices": builder.add_accessor(np.array([0, 1, 2, 0, 2, 3], np.uint32), target=ELEMENT_ARRAY_BUFFER)}
+        if material is not None:
+            prim["material"] = material
+        prims.append(prim)
+    gltf["meshes"] = [{"primitives": prims}]
+    path = tmp_path / name
+    builder.write(path)
+    return path
+
+
+def _albedo_per_primitive(path):
+    import baker
+
+    result = baker.bake(path, baker.BakeOptions(resolution=32, light_resolution=32, bounces=1))
+    first = result.texels.position[:, 0] < 0.95
+    second = result.texels.position[:, 0] > 1.05
+    return result.texels.albedo[first], result.texels.albedo[second]
+
+
+def test_a_primitive_without_a_material_is_glTFs_white_default_not_material_0(tmp_path):
+    red = [{"name": "red", "pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.1, 0.1, 1]}}]
+    first, second = _albedo_per_primitive(_two_quads(tmp_path, red))
+    np.testing.assert_allclose(first, [[0.8, 0.1, 0.1]] * len(first))
+    np.testing.assert_allclose(second, 1.0)
+    assert len(load_scene(_two_quads(tmp_path, red)).materials) == 2  # red, and the default
+
+
+@pytest.mark.parametrize("index", [-1, 1, 7, 1.0, True])
+def test_a_material_index_out_of_range_is_an_error(tmp_path, index):
+    red = [{"pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.1, 0.1, 1]}}]
+    with pytest.raises(SceneError, match="names missing material"):
+        load_scene(_two_quads(tmp_path, red, second_material=index))
+
+
+def test_a_texture_extension_baker_cannot_decode_falls_back_to_the_plain_source(tmp_path):
+    from io import BytesIO
+
+    from PIL import Image
+
+    webp = BytesIO()
+    Image.fromarray(np.full((4, 4, 3), 255, dtype=np.uint8)).save(webp, format="WEBP", lossless=True)
+    images = [(_png((255, 0, 0)), "image/png"), (b"\xabKTX 20\xbb\r\n\x1a\n" + bytes(64), "image/ktx2"),
+              (webp.getvalue(), "image/webp")]
+    textures = [{"source": 0, "extensions": {"KHR_texture_basisu": {"source": 1}}},  # KTX2: the PNG
+                {"source": 0, "extensions": {"EXT_texture_webp": {"source": 2}}}]  # WebP decodes: white
+    materials = [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}},
+                 {"pbrMetallicRoughness": {"baseColorTexture": {"index": 1}}}]
+    first, second = _albedo_per_primitive(_two_quads(tmp_path, materials, 1, textures, images))
+    np.testing.assert_allclose(first, [[1.0, 0.0, 0.0]] * len(first))
+    np.testing.assert_allclose(second, 1.0)
+    only_basisu = [{"extensions": {"KHR_texture_basisu": {"source": 1}}}, textures[1]]
+    with pytest.raises(SceneError, match="KHR_texture_basisu.*no plain source"):
+        load_scene(_two_quads(tmp_path, materials, 1, only_basisu, images))
