@@ -17,15 +17,15 @@ def _bake(tmp_path, parts, lights, name="scene.glb", **options):
     return baker.bake(path, baker.BakeOptions(**{"resolution": 256, "light_resolution": 256, "bounces": 1, **options}))
 
 
-def test_point_light_over_a_plane_gives_i_h_over_d_cubed(tmp_path):
+@pytest.mark.parametrize("shadows", ["embree", "shadowmap"])
+def test_point_light_over_a_plane_gives_i_h_over_d_cubed(tmp_path, shadows):
+    # Nothing occludes: every texel, edges included, gets exactly I h / d³ (measured: 8e-16
+    # relative at most), whatever the shadow test.
     intensity, h = 3.0, 1.5
-    result = _bake(tmp_path, [GROUND], [point_light((0.5, h, -0.25), intensity=intensity)])
+    result = _bake(tmp_path, [GROUND], [point_light((0.5, h, -0.25), intensity=intensity)], direct_shadows=shadows)
     p = result.texels.position
     d = np.linalg.norm(p - [0.5, h, -0.25], axis=1)
-    expected = intensity * h / d**3
-    away_from_edges = np.max(np.abs(p[:, [0, 2]]), axis=1) < 8
-    relative = np.abs(result.direct[away_from_edges, 0] - expected[away_from_edges]) / expected[away_from_edges]
-    assert relative.max() < 0.01
+    np.testing.assert_allclose(result.direct, np.repeat((intensity * h / d**3)[:, None], 3, axis=1), rtol=1e-6)
 
 
 @pytest.mark.parametrize("inner_deg, outer_deg", [(20, 35), (50, 75)])  # one view; cube faces
@@ -38,13 +38,12 @@ def test_spot_light_cone_profile(tmp_path, inner_deg, outer_deg):
     scale = 1 / (math.cos(inner) - math.cos(outer))
     a = np.clip((cos_axis - math.cos(outer)) * scale, 0, 1)
     expected = intensity * a * a * h / d**3
+    # Measured: 1e-11 relative at most, in the ramp where the cone's cosines cancel.
+    np.testing.assert_allclose(result.direct[:, 0], expected, rtol=1e-6, atol=0)
     inside = cos_axis > math.cos(inner)
-    assert np.all(np.abs(result.direct[inside, 0] - expected[inside]) <= 0.01 * expected[inside])
     outside = cos_axis < math.cos(outer) - 1e-3
-    assert outside.sum() > 1000 and np.all(result.direct[outside] == 0)
-    ramp = ~inside & ~outside
-    assert ramp.sum() > 100
-    np.testing.assert_allclose(result.direct[ramp, 0], expected[ramp], rtol=0.01, atol=1e-12)
+    assert inside.sum() > 100 and outside.sum() > 1000 and np.all(result.direct[outside] == 0)
+    assert (~inside & ~outside).sum() > 100  # the ramp between the cones is sampled
     if outer_deg > 60:  # the cube face looking up, away from the cone, is left out and reported
         info = result.light_gbuffers.per_light[0]
         assert info["skipped_views"] == {"+y": "outside the spot cone"}
