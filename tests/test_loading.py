@@ -163,6 +163,64 @@ def test_textured_albedo_is_decoded_from_srgb():
     assert 0.49 < float(srgb_to_linear(188 / 255)) < 0.51
 
 
+REPEAT, CLAMP, MIRROR = 10497, 33071, 33648
+
+
+def _distinct_texels(height=3, width=4):
+    """An (H, W, 3) image whose every texel has its own value, and those values in linear."""
+    from baker.geometry import srgb_to_linear
+
+    codes = (np.arange(height * width).reshape(height, width) * 17 + 20).astype(np.uint8)
+    image = np.stack([codes, 255 - codes, np.full_like(codes, 9)], axis=2)
+    return image, srgb_to_linear(image / 255.0)
+
+
+def test_texture_lookup_is_v_down_and_hits_each_texel_at_its_centre():
+    from baker.geometry import sample_srgb_texture
+
+    image, linear = _distinct_texels()
+    h, w = image.shape[:2]
+    rows, cols = np.mgrid[0:h, 0:w]
+    uv = np.stack([(cols.ravel() + 0.5) / w, (rows.ravel() + 0.5) / h], axis=1)  # uv (0, 0): top left
+    got = sample_srgb_texture(image, uv, (REPEAT, REPEAT))
+    np.testing.assert_allclose(got, linear.reshape(-1, 3), rtol=1e-12)
+
+
+def test_texture_lookup_weights_its_four_neighbours_bilinearly_in_linear():
+    from baker.geometry import sample_srgb_texture
+
+    image, linear = _distinct_texels()
+    h, w = image.shape[:2]
+    # A point 30% of the way from texel (row 1, col 1)'s centre to col 2's and 80% to row 2's.
+    fx, fy = 0.3, 0.8
+    uv = np.array([[(1.5 + fx) / w, (1.5 + fy) / h]])
+    expected = ((1 - fx) * (1 - fy) * linear[1, 1] + fx * (1 - fy) * linear[1, 2]
+                + (1 - fx) * fy * linear[2, 1] + fx * fy * linear[2, 2])
+    np.testing.assert_allclose(sample_srgb_texture(image, uv, (REPEAT, REPEAT))[0], expected, rtol=1e-12)
+
+
+@pytest.mark.parametrize("mode, beyond_left, beyond_right", [
+    (REPEAT, 3, 0),  # a texel past the left edge is the last column, past the right the first
+    (CLAMP, 0, 3),  # the edge texels stretch outward
+    (MIRROR, 0, 3),  # the image reflected about its edges: the edge texels again
+])
+def test_texture_wrap_modes_past_each_edge(mode, beyond_left, beyond_right):
+    from baker.geometry import sample_srgb_texture
+
+    image, linear = _distinct_texels()
+    h, w = image.shape[:2]
+    v = 1.5 / h  # the centre of row 1
+    uv = np.array([[-0.5 / w, v], [(w + 0.5) / w, v], [(w + 1.5) / w, v], [-1.5 / w, v]])
+    got = sample_srgb_texture(image, uv, (mode, REPEAT))
+    second_right = {REPEAT: 1, CLAMP: 3, MIRROR: 2}[mode]  # two texels past the right edge
+    second_left = {REPEAT: 2, CLAMP: 0, MIRROR: 1}[mode]  # two past the left
+    expected = linear[1, [beyond_left, beyond_right, second_right, second_left]]
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    # And along v: the row past the bottom edge.
+    below = sample_srgb_texture(image, np.array([[1.5 / w, (h + 0.5) / h]]), (REPEAT, mode))
+    np.testing.assert_allclose(below[0], linear[{REPEAT: 0, CLAMP: h - 1, MIRROR: h - 1}[mode], 1], rtol=1e-12)
+
+
 def test_base_color_texture_reaches_the_texels(sun_file):
     import baker
 
