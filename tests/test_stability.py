@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import baker
-from baker.scene_builder import box, part, point_light, quad, write_scene
+from baker.scene_builder import box, directional_light, merge, part, point_light, quad, spot_light, write_scene
 
 SMALL = baker.BakeOptions(resolution=64, light_resolution=64)
 AGREEMENT = 0.06  # see the module
@@ -94,6 +94,35 @@ def test_grazing_receivers_and_coincident_faces(tmp_path):
     path = write_scene(tmp_path / "graze.glb", [floor, twin], [light])
     result = baker.bake(path, SMALL)
     _physical(result)
+    _agrees(result)
+
+
+def _room_open_to_the_sky():
+    """A 2 m room (faces inward) with a 0.8 m square hole in the middle of its ceiling."""
+    positions, triangles, normals = box((0, 0, 0), (2, 2, 2), inward=True)
+    walls = np.all(np.abs(positions[triangles][:, :, 1] - 2) > 1e-9, axis=1)  # all but the ceiling
+    ceiling = [quad((0, 2, 0), (0.6, 0, 0), (0, 0, 2)), quad((1.4, 2, 0), (0.6, 0, 0), (0, 0, 2)),
+               quad((0.6, 2, 0), (0.8, 0, 0), (0, 0, 0.6)), quad((0.6, 2, 1.4), (0.8, 0, 0), (0, 0, 0.6))]
+    return merge([(positions, triangles[walls], normals)] + ceiling)
+
+
+@pytest.mark.parametrize("kind", ["spot", "directional"])
+def test_the_second_bounce_of_spot_and_directional_lights_agrees_with_the_reference(tmp_path, kind):
+    # A spot lighting a room and its block off-axis (light images through the spot's own
+    # view), and the sun through a hole in a ceiling (an orthographic view; most of the room
+    # is lit only by the bounce). Measured: 4.0% and 3.5% with the reference's noise removed.
+    block = part("block", box((0.5, 0, 0.5), (1, 0.7, 1)), color=(0.9, 0.3, 0.2))
+    if kind == "spot":
+        parts = [part("room", box((0, 0, 0), (2, 2, 2), inward=True)), block]
+        light = spot_light((1.3, 1.8, 1.2), (-0.3, -1, -0.2), np.radians(25), np.radians(40), intensity=20.0)
+    else:
+        parts = [part("room", _room_open_to_the_sky()), block]
+        light = directional_light((0.35, -1, 0.25), intensity=5.0)
+    result = baker.bake(write_scene(tmp_path / f"{kind}.glb", parts, [light]), SMALL)
+    _physical(result)
+    assert result.light_gbuffers.views[0].face == ("spot" if kind == "spot" else "sun")
+    shadowed = result.direct.sum(1) == 0
+    assert shadowed.mean() > 0.3 and (result.indirect[shadowed].sum(1) > 0).mean() > 0.5  # lit by the bounce alone
     _agrees(result)
 
 
