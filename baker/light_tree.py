@@ -26,9 +26,11 @@ from functools import cached_property
 import numpy as np
 
 from .kernels.tree_build import (
-    LEVEL_FIELDS,
+    TreeFrame,
+    VplArrays,
     empty_levels,
     leaf_level,
+    level_slice,
     parent_level,
     sort_keys,
     texel_keys,
@@ -52,8 +54,8 @@ class LightTree:
     """A forest of quad-trees, one per view and facing, flattened. M nodes, K VPLs, which it
     numbers in tree order (VPL k of the tree is the caller's VPL order[k])."""
 
-    source: tuple  # the caller's (position (K, 3), normal, weight, area (K,)) float64, world units
-    frame: tuple  # (centre (3,), size, area scale): the tree's units are (p - centre) / size, a scale
+    source: VplArrays  # the caller's VPLs (position, normal, weight, area), float64, world units
+    frame: TreeFrame  # world to tree units: (p - centre) / size, A * area_scale (a = A / pi)
     order: np.ndarray  # (K,) int64
     vpl_start: np.ndarray  # (M,) int64 first VPL of the node
     vpl_stop: np.ndarray  # (M,) int64 one past its last
@@ -82,23 +84,23 @@ class LightTree:
     # gather's kernels read `source` through `order`.
     @cached_property
     def position(self) -> np.ndarray:
-        return (self.world_position - self.frame[0]) / self.frame[1]
+        return (self.world_position - self.frame.centre) / self.frame.size
 
     @cached_property
     def world_position(self) -> np.ndarray:
-        return self.source[0][self.order]
+        return self.source.position[self.order]
 
     @cached_property
     def normal(self) -> np.ndarray:
-        return self.source[1][self.order]
+        return self.source.normal[self.order]
 
     @cached_property
     def weight(self) -> np.ndarray:
-        return self.source[2][self.order]
+        return self.source.weight[self.order]
 
     @cached_property
     def area(self) -> np.ndarray:
-        return self.source[3][self.order] * self.frame[2]
+        return self.source.area[self.order] * self.frame.area_scale
 
 
 def build_light_tree(position, normal, weight, area, view, pixel, frame=None, leaf_pixels=LEAF_PIXELS,
@@ -113,10 +115,9 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
     sort_keys(view, np.asarray(normal, dtype=np.float64), pixel, leaf_pixels, _FACINGS, key)
     order = np.argsort(key, kind="stable")
     key = key[order]
-    centre, size, area_scale = ((np.zeros(3), 1.0, 1.0) if frame is None else
-                                (np.asarray(frame.centre, dtype=np.float64), frame.size, frame.area(1.0)))
-    vpls = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (position, normal, weight, area))
-    tree_frame = (centre, float(size), float(area_scale))
+    tree_frame = (TreeFrame(np.zeros(3), 1.0, 1.0) if frame is None else
+                  TreeFrame(np.asarray(frame.centre, dtype=np.float64), float(frame.size), float(frame.area(1.0))))
+    vpls = VplArrays(*(np.ascontiguousarray(a, dtype=np.float64) for a in (position, normal, weight, area)))
 
     # Level 0: the leaves, groups of equal (tree, code); parents: nodes whose codes agree
     # above their lowest 2 bits, per tree, until one per tree. The levels' sizes first, so
@@ -135,23 +136,22 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
     sizes = [len(g[0]) for g in groups]
     offsets = np.cumsum([0] + sizes[::-1])[::-1][1:]  # offsets[l] is where level l starts
     flat = empty_levels(int(sum(sizes)))
-    levels = [tuple(field[o:o + n] for field in flat) for o, n in zip(offsets, sizes)]
+    levels = [level_slice(flat, o, n) for o, n in zip(offsets, sizes)]
     leaf_level(*groups[0], order, vpls, tree_frame, ray_targets, _ANGLE_MARGIN, levels[0])
     for l in range(1, len(levels)):
         parent_level(*groups[l], levels[l - 1], ray_targets, _ANGLE_MARGIN, levels[l])
-        levels[l][LEVEL_FIELDS.index("first_child")][:] += offsets[l - 1]  # an index into the flat arrays
-    flat = dict(zip(LEVEL_FIELDS, flat))
+        levels[l].first_child[:] += offsets[l - 1]  # an index into the flat arrays
     return LightTree(
         source=vpls, frame=tree_frame, order=order,
-        vpl_start=flat["vpl_start"], vpl_stop=flat["vpl_stop"],
-        child_start=flat["first_child"], child_count=flat["children"],
-        weight_sum=flat["weight_sum"], weight_max=flat["weight_max"],
-        box_min=flat["box_min"], box_max=flat["box_max"],
-        sphere_centre=flat["sphere_centre"], sphere_radius=flat["sphere_radius"],
-        cone_axis=flat["cone_axis"], cone_angle=flat["cone_angle"],
-        area_min=flat["area_min"], area_max=flat["area_max"],
-        rep_position=flat["rep_position"], rep_area=flat["rep_area"],
-        rep_vpl=flat["rep_vpl"], central_vpl=flat["central_vpl"], extreme_vpl=flat["extreme_vpl"],
+        vpl_start=flat.vpl_start, vpl_stop=flat.vpl_stop,
+        child_start=flat.first_child, child_count=flat.children,
+        weight_sum=flat.weight_sum, weight_max=flat.weight_max,
+        box_min=flat.box_min, box_max=flat.box_max,
+        sphere_centre=flat.sphere_centre, sphere_radius=flat.sphere_radius,
+        cone_axis=flat.cone_axis, cone_angle=flat.cone_angle,
+        area_min=flat.area_min, area_max=flat.area_max,
+        rep_position=flat.rep_position, rep_area=flat.rep_area,
+        rep_vpl=flat.rep_vpl, central_vpl=flat.central_vpl, extreme_vpl=flat.extreme_vpl,
         roots=np.arange(sizes[-1], dtype=np.int64),
         depth=len(levels) - 1,
     )

@@ -24,10 +24,14 @@ from .kernels.tree_gather import (
     MODE_DISTANCE,
     MODE_INTENSITY,
     MODE_TREE,
+    TileArrays,
+    TraversalParams,
+    TreeArrays,
     evaluate_cut,
     tree_cut,
     tree_gather,
 )
+from .visibility import RayTargets
 
 _MODES = {"tree": MODE_TREE, "intensity": MODE_INTENSITY, "distance": MODE_DISTANCE}
 _LEAF_PAIR_COST, _BOUND_COST, _APPROX_COST = 1.0, 600.0, 1.0
@@ -59,14 +63,9 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
     stats = np.zeros((len(radius), 5), dtype=np.int64)
     local_out = np.zeros_like(out)
     local_bound = np.zeros_like(error_bound)
-    tile_arrays = (position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
-    tree_arrays = (*tree.source, tree.vpl_start, tree.vpl_stop,
-                   tree.child_start, tree.child_count, tree.weight_sum, tree.weight_max, tree.box_min,
-                   tree.box_max, tree.sphere_centre, tree.sphere_radius, tree.cone_axis, tree.cone_angle,
-                   np.cos(tree.cone_angle), np.sin(tree.cone_angle), tree.area_min, tree.area_max,
-                   tree.rep_position, tree.rep_area, tree.roots, tree.order,
-                   np.array([*tree.frame[0], tree.frame[1], tree.frame[2]], dtype=np.float64))
-    params = (np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
+    tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
+    tree_arrays = _tree_arrays(tree)
+    params = TraversalParams(np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
     info = {}
     if occluder is None:
         tree_gather(tile_arrays, tree_arrays, params, _chunks(len(radius)), local_out, local_bound, stats)
@@ -93,12 +92,25 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
     }
 
 
+def _tree_arrays(tree) -> TreeArrays:
+    return TreeArrays(
+        vpl_position=tree.source.position, vpl_normal=tree.source.normal, vpl_weight=tree.source.weight,
+        vpl_area=tree.source.area,
+        vpl_start=tree.vpl_start, vpl_stop=tree.vpl_stop, child_start=tree.child_start, child_count=tree.child_count,
+        weight_sum=tree.weight_sum, weight_max=tree.weight_max, box_min=tree.box_min, box_max=tree.box_max,
+        sphere_centre=tree.sphere_centre, sphere_radius=tree.sphere_radius, cone_axis=tree.cone_axis,
+        cone_angle=tree.cone_angle, cone_cos=np.cos(tree.cone_angle), cone_sin=np.sin(tree.cone_angle),
+        area_min=tree.area_min, area_max=tree.area_max, rep_position=tree.rep_position, rep_area=tree.rep_area,
+        roots=tree.roots, vpl_order=tree.order, vpl_centre=tree.frame.centre, vpl_size=tree.frame.size,
+        vpl_area_scale=tree.frame.area_scale)
+
+
 def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder, vpl_triangle, options, out,
                       bound, stats) -> dict:
     """Both passes of the visible gather (see the module), group of tiles by group."""
-    position, _, order, tile_start = tile_arrays[:4]
+    position, order, tile_start = tile_arrays.texel_position, tile_arrays.texel_order, tile_arrays.tile_start
     n_tiles = len(tile_start) - 1
-    probes = probe_texels(position, order, tile_start, tile_arrays[4], tile_arrays[6])  # (T, 9)
+    probes = probe_texels(position, order, tile_start, tile_arrays.centre, tile_arrays.axis)  # (T, 9)
     probe_quantiles = _quantile_vpls(tree, probes.shape[1])  # each probe aims at its own part of the node
     # Each node's ray targets, real surface points: its brightest VPL, the VPL nearest its mean,
     # and its six VPLs farthest along the axes (the texel's side of a node that straddles it):
@@ -106,9 +118,11 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     # the node's other VPLs), or the brightest where none does.
     world = tree.world_position
     texel_triangle = texels.texel_triangle
-    targets = (occluder.lifted(texels.position, texels.geometric_normal, texel_triangle), world, tree.normal,
-               occluder.lifted(world, tree.normal, vpl_triangle), np.stack([tree.rep_vpl, tree.central_vpl], axis=1),
-               tree.extreme_vpl)
+    targets = RayTargets(texel_end=occluder.lifted(texels.position, texels.geometric_normal, texel_triangle),
+                         vpl_position=world, vpl_normal=tree.normal,
+                         vpl_end=occluder.lifted(world, tree.normal, vpl_triangle),
+                         representatives=np.stack([tree.rep_vpl, tree.central_vpl], axis=1),
+                         extremes=tree.extreme_vpl)
     samples = options.visibility_samples
     texel_quantiles = _quantile_vpls(tree, samples)
     longest = int(np.diff(tile_start).max())

@@ -13,6 +13,7 @@ import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,6 +28,17 @@ _CHUNK_PAIRS = 1 << 19  # texel-node pairs whose rays are set up and cast togeth
 def _rays(n):
     """Room for n segments as Embree takes them: start, unit direction (n, 3), length (n,)."""
     return np.empty((n, 3), dtype=np.float32), np.empty((n, 3), dtype=np.float32), np.empty(n, dtype=np.float32)
+
+
+class RayTargets(NamedTuple):
+    """Where visibility rays between texels and light-tree nodes end (tree order for VPLs)."""
+
+    texel_end: np.ndarray  # (N, 3) float64 local frame: each texel's ray end, lifted (Occluder.lifted)
+    vpl_position: np.ndarray  # (K, 3) float64 world
+    vpl_normal: np.ndarray  # (K, 3) float64 unit
+    vpl_end: np.ndarray  # (K, 3) float64 local frame: each VPL's ray end, lifted
+    representatives: np.ndarray  # (M, 2) int64 each node's brightest and central VPL
+    extremes: np.ndarray  # (M, 6) int64 each node's VPLs farthest along -x +x -y +y -z +z
 
 
 def embree_missing() -> str | None:
@@ -84,12 +96,11 @@ class Occluder:
         rays to its VPLs at weight quantiles (quantile_vpl (M, S)): visible ones over those
         that carry light, or one ray to its first target's answer where none does
         (kernels.rays.node_ray_masks); with column, one ray to quantile column[i] alone (or
-        to the first target where that carries none), so the share is 0 or 1. targets =
-        (texel ray ends, VPL world positions, normals, VPL ray ends, node representatives
-        (M, 2), node extremes (M, 6)); ray ends come from `lifted`."""
-        texel_end, world, vpl_normal, vpl_end, representatives, extremes = targets
+        to the first target where that carries none), so the share is 0 or 1. targets:
+        RayTargets."""
         share = np.empty(len(texel), dtype=np.float32)
-        ends = (texels.position, texels.normal, texel_end, representatives, extremes, world, vpl_normal, vpl_end)
+        ends = (texels.position, texels.normal, targets.texel_end, targets.representatives, targets.extremes,
+                targets.vpl_position, targets.vpl_normal, targets.vpl_end)
         for a in range(0, len(texel), _CHUNK_PAIRS):  # a chunk's rays fit in memory at any cut size
             pair = slice(a, min(a + _CHUNK_PAIRS, len(texel)))
             t, m = texel[pair], node[pair]
@@ -99,7 +110,8 @@ class Occluder:
                 share[pair] = ~self._cast(start, unit, length)
                 continue
             mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
-            node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, world, vpl_normal, mask, count)
+            node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets.vpl_position,
+                           targets.vpl_normal, mask, count)
             first_ray = np.zeros(len(t) + 1, dtype=np.int64)
             np.cumsum(count, out=first_ray[1:])
             start, unit, length = _rays(int(first_ray[-1]))

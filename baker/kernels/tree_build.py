@@ -4,43 +4,88 @@ light images' size, so this pass must cost little beside the traversal (numpy's 
 reductions took as long as the whole traversal at 6 x 512² VPLs). The VPLs stay where the
 caller has them: the tree holds their order, and the leaves read them through it.
 
-Every level is one tuple of arrays, in the order of LEVEL_FIELDS (see light_tree.py for what
-each holds). The ray targets (brightest, central and six extreme VPLs) are found only when
-rays will be cast.
+Every level (and the whole tree) is one `Level` of arrays (see light_tree.py for what each
+holds). The ray targets (brightest, central and six extreme VPLs) are found only when rays
+will be cast.
 """
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-LEVEL_FIELDS = ("vpl_start", "vpl_stop", "weight_sum", "weight_max", "box_min", "box_max", "sphere_centre",
-                "sphere_radius", "cone_axis", "cone_angle", "area_min", "area_max", "rep_position", "rep_area",
-                "rep_vpl", "central_vpl", "extreme_vpl", "first_child", "children",
-                # for the parents only: their children's ray targets' values, read in order
-                # rather than at random from the VPL arrays
-                "extreme_value", "brightest", "central_position")
+
+class Level(NamedTuple):
+    """Nodes of the tree, one row each (tree units: positions (p - centre) / size)."""
+
+    vpl_start: np.ndarray  # (M,) int64 first VPL in tree order
+    vpl_stop: np.ndarray  # (M,) int64 one past the last
+    weight_sum: np.ndarray  # (M, 3) float64
+    weight_max: np.ndarray  # (M,) float64 largest channel weight of any of its VPLs
+    box_min: np.ndarray  # (M, 3) float64
+    box_max: np.ndarray  # (M, 3) float64
+    sphere_centre: np.ndarray  # (M, 3) float64 (the box's centre)
+    sphere_radius: np.ndarray  # (M,) float64
+    cone_axis: np.ndarray  # (M, 3) float64 unit, zero where the normals cancel
+    cone_angle: np.ndarray  # (M,) float64 half-angle, radians
+    area_min: np.ndarray  # (M,) float64 a = A / pi, tree units
+    area_max: np.ndarray  # (M,) float64
+    rep_position: np.ndarray  # (M, 3) float64 weight-averaged position
+    rep_area: np.ndarray  # (M,) float64 weight-averaged a
+    rep_vpl: np.ndarray  # (M,) int64 brightest VPL (ray target)
+    central_vpl: np.ndarray  # (M,) int64 VPL nearest the mean position (ray target)
+    extreme_vpl: np.ndarray  # (M, 6) int64 VPLs farthest along -x +x -y +y -z +z (ray targets)
+    first_child: np.ndarray  # (M,) int64 index of the first child in the level below
+    children: np.ndarray  # (M,) int64 child count, 0 for a leaf
+    # For the parents: their children's ray targets' values, read in order rather than at
+    # random from the VPL arrays.
+    extreme_value: np.ndarray  # (M, 6) float64 coordinate of each extreme VPL along its axis
+    brightest: np.ndarray  # (M,) float64 channel sum of rep_vpl's weight
+    central_position: np.ndarray  # (M, 3) float64 position of central_vpl
 
 
-def empty_levels(n):
-    """Zeroed arrays for n nodes, in the order of LEVEL_FIELDS: all levels at once, each
-    level a slice of them, so the flat tree needs no copy. Allocated by numpy, which asks
-    for huge pages: faulting in 4 KiB pages cost more than filling them (this and every
-    array the build fills)."""
-    shapes = {"weight_sum": 3, "box_min": 3, "box_max": 3, "sphere_centre": 3, "cone_axis": 3, "rep_position": 3,
-              "extreme_vpl": 6, "extreme_value": 6, "central_position": 3}
-    integers = {"vpl_start", "vpl_stop", "rep_vpl", "central_vpl", "extreme_vpl", "first_child", "children"}
-    return tuple(np.zeros((n, shapes[f]) if f in shapes else n, np.int64 if f in integers else np.float64)
-                 for f in LEVEL_FIELDS)
+class VplArrays(NamedTuple):
+    """The caller's VPLs, read where they lie (world units)."""
+
+    position: np.ndarray  # (K, 3) float64
+    normal: np.ndarray  # (K, 3) float64 unit
+    weight: np.ndarray  # (K, 3) float64
+    area: np.ndarray  # (K,) float64 patch area A
+
+
+class TreeFrame(NamedTuple):
+    """World to tree units: p -> (p - centre) / size, patch area A -> A * area_scale."""
+
+    centre: np.ndarray  # (3,) float64
+    size: float
+    area_scale: float
+
+
+_VECTOR_WIDTHS = {"weight_sum": 3, "box_min": 3, "box_max": 3, "sphere_centre": 3, "cone_axis": 3, "rep_position": 3,
+                  "extreme_vpl": 6, "extreme_value": 6, "central_position": 3}
+_INTEGER_FIELDS = {"vpl_start", "vpl_stop", "rep_vpl", "central_vpl", "extreme_vpl", "first_child", "children"}
+
+
+def empty_levels(n) -> Level:
+    """Zeroed arrays for n nodes: all levels at once, each level a slice of them, so the flat
+    tree needs no copy. Allocated by numpy, which asks for huge pages: faulting in 4 KiB pages
+    cost more than filling them (this and every array the build fills)."""
+    return Level(*(np.zeros((n, _VECTOR_WIDTHS[f]) if f in _VECTOR_WIDTHS else n,
+                            np.int64 if f in _INTEGER_FIELDS else np.float64) for f in Level._fields))
+
+
+def level_slice(level: Level, start: int, count: int) -> Level:
+    """Rows start:start + count of every array of `level` (views, not copies)."""
+    return Level(*(field[start:start + count] for field in level))
 
 
 @njit(cache=True, inline="always")
 def _open_node(i, level):
     """Node i's boxes and area range start empty (every other sum starts at empty_levels' 0)."""
-    _, _, _, _, box_min, box_max, _, _, _, _, area_min, area_max = level[:12]
-    area_min[i], area_max[i] = math.inf, -math.inf
+    level.area_min[i], level.area_max[i] = math.inf, -math.inf
     for c in range(3):
-        box_min[i, c], box_max[i, c] = math.inf, -math.inf
+        level.box_min[i, c], level.box_max[i, c] = math.inf, -math.inf
 
 
 @njit(cache=True, inline="always")
@@ -50,9 +95,10 @@ def _absorb(i, level, j, weight, weight_max, low, high, point, direction, mean_a
     the way) or a child node (its weight sum, box, mean position, cone axis, mean area and
     area range; frame (0, 1, 1)). Means and the axis are weighted by the member's channel sum,
     which is returned; _close_node divides them out."""
-    (_, _, weight_sum, node_weight_max, box_min, box_max, _, _, axis, _, area_min, area_max, rep_position,
-     rep_area) = level[:14]
-    shift, size, area_scale = frame
+    weight_sum, node_weight_max, box_min, box_max = level.weight_sum, level.weight_max, level.box_min, level.box_max
+    axis, area_min, area_max, rep_position, rep_area = (level.cone_axis, level.area_min, level.area_max,
+                                                        level.rep_position, level.rep_area)
+    shift, size, area_scale = frame.centre, frame.size, frame.area_scale
     scalar = weight[j, 0] + weight[j, 1] + weight[j, 2]
     node_weight_max[i] = max(node_weight_max[i], weight_max)
     for c in range(3):
@@ -71,7 +117,8 @@ def _absorb(i, level, j, weight, weight_max, low, high, point, direction, mean_a
 def _close_node(i, scalar_sum, level):
     """After node i's sums: its means, its box's centre, and its cone's unit axis from the
     weighted sum of directions (zero when they cancel). Returns (axis, whether it has one)."""
-    _, _, _, _, box_min, box_max, centre, _, axis, _, _, _, rep_position, rep_area = level[:14]
+    box_min, box_max, centre, axis = level.box_min, level.box_max, level.sphere_centre, level.cone_axis
+    rep_position, rep_area = level.rep_position, level.rep_area
     for c in range(3):
         rep_position[i, c] /= scalar_sum
         centre[i, c] = 0.5 * (box_min[i, c] + box_max[i, c])
@@ -89,7 +136,7 @@ def _close_node(i, scalar_sum, level):
 def _extend_extreme(i, d, k, value, first, level):
     """VPL k, whose coordinate along direction d (-x +x -y +y -z +z) is `value`, as node i's
     farthest that way: the first of equals along -, the first along + too."""
-    extreme_vpl, extreme_value = level[16], level[19]
+    extreme_vpl, extreme_value = level.extreme_vpl, level.extreme_value
     if first or (value < extreme_value[i, d] if d % 2 == 0 else value > extreme_value[i, d]):
         extreme_vpl[i, d] = k
         extreme_value[i, d] = value
@@ -99,7 +146,7 @@ def _extend_extreme(i, d, k, value, first, level):
 def _nearer(i, k, px, py, pz, nearest, level):
     """VPL k, at (px, py, pz), as node i's central VPL if it is nearer its mean than
     `nearest` (squared); the new nearest."""
-    rep_position, central_vpl, central_position = level[12], level[15], level[21]
+    rep_position, central_vpl, central_position = level.rep_position, level.central_vpl, level.central_position
     dx, dy, dz = px - rep_position[i, 0], py - rep_position[i, 1], pz - rep_position[i, 2]
     d2 = dx * dx + dy * dy + dz * dz
     if d2 < nearest:
@@ -112,11 +159,10 @@ def _nearer(i, k, px, py, pz, nearest, level):
 @njit(parallel=True, cache=True)
 def leaf_level(starts, stops, order, vpls, frame, targets, margin, level):
     """Fill `level` (empty_levels' arrays, or slices of them) with the leaves: node i holds
-    the VPLs starts[i]:stops[i] in tree order, VPL k of which is input VPL order[k]. vpls:
-    the input's (position, normal, weight, area), read where they lie (a copy in tree order
-    cost more than the rest of the build), positions and areas taken into the tree's frame
-    (centre, size, area scale): p -> (p - centre) / size, a -> a area_scale. targets: whether
-    to find the rays' targets (brightest, central, extreme VPLs)."""
+    the VPLs starts[i]:stops[i] in tree order, VPL k of which is input VPL order[k]. vpls
+    (VplArrays) are read where they lie (a copy in tree order cost more than the rest of the
+    build), taken into the tree's units by frame (TreeFrame). targets: whether to find the
+    rays' targets (brightest, central, extreme VPLs)."""
     # Each loop body is a function of its own: written inline, numba's parallel loop
     # mis-compiled it (every cone angle came out 0).
     for i in prange(starts.shape[0]):
@@ -125,10 +171,11 @@ def leaf_level(starts, stops, order, vpls, frame, targets, margin, level):
 
 @njit(cache=True, error_model="numpy")
 def _leaf(i, s, e, order, vpls, frame, targets, margin, level):
-    position, normal, weight, area = vpls
-    shift, size, _ = frame
-    vpl_start, vpl_stop, centre, radius, angle = level[0], level[1], level[6], level[7], level[9]
-    rep_vpl, node_brightest = level[14], level[20]
+    position, normal, weight, area = vpls.position, vpls.normal, vpls.weight, vpls.area
+    shift, size = frame.centre, frame.size
+    vpl_start, vpl_stop, centre, radius, angle = (level.vpl_start, level.vpl_stop, level.sphere_centre,
+                                                  level.sphere_radius, level.cone_angle)
+    rep_vpl, node_brightest = level.rep_vpl, level.brightest
     vpl_start[i], vpl_stop[i] = s, e
     _open_node(i, level)
     scalar_sum, brightest = 0.0, -1.0
@@ -161,44 +208,44 @@ def _leaf(i, s, e, order, vpls, frame, targets, margin, level):
 def parent_level(first, counts, child, targets, margin, level):
     """Fill `level` with parents: node i aggregates children first[i]:first[i] + counts[i] of
     the level `child` below, from their bounds, not from their VPLs."""
-    same = (np.zeros(3), 1.0, 1.0)  # the children's values are in the tree's frame already
+    same = TreeFrame(np.zeros(3), 1.0, 1.0)  # the children's values are in the tree's frame already
     for i in prange(first.shape[0]):
         _parent(i, first[i], first[i] + counts[i], child, targets, margin, same, level)
 
 
 @njit(cache=True, error_model="numpy")
 def _parent(i, s, e, child, targets, margin, same, level):
-    (c_start, c_stop, c_weight_sum, c_weight_max, c_box_min, c_box_max, c_centre, c_radius, c_axis, c_angle,
-     c_area_min, c_area_max, c_rep_position, c_rep_area, c_rep_vpl, c_central, c_extreme, _, _, c_extreme_value,
-     c_brightest, c_central_position) = child
-    vpl_start, vpl_stop, centre, radius, angle = level[0], level[1], level[6], level[7], level[9]
-    rep_vpl, first_child, children, node_brightest = level[14], level[17], level[18], level[20]
+    vpl_start, vpl_stop, centre, radius, angle = (level.vpl_start, level.vpl_stop, level.sphere_centre,
+                                                  level.sphere_radius, level.cone_angle)
+    rep_vpl, first_child, children, node_brightest = level.rep_vpl, level.first_child, level.children, level.brightest
     first_child[i], children[i] = s, e - s
-    vpl_start[i], vpl_stop[i] = c_start[s], c_stop[e - 1]
+    vpl_start[i], vpl_stop[i] = child.vpl_start[s], child.vpl_stop[e - 1]
     _open_node(i, level)
     scalar_sum, brightest = 0.0, -1.0
     for j in range(s, e):
-        scalar_sum += _absorb(i, level, j, c_weight_sum, c_weight_max[j], c_box_min, c_box_max, c_rep_position,
-                              c_axis, c_rep_area, c_area_min, c_area_max, same)
+        scalar_sum += _absorb(i, level, j, child.weight_sum, child.weight_max[j], child.box_min, child.box_max,
+                              child.rep_position, child.cone_axis, child.rep_area, child.area_min, child.area_max,
+                              same)
         if targets:
-            if c_brightest[j] > brightest:
-                brightest, rep_vpl[i] = c_brightest[j], c_rep_vpl[j]
+            if child.brightest[j] > brightest:
+                brightest, rep_vpl[i] = child.brightest[j], child.rep_vpl[j]
             for d in range(6):
-                _extend_extreme(i, d, c_extreme[j, d], c_extreme_value[j, d], j == s, level)
+                _extend_extreme(i, d, child.extreme_vpl[j, d], child.extreme_value[j, d], j == s, level)
     node_brightest[i] = brightest
     ux, uy, uz, ok = _close_node(i, scalar_sum, level)
     widest, nearest = 0.0, math.inf
+    c_centre, c_axis, c_central_position = child.sphere_centre, child.cone_axis, child.central_position
     for j in range(s, e):
         dx, dy, dz = c_centre[j, 0] - centre[i, 0], c_centre[j, 1] - centre[i, 1], c_centre[j, 2] - centre[i, 2]
-        radius[i] = max(radius[i], math.sqrt(dx * dx + dy * dy + dz * dz) + c_radius[j])
+        radius[i] = max(radius[i], math.sqrt(dx * dx + dy * dy + dz * dz) + child.sphere_radius[j])
         # The cone around the children's cones: wide enough to hold each one.
         if c_axis[j, 0] == 0.0 and c_axis[j, 1] == 0.0 and c_axis[j, 2] == 0.0:
             widest = math.pi
         else:
             cos = min(1.0, max(-1.0, ux * c_axis[j, 0] + uy * c_axis[j, 1] + uz * c_axis[j, 2]))
-            widest = max(widest, math.acos(cos) + c_angle[j])
+            widest = max(widest, math.acos(cos) + child.cone_angle[j])
         if targets:
-            nearest = _nearer(i, c_central[j], c_central_position[j, 0], c_central_position[j, 1],
+            nearest = _nearer(i, child.central_vpl[j], c_central_position[j, 0], c_central_position[j, 1],
                               c_central_position[j, 2], nearest, level)
     angle[i] = min(widest + margin, math.pi) if ok else math.pi
 

@@ -34,6 +34,7 @@ to every texel of the tile, so the compiler vectorizes the evaluation; the trave
 """
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -95,9 +96,12 @@ def _box_cos_bound(lx, ly, lz, hx, hy, hz, ax, ay, az, cos_spread, sin_spread):
 
 
 @njit(cache=True, error_model="numpy")
-def _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle, cone_cos, cone_sin,
-            area_min, area_max, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_exponent):
-    """(lo, hi) of G over every (texel of the tile, VPL of node m)."""
+def _bounds(m, tree, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_exponent):
+    """(lo, hi) of G over every (texel of the tile, VPL of node m): the tile's centre tc,
+    radius ts, normal cone (axis ta, half-angle tangle, its cosine and sine) and thickness."""
+    box_min, box_max, sphere_centre, sphere_radius = tree.box_min, tree.box_max, tree.sphere_centre, tree.sphere_radius
+    cone_axis, cone_angle, cone_cos, cone_sin = tree.cone_axis, tree.cone_angle, tree.cone_cos, tree.cone_sin
+    area_min, area_max = tree.area_min, tree.area_max
     d2_min = 0.0
     d2_max = 0.0
     for c in range(3):
@@ -318,16 +322,61 @@ def _add_entry(batch, n, x, y, z, nx, ny, nz, w0, w1, w2, a):
     return n + 1
 
 
-# The kernels take three tuples, unpacked where used:
-#   tiles  (texel_position, texel_normal, texel_order, tile_start, tile_centre, tile_radius,
-#           tile_axis, tile_angle, tile_thickness)
-#   tree   (vpl_position, vpl_normal, vpl_weight, vpl_area, vpl_start, vpl_stop, child_start,
-#           child_count, weight_sum, weight_max, box_min, box_max, sphere_centre, sphere_radius,
-#           cone_axis, cone_angle, cone_cos, cone_sin, area_min, area_max, rep_position, rep_area,
-#           roots, vpl_order, vpl_frame): the VPLs in the caller's order and units, VPL k of
-#           the tree being row vpl_order[k]; vpl_frame (cx, cy, cz, size, area scale) takes
-#           them into the tree's (see _vpl)
-#   params (mode, tolerance, floor, seed_exponent)
+class TileArrays(NamedTuple):
+    """The texel tiles as the kernels take them (light_tree.TexelTiles, in the gather's frame)."""
+
+    texel_position: np.ndarray  # (N, 3) float64
+    texel_normal: np.ndarray  # (N, 3) float64 unit
+    texel_order: np.ndarray  # (N,) int64 texel indices, tile by tile
+    tile_start: np.ndarray  # (T + 1,) int64 offsets into texel_order
+    centre: np.ndarray  # (T, 3) float64 bounding-sphere centre
+    radius: np.ndarray  # (T,) float64
+    axis: np.ndarray  # (T, 3) float64 normal cone axis
+    angle: np.ndarray  # (T,) float64 normal cone half-angle, radians
+    thickness: np.ndarray  # (T,) float64 largest |axis . (p - centre)|
+
+
+class TreeArrays(NamedTuple):
+    """The light trees as the kernels take them (light_tree.LightTree): M nodes over K VPLs.
+
+    The VPLs are the caller's arrays, in the caller's order and world units: VPL k of the tree
+    is row vpl_order[k], and the vpl_centre, vpl_size and vpl_area_scale take it into the
+    tree's units (see _vpl)."""
+
+    vpl_position: np.ndarray  # (K, 3) float64 world
+    vpl_normal: np.ndarray  # (K, 3) float64 unit
+    vpl_weight: np.ndarray  # (K, 3) float64 reflected flux (physical) or seed weight
+    vpl_area: np.ndarray  # (K,) float64 patch area A, world units²
+    vpl_start: np.ndarray  # (M,) int64 first VPL (tree order) of the node
+    vpl_stop: np.ndarray  # (M,) int64 one past its last
+    child_start: np.ndarray  # (M,) int64 first child node
+    child_count: np.ndarray  # (M,) int64, 0 for a leaf
+    weight_sum: np.ndarray  # (M, 3) float64
+    weight_max: np.ndarray  # (M,) float64 largest channel weight of any of its VPLs
+    box_min: np.ndarray  # (M, 3) float64, tree units
+    box_max: np.ndarray  # (M, 3)
+    sphere_centre: np.ndarray  # (M, 3)
+    sphere_radius: np.ndarray  # (M,)
+    cone_axis: np.ndarray  # (M, 3) unit, zero where the cone is the whole sphere
+    cone_angle: np.ndarray  # (M,) half-angle, radians
+    cone_cos: np.ndarray  # (M,) cos(cone_angle)
+    cone_sin: np.ndarray  # (M,) sin(cone_angle)
+    area_min: np.ndarray  # (M,) smallest a = A / pi of its VPLs, tree units
+    area_max: np.ndarray  # (M,)
+    rep_position: np.ndarray  # (M, 3) weight-averaged position
+    rep_area: np.ndarray  # (M,) weight-averaged a
+    roots: np.ndarray  # (R,) int64
+    vpl_order: np.ndarray  # (K,) int64
+    vpl_centre: np.ndarray  # (3,) float64: a VPL at p lies at (p - vpl_centre) / vpl_size in tree units
+    vpl_size: float
+    vpl_area_scale: float  # and its patch area A is A * vpl_area_scale there (a = A / pi)
+
+
+class TraversalParams(NamedTuple):
+    mode: int  # MODE_TREE, MODE_INTENSITY or MODE_DISTANCE
+    tolerance: float  # tree: of the running estimate; distance: of the tile's lower bound
+    floor: float  # tree: the absolute error floor, traversal units
+    seed_exponent: float  # seed mode's exp; 0 in physical mode
 
 
 @njit(parallel=True, cache=True)
@@ -337,7 +386,7 @@ def tree_gather(tiles, tree, params, n_chunks, out, bound, stats):
     exactly, exact VPL-texel pairs. Coordinates as the caller chose (see the module).
 
     Tiles are split into n_chunks runs, each with its own scratch (heap, batch, accumulators)."""
-    tile_start = tiles[3]
+    tile_start = tiles.tile_start
     n_tiles = tile_start.shape[0] - 1
     max_count = _max_tile(tile_start)
     for chunk in prange(n_chunks):
@@ -388,7 +437,7 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
     """Evaluate the cuts tree_cut found for `group`: node k of tile g counts times visible[g, k]
     (the share of it the tile sees) for every texel, or, where that is -1, times each texel j's
     own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k)."""
-    tile_start = tiles[3]
+    tile_start = tiles.tile_start
     n = group.shape[0]
     max_count = _max_tile(tile_start)
     for chunk in prange(n_chunks):
@@ -418,10 +467,10 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
 def _add_masked(m, exact, mask, tiles, tree, params, t, acc):
     """Node m (its VPLs, or its representative) for the texels of tile t, times each one's
     share of it in `mask`."""
-    texel_position, texel_normal, texel_order, tile_start = tiles[0], tiles[1], tiles[2], tiles[3]
-    vpl_start, vpl_stop = tree[4], tree[5]
-    weight_sum, cone_axis, rep_position, rep_area = tree[8], tree[14], tree[20], tree[21]
-    seed_exponent = params[3]
+    texel_position, texel_normal, texel_order, tile_start = (tiles.texel_position, tiles.texel_normal,
+                                                             tiles.texel_order, tiles.tile_start)
+    weight_sum, cone_axis, rep_position, rep_area = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_area
+    seed_exponent = params.seed_exponent
     first = tile_start[t]
     for j in range(tile_start[t + 1] - first):
         if mask[j] == 0.0:
@@ -430,7 +479,7 @@ def _add_masked(m, exact, mask, tiles, tree, params, t, acc):
         px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
         nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
         if exact:
-            for k in range(vpl_start[m], vpl_stop[m]):
+            for k in range(tree.vpl_start[m], tree.vpl_stop[m]):
                 qx, qy, qz, mx, my, mz, w0, w1, w2, a = _vpl(tree, k)
                 g = mask[j] * _term(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz, a, seed_exponent)
                 acc[j, 0] += w0 * g
@@ -462,9 +511,8 @@ def _heap_scratch():
 def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc, share=1.0):
     """Queue node m's VPLs (times `share`, the part of them seen) for exact evaluation,
     flushing full batches; return the batch size."""
-    vpl_start, vpl_stop = tree[4], tree[5]
-    c = tiles[4][t]
-    for k in range(vpl_start[m], vpl_stop[m]):
+    c = tiles.centre[t]
+    for k in range(tree.vpl_start[m], tree.vpl_stop[m]):
         if n == BATCH:
             _flush_tile(t, tiles, params, batch, n, acc)
             n = 0
@@ -475,20 +523,21 @@ def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc, share=1.0):
 
 @njit(cache=True, inline="always")
 def _vpl(tree, k):
-    """VPL k of the tree in its units: position, normal, weight, area (see the tuples above)."""
-    position, normal, weight, area, frame = tree[0], tree[1], tree[2], tree[3], tree[24]
-    j = tree[23][k]
-    size = frame[3]
-    return ((position[j, 0] - frame[0]) / size, (position[j, 1] - frame[1]) / size, (position[j, 2] - frame[2]) / size,
-            normal[j, 0], normal[j, 1], normal[j, 2], weight[j, 0], weight[j, 1], weight[j, 2], area[j] * frame[4])
+    """VPL k of the tree in its units: position, normal, weight, area a = A / pi (TreeArrays)."""
+    position, normal, weight, area = tree.vpl_position, tree.vpl_normal, tree.vpl_weight, tree.vpl_area
+    j = tree.vpl_order[k]
+    centre, size = tree.vpl_centre, tree.vpl_size
+    return ((position[j, 0] - centre[0]) / size, (position[j, 1] - centre[1]) / size,
+            (position[j, 2] - centre[2]) / size, normal[j, 0], normal[j, 1], normal[j, 2],
+            weight[j, 0], weight[j, 1], weight[j, 2], area[j] * tree.vpl_area_scale)
 
 
 @njit(cache=True, error_model="numpy")
 def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0):
     """Queue node m's representative (its weight sum times `share` at its mean position,
     normal the cone axis)."""
-    weight_sum, cone_axis, rep_position, rep_area = tree[8], tree[14], tree[20], tree[21]
-    c = tiles[4][t]
+    weight_sum, cone_axis, rep_position, rep_area = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_area
+    c = tiles.centre[t]
     if n == BATCH:
         _flush_tile(t, tiles, params, batch, n, acc)
         n = 0
@@ -499,16 +548,15 @@ def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0):
 
 @njit(cache=True, error_model="numpy")
 def _flush_tile(t, tiles, params, batch, n, acc):
-    texel_position, texel_normal, texel_order, tile_start = tiles[0], tiles[1], tiles[2], tiles[3]
-    first = tile_start[t]
-    _flush(batch, n, texel_position, texel_normal, texel_order, first, tile_start[t + 1] - first, tiles[4][t],
-           params[3], acc)
+    first = tiles.tile_start[t]
+    _flush(batch, n, tiles.texel_position, tiles.texel_normal, tiles.texel_order, first,
+           tiles.tile_start[t + 1] - first, tiles.centre[t], params.seed_exponent, acc)
 
 
 @njit(cache=True, error_model="numpy")
 def _finish_tile(t, tiles, params, batch, n_batch, acc, err, out, bound):
     """Flush what is queued and write the tile's texels and their bound."""
-    texel_order, tile_start = tiles[2], tiles[3]
+    texel_order, tile_start = tiles.texel_order, tiles.tile_start
     _flush_tile(t, tiles, params, batch, n_batch, acc)
     first = tile_start[t]
     for j in range(tile_start[t + 1] - first):
@@ -537,10 +585,11 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
     Nodes to evaluate exactly go into the batch at once, or, when `defer`, into `cut` (as many
     as fit; the count goes on). Returns (exact nodes deferred, approximated nodes left in the
     heap, the tile's certified error bound, batch size); fills stats[t]."""
-    _, _, _, tile_start, tile_centre, tile_radius, tile_axis, tile_angle, tile_thickness = tiles
-    (_, _, _, _, vpl_start, vpl_stop, child_start, child_count, weight_sum,
-     weight_max, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle, cone_cos, cone_sin,
-     area_min, area_max, rep_position, rep_area, roots, _, _) = tree
+    tile_start = tiles.tile_start
+    vpl_start, vpl_stop, child_start, child_count = tree.vpl_start, tree.vpl_stop, tree.child_start, tree.child_count
+    weight_sum, weight_max, cone_axis, rep_position, rep_area, roots = (tree.weight_sum, tree.weight_max,
+                                                                        tree.cone_axis, tree.rep_position,
+                                                                        tree.rep_area, tree.roots)
     mode, tolerance, floor, seed_exponent = params
     n_batch = 0
     n_cut = 0
@@ -551,7 +600,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
     n_bounded = 0
     n_discarded = 0
     n_exact = 0
-    tc, ts, ta, tangle, tthick = tile_centre[t], tile_radius[t], tile_axis[t], tile_angle[t], tile_thickness[t]
+    tc, ts, ta, tangle, tthick = tiles.centre[t], tiles.radius[t], tiles.axis[t], tiles.angle[t], tiles.thickness[t]
     tile_cos, tile_sin = math.cos(tangle), math.sin(tangle)
     expand = -1  # -1: the roots; m >= 0: node m's children; -2: nothing
     while True:
@@ -571,9 +620,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                     continue
                 key = float(vpl_stop[m] - vpl_start[m])
             else:
-                lo, hi = _bounds(m, box_min, box_max, sphere_centre, sphere_radius, cone_axis, cone_angle,
-                                 cone_cos, cone_sin, area_min, area_max, tc, ts, ta, tangle, tile_cos, tile_sin,
-                                 tthick, seed_exponent)
+                lo, hi = _bounds(m, tree, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_exponent)
                 n_bounded += 1
                 if hi <= 0.0:  # faces away, or out of reach: contributes exactly nothing
                     n_discarded += 1
