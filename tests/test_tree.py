@@ -195,3 +195,43 @@ def test_auto_bakes_every_lightmap_size_and_tile_size_that_holds_the_charts(tmp_
                 sampled_few_tiles = True
                 assert info["auto"]["sampled_tiles"] == info["tree"]["tiles"]
     assert sampled_few_tiles
+
+
+def test_a_flat_tiles_bound_holds_for_a_node_just_behind_its_plane():
+    # A flat tile (normals within 5e-7 rad of +z, texels on z = 0) and a flat node of VPLs
+    # 1e-7 below that plane, from 0.1 to 3 beyond the tile's sphere. A texel whose normal leans
+    # towards the node sees its far VPLs above its own horizon: cos θp = 5e-7 - 1e-7 / d > 0
+    # at d = 3. The bound h / d_min + lean said cos θp <= -5e-7 (the node discarded); for
+    # h < 0 it is h / d_max + lean.
+    from baker.kernels.tree_gather import TreeArrays, _bounds
+
+    lean, depth = 5e-7, 1e-7
+    box_min, box_max = np.array([[1.1, -0.1, -depth]]), np.array([[4.0, 0.1, -depth]])
+    axis = np.array([-0.5, 0.0, 1.0]) / np.hypot(0.5, 1.0)  # the VPLs face up and towards the tile
+    one = np.ones(1)
+    tree = TreeArrays(
+        vpl_position=np.zeros((1, 3)), vpl_normal=np.zeros((1, 3)), vpl_weight=np.ones((1, 3)), vpl_area=one,
+        vpl_start=np.zeros(1, np.int64), vpl_stop=np.ones(1, np.int64), child_start=np.zeros(1, np.int64),
+        child_count=np.zeros(1, np.int64), weight_sum=np.ones((1, 3)), weight_max=one, box_min=box_min,
+        box_max=box_max, sphere_centre=0.5 * (box_min + box_max),
+        sphere_radius=np.array([np.linalg.norm(box_max - box_min) / 2]), cone_axis=axis[None],
+        cone_angle=np.array([1e-7]), cone_cos=np.cos([1e-7]), cone_sin=np.sin([1e-7]), area_min=1e-6 * one,
+        area_max=1e-6 * one, rep_position=np.zeros((1, 3)), rep_area=one, roots=np.zeros(1, np.int64),
+        vpl_order=np.zeros(1, np.int64), vpl_centre=np.zeros(3), vpl_size=1.0, vpl_area_scale=1.0)
+    centre, radius, tile_axis = np.zeros(3), 1.0, np.array([0.0, 0.0, 1.0])
+    lo, hi = _bounds(0, tree, centre, radius, tile_axis, lean, np.cos(lean), np.sin(lean), 0.0, 0.0)
+    rng = np.random.default_rng(0)
+    texels = np.c_[rng.uniform(-0.7, 0.7, (200, 2)), np.zeros(200)]
+    texels[0] = [1.0, 0.0, 0.0]  # the tile's edge nearest the node
+    vpls = np.c_[rng.uniform(box_min[0, :2], box_max[0, :2], (200, 2)), np.full(200, -depth)]
+    vpls[0] = [4.0, 0.0, -depth]  # its farthest VPL
+    for p in texels:
+        towards = vpls - p
+        d = np.linalg.norm(towards, axis=1)
+        tilt = np.c_[towards[:, :2] / np.linalg.norm(towards[:, :2], axis=1, keepdims=True), np.zeros(len(d))]
+        normal = np.cos(lean) * tile_axis + np.sin(lean) * tilt  # leaning towards each VPL
+        cos_p = np.einsum("nc,nc->n", normal, towards) / d
+        cos_c = -(towards @ axis) / d
+        g = np.clip(cos_p, 0, None) * np.clip(cos_c, 0, None) / (np.pi * (d * d + 1e-6))
+        assert np.all(g <= hi) and np.all(g >= lo), (p, g.max(), lo, hi)
+    assert hi > 0  # the leaning texel at the edge does see the far VPLs

@@ -144,11 +144,12 @@ def _bounds(m, tree, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_expone
     if cone_angle[m] < math.pi:
         cc_hi = min(cc_hi, _box_cos_bound(-hx, -hy, -hz, -lx, -ly, -lz, cone_axis[m, 0], cone_axis[m, 1],
                                           cone_axis[m, 2], cone_cos[m], cone_sin[m]))
-    if cp_hi <= 0.0 or cc_hi <= 0.0:
-        return 0.0, 0.0
-    # Heights above the planes, for flat tiles and flat nodes: cos θp <= h / d with h the
-    # highest any VPL of the node rises above the tile's plane (and alike for cos θc). This
-    # proves coplanar and behind-the-plane nodes worthless, which the cones cannot.
+    # Heights above the planes, for flat tiles and flat nodes. A texel normal n lies within
+    # |n - axis| <= 2 sin(angle / 2) of the tile's axis, so cos θp <= axis . (q - p) / d +
+    # 2 sin(angle / 2), where axis . (q - p) <= h, the highest any VPL of the node rises above
+    # the tile's plane (its thickness included), and h / d <= h / d_min for h >= 0, h / d_max
+    # for h < 0. Alike for cos θc from the node's plane. This proves coplanar and
+    # behind-the-plane nodes worthless, which the cones cannot.
     if tangle <= _FLAT:
         h = -math.inf
         for k in range(8):
@@ -156,11 +157,7 @@ def _bounds(m, tree, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_expone
             cy = box_max[m, 1] if k & 2 else box_min[m, 1]
             cz = box_max[m, 2] if k & 4 else box_min[m, 2]
             h = max(h, ta[0] * (cx - tc[0]) + ta[1] * (cy - tc[1]) + ta[2] * (cz - tc[2]))
-        h += tthick
-        if h <= 0.0 and tangle == 0.0:
-            return 0.0, 0.0
-        if d_min > 0.0:  # the texel normals lean from the axis by at most tangle
-            cp_hi = min(cp_hi, h / d_min + tile_sin)
+        cp_hi = min(cp_hi, _height_cos_bound(h + tthick, d_min, d_max, 2.0 * math.sin(0.5 * tangle)))
     if cone_angle[m] <= _FLAT:
         lowest = math.inf
         for k in range(8):
@@ -169,10 +166,9 @@ def _bounds(m, tree, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_expone
             cz = box_max[m, 2] if k & 4 else box_min[m, 2]
             lowest = min(lowest, cone_axis[m, 0] * cx + cone_axis[m, 1] * cy + cone_axis[m, 2] * cz)
         h = cone_axis[m, 0] * tc[0] + cone_axis[m, 1] * tc[1] + cone_axis[m, 2] * tc[2] + ts - lowest
-        if h <= 0.0 and cone_angle[m] == 0.0:
-            return 0.0, 0.0
-        if d_min > 0.0:
-            cc_hi = min(cc_hi, h / d_min + cone_sin[m])
+        cc_hi = min(cc_hi, _height_cos_bound(h, d_min, d_max, 2.0 * math.sin(0.5 * cone_angle[m])))
+    if cp_hi <= 0.0 or cc_hi <= 0.0:
+        return 0.0, 0.0
     both_hi = cp_hi * cc_hi
     if tangle < math.pi and cone_angle[m] < math.pi:
         both_hi = min(both_hi, _alike_bound(ta, cone_axis[m], tangle + cone_angle[m]))
@@ -183,6 +179,17 @@ def _bounds(m, tree, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_expone
         hi = both_hi / (math.pi * (d_min * d_min + area_min[m]))
         lo = cp_lo * cc_lo / (math.pi * (d_max * d_max + area_max[m]))
     return lo, hi
+
+
+@njit(cache=True, error_model="numpy")
+def _height_cos_bound(h, d_min, d_max, lean):
+    """Upper bound of a cosine h' / d + lean for h' <= h and d in [d_min, d_max] (d_max > 0):
+    h / d_min where h >= 0 (1 where d_min is 0), h / d_max where h < 0."""
+    if h < 0.0:
+        return h / d_max + lean
+    if d_min > 0.0:
+        return h / d_min + lean
+    return 1.0
 
 
 @njit(cache=True, error_model="numpy")
