@@ -10,7 +10,6 @@ carries the light image's discretization.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
@@ -66,8 +65,8 @@ def _shadow_mapped(texels, lights, light_gbuffers, options, scene_extent) -> np.
             view_count[view.light] = 1
     radiant = np.array([light.radiant for light in lights]).reshape(-1, 3)
     # Lights skipped for zero intensity have no views and contribute exactly zero.
-    scale = np.array([1.0 / max(0.001, math.cos(l.inner_cone) - math.cos(l.outer_cone)) for l in lights])
-    offset = np.array([-math.cos(l.outer_cone) for l in lights]) * scale
+    scale = np.array([light.spot_scale for light in lights], dtype=np.float64)
+    offset = np.array([light.spot_offset for light in lights], dtype=np.float64)
     out = np.zeros((texels.count, 3))
     direct_irradiance(
         texels.position,

@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .gbuffer import TexelGBuffer
+from .kernels.falloff import SEED
 from .kernels.gather import BLOCK, gather_naive, gather_physical, gather_seed
 from .light_gbuffer import LightGBuffers
 from .light_tree import (LEAF_PIXELS, LEAF_PIXELS_WITH_RAYS, TILE_TEXELS, TILE_TEXELS_WITH_RAYS, build_light_tree,
                          build_texel_tiles)
-from .lights import spot_attenuation
 from .options import BakeOptions
 from .traversal import choose_method, traverse
 from .visibility import decide_indirect_visibility
@@ -168,9 +168,7 @@ def seed_direct(light, position: np.ndarray, normal: np.ndarray, exponent: float
     d = np.linalg.norm(offset, axis=1)
     to_light = offset / np.maximum(d, 1e-300)[:, None]
     cos = np.clip(np.einsum("nc,nc->n", normal, to_light), 0.0, None)
-    falloff = 1.0 / (1.0 + d**exponent)
-    if light.kind == "spot":
-        falloff = falloff * spot_attenuation(-to_light @ light.direction, light.inner_cone, light.outer_cone)
+    falloff = light.falloff(d, -to_light @ light.direction, SEED, exponent)
     return (cos * falloff)[:, None] * light.radiant[None, :]
 
 

@@ -24,7 +24,8 @@ import numpy as np
 
 from .geometry import TriangleSoup, surface_at
 from .kernels.light_raster import ORTHOGRAPHIC, PERSPECTIVE, rasterize_views
-from .lights import Light, range_window, spot_attenuation
+from .kernels.falloff import PER_STERADIAN
+from .lights import Light
 from .options import BakeOptions
 from .transforms import frame_around
 
@@ -214,7 +215,7 @@ def _view_skip_reason(view: LightView, light: Light, res: int) -> str | None:
     a, b = _plane_coords(view, res)
     dirs = view.forward + a[..., None] * view.right + b[..., None] * view.up
     cos_axis = (dirs @ light.direction) / np.linalg.norm(dirs, axis=-1)
-    if not np.any(spot_attenuation(cos_axis, light.inner_cone, light.outer_cone) > 0):
+    if not np.any(cos_axis > math.cos(light.outer_cone)):  # the cone's attenuation is 0 on every pixel
         return "outside the spot cone"
     return None
 
@@ -271,9 +272,7 @@ def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary,
         ray = view.forward[None, :] + a[:, None] * view.right + b[:, None] * view.up
         to_patch = ray / np.linalg.norm(ray, axis=1, keepdims=True)
         omega = pixel * pixel / (1.0 + a * a + b * b) ** 1.5
-        weight = omega * range_window(d, light.range)
-        if light.kind == "spot":
-            weight = weight * spot_attenuation(to_patch @ light.direction, light.inner_cone, light.outer_cone)
+        weight = omega * light.falloff(d, to_patch @ light.direction, PER_STERADIAN)
         cos_patch = -np.einsum("nc,nc->n", geo, to_patch)
         omega_d2 = omega * d * d
         base = weight[:, None] * light.radiant[None, :]

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import SceneError
+from .kernels.falloff import INVERSE_SQUARE, falloffs
 from .transforms import node_local_matrix
 
 KINDS = ("point", "spot", "directional")
@@ -36,25 +37,25 @@ class Light:
         """Colour times intensity: (3,) W/sr for point and spot, W/m² for directional."""
         return self.color * self.intensity
 
+    @property
+    def spot_scale(self) -> float:
+        """KHR_lights_punctual's cone: scale = 1 / max(0.001, cos(inner) - cos(outer))."""
+        return 1.0 / max(0.001, math.cos(self.inner_cone) - math.cos(self.outer_cone))
 
-def spot_attenuation(cos_to_axis, inner: float, outer: float):
-    """KHR_lights_punctual's cone: a = clamp(cos * scale + offset, 0, 1), attenuation a².
+    @property
+    def spot_offset(self) -> float:
+        """offset = -cos(outer) * scale."""
+        return -math.cos(self.outer_cone) * self.spot_scale
 
-    `cos_to_axis` = dot(spot_dir, -L) for L from the receiver to the light.
-    scale = 1 / max(0.001, cos(inner) - cos(outer)), offset = -cos(outer) * scale.
-    """
-    scale = 1.0 / max(0.001, math.cos(inner) - math.cos(outer))
-    offset = -math.cos(outer) * scale
-    a = np.clip(np.asarray(cos_to_axis) * scale + offset, 0.0, 1.0)
-    return a * a
-
-
-def range_window(distance, light_range: float):
-    """clamp(1 - (d / range)^4, 0, 1)^2, multiplied onto 1/d²; 1 where range is infinite."""
-    if not math.isfinite(light_range):
-        return np.ones_like(np.asarray(distance, dtype=np.float64))
-    ratio = np.asarray(distance, dtype=np.float64) / light_range
-    return np.clip(1.0 - ratio**4, 0.0, 1.0) ** 2
+    def falloff(self, distance, cos_axis, law: int = INVERSE_SQUARE, seed_exponent: float = 0.0) -> np.ndarray:
+        """(n,) float64 factor on a point or spot light's intensity at `distance` (n,) from it and
+        `cos_axis` (n,) = dot(its direction, -L) off its axis (kernels.falloff)."""
+        distance = np.ascontiguousarray(distance, dtype=np.float64).reshape(-1)
+        cos_axis = np.ascontiguousarray(np.broadcast_to(cos_axis, distance.shape), dtype=np.float64)
+        out = np.empty(len(distance))
+        falloffs(self.kind == "spot", distance, cos_axis, self.range, self.spot_scale, self.spot_offset, law,
+                 seed_exponent, out)
+        return out
 
 
 def light_from_khr(spec: dict, world_from_light: np.ndarray, name: str, where: str) -> Light:

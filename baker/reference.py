@@ -244,9 +244,8 @@ class _Emitters:
         n = len(points.position)
         irradiance, density = np.zeros((n, 3)), np.zeros(n)
         start, unit, length = _rays(n)
-        scale = 1.0 / max(0.001, math.cos(light.inner_cone) - math.cos(light.outer_cone))
-        paths.light_terms(self.kind[index], light.position, light.direction, light.radiant, light.range, scale,
-                          -math.cos(light.outer_cone) * scale, math.cos(light.outer_cone), self.density_scale[index],
+        paths.light_terms(self.kind[index], light.position, light.direction, light.radiant, light.range,
+                          light.spot_scale, light.spot_offset, math.cos(light.outer_cone), self.density_scale[index],
                           points.position, points.normal, points.geometric, points.triangle, tracer.centroids,
                           tracer.centre, tracer.size, _EPSILON, irradiance, density, start, unit, length)
         return irradiance, density, (start, unit, length)

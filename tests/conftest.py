@@ -63,8 +63,6 @@ def ray_visible(positions: np.ndarray, triangles_world: np.ndarray, targets: np.
 
 def unshadowed_direct(light, position: np.ndarray, normal: np.ndarray) -> np.ndarray:
     """DESIGN.md's direct irradiance without visibility, written out plainly in NumPy. (N, 3)."""
-    from baker.lights import range_window, spot_attenuation
-
     if light.kind == "directional":
         cos = np.clip(normal @ -light.direction, 0, None)
         return cos[:, None] * light.radiant[None]
@@ -72,9 +70,12 @@ def unshadowed_direct(light, position: np.ndarray, normal: np.ndarray) -> np.nda
     d = np.linalg.norm(v, axis=1)
     to_light = v / d[:, None]
     cos = np.clip(np.einsum("nc,nc->n", normal, to_light), 0, None)
-    falloff = range_window(d, light.range) / d**2
-    if light.kind == "spot":
-        falloff = falloff * spot_attenuation(-to_light @ light.direction, light.inner_cone, light.outer_cone)
+    window = np.clip(1 - (d / light.range) ** 4, 0, 1) ** 2 if np.isfinite(light.range) else 1.0
+    falloff = window / d**2
+    if light.kind == "spot":  # KHR_lights_punctual's cone
+        scale = 1 / max(0.001, np.cos(light.inner_cone) - np.cos(light.outer_cone))
+        a = np.clip((-to_light @ light.direction) * scale - np.cos(light.outer_cone) * scale, 0, 1)
+        falloff = falloff * a * a
     return (cos * falloff)[:, None] * light.radiant[None]
 
 

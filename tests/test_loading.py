@@ -1,5 +1,6 @@
 """Loading: node transforms, instancing, primitive modes, lights and their units."""
 
+import dataclasses
 import json
 import math
 
@@ -9,7 +10,7 @@ from conftest import real_asset
 
 from baker.errors import SceneError
 from baker.gltf_write import ELEMENT_ARRAY_BUFFER, GlbBuilder
-from baker.lights import load_lights_file, range_window, spot_attenuation
+from baker.lights import Light, load_lights_file
 from baker.scene import load_scene
 
 TRIANGLE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float32)
@@ -99,15 +100,20 @@ def test_lights_units_directions_and_cone(tmp_path):
 
 
 def test_spot_cone_and_range_window_follow_the_extension():
+    from baker.kernels.falloff import INVERSE_SQUARE, PER_STERADIAN, SEED
+
     inner, outer = 0.2, 0.5
-    assert spot_attenuation(1.0, inner, outer) == 1.0
-    assert spot_attenuation(math.cos(inner), inner, outer) == pytest.approx(1.0)
-    assert spot_attenuation(math.cos(outer), inner, outer) == pytest.approx(0.0, abs=1e-12)
+    spot = Light("s", "spot", np.zeros(3), np.array([0.0, 0, -1]), np.ones(3), 1.0, 10.0, inner, outer)
     mid = math.cos(0.35)
     a = (mid - math.cos(outer)) / (math.cos(inner) - math.cos(outer))
-    assert spot_attenuation(mid, inner, outer) == pytest.approx(a * a)
-    assert range_window(5.0, 10.0) == pytest.approx((1 - 0.5**4) ** 2)
-    assert range_window(10.0, 10.0) == 0.0
+    cone = spot.falloff(np.ones(4), np.array([1.0, math.cos(inner), math.cos(outer), mid]), PER_STERADIAN)
+    window = (1 - 0.1**4) ** 2  # at d = 1 of a range of 10
+    np.testing.assert_allclose(cone, np.array([1.0, 1.0, 0.0, a * a]) * window, atol=1e-12)
+    np.testing.assert_allclose(spot.falloff([5.0, 10.0, 12.0], 1.0, PER_STERADIAN), [(1 - 0.5**4) ** 2, 0, 0])
+    np.testing.assert_allclose(spot.falloff([2.0], mid, INVERSE_SQUARE), a * a * (1 - 0.2**4) ** 2 / 4)
+    np.testing.assert_allclose(spot.falloff([2.0], mid, SEED, 3.0), a * a / (1 + 2.0**3))  # no window
+    point = dataclasses.replace(spot, kind="point", range=math.inf)
+    np.testing.assert_allclose(point.falloff([2.0, 1e5], -1.0, INVERSE_SQUARE), [0.25, 1e-10])  # no cone
 
 
 def test_lights_file_places_lights_like_nodes(tmp_path):

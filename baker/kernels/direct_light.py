@@ -17,6 +17,7 @@ angle and distance; a tolerance of `bias` footprints absorbs what curvature leav
 import numpy as np
 from numba import njit, prange
 
+from .falloff import INVERSE_SQUARE, SEED, falloff
 from .light_raster import PERSPECTIVE
 
 KIND_POINT = 0
@@ -125,6 +126,7 @@ def direct_irradiance(position, normal, geometric_normal,
     planes (T, 4): each triangle's unit geometric normal and its dot with a corner.
     seed_exponent > 0 replaces 1/d² and the range window by the report's 1 / (1 + d^exp).
     """
+    law = SEED if seed_exponent > 0.0 else INVERSE_SQUARE
     n_receivers = position.shape[0]
     n_lights = kind.shape[0]
     res = distance.shape[1] if distance.shape[0] > 0 else 1
@@ -138,29 +140,19 @@ def direct_irradiance(position, normal, geometric_normal,
         for l in range(n_lights):
             if kind[l] == KIND_DIRECTIONAL:
                 lx, ly, lz = -light_direction[l, 0], -light_direction[l, 1], -light_direction[l, 2]
-                falloff = 1.0
+                attenuation = 1.0
             else:
                 vx = light_position[l, 0] - px
                 vy = light_position[l, 1] - py
                 vz = light_position[l, 2] - pz
-                d2 = max(vx * vx + vy * vy + vz * vz, min_d2)
-                d = np.sqrt(d2)
+                d = np.sqrt(max(vx * vx + vy * vy + vz * vz, min_d2))
                 lx, ly, lz = vx / d, vy / d, vz / d
-                if seed_exponent > 0.0:  # the report's equation 1.1: 1 / (1 + d^exp), no range
-                    falloff = 1.0 / (1.0 + d**seed_exponent)
-                else:
-                    falloff = 1.0 / d2
-                if np.isfinite(light_range[l]) and seed_exponent <= 0.0:
-                    ratio = d / light_range[l]
-                    window = min(1.0, max(0.0, 1.0 - ratio * ratio * ratio * ratio))
-                    falloff *= window * window
-                if kind[l] == KIND_SPOT:
-                    cos_axis = -(lx * light_direction[l, 0] + ly * light_direction[l, 1] + lz * light_direction[l, 2])
-                    att = min(1.0, max(0.0, cos_axis * spot_scale[l] + spot_offset[l]))
-                    falloff *= att * att
+                cos_axis = -(lx * light_direction[l, 0] + ly * light_direction[l, 1] + lz * light_direction[l, 2])
+                attenuation = falloff(kind[l] == KIND_SPOT, d, cos_axis, light_range[l], spot_scale[l],
+                                      spot_offset[l], law, seed_exponent)
             cos_receiver = nx * lx + ny * ly + nz * lz
             cos_geometric = gx * lx + gy * ly + gz * lz
-            if cos_receiver <= 0.0 or cos_geometric <= 0.0 or falloff <= 0.0:
+            if cos_receiver <= 0.0 or cos_geometric <= 0.0 or attenuation <= 0.0:
                 continue
             visible = 1.0
             push = 0.0
@@ -183,7 +175,7 @@ def direct_irradiance(position, normal, geometric_normal,
                     visible = _visibility(v, px + gx * push, py + gy * push, pz + gz * push,
                                           projection, origin, right, up, forward, half,
                                           distance, triangle, planes, pcf_radius, bias)
-            scale = falloff * cos_receiver * visible
+            scale = attenuation * cos_receiver * visible
             e0 += radiant[l, 0] * scale
             e1 += radiant[l, 1] * scale
             e2 += radiant[l, 2] * scale

@@ -1,13 +1,17 @@
 """The Monte Carlo reference's per-sample geometry (numba): ray set-up, hit points, each
 light's unshadowed irradiance and photon density, connections between two surface points.
 
-Its own code on purpose: baker.reference must not share the bake's light transport. Rays go
-to Embree in the scene's local frame (centred, divided by its size), float32.
+Its own code on purpose: baker.reference must not share the bake's light transport (it shares
+the lights' definition, kernels.falloff, alone). Rays go to Embree in the scene's local frame
+(centred, divided by its size), float32.
 """
 
 import math
 
 from numba import njit, prange
+
+from .falloff import INVERSE_SQUARE
+from .falloff import falloff as light_falloff
 
 POINT, SPOT, DIRECTIONAL = 0, 1, 2
 
@@ -128,21 +132,15 @@ def light_terms(kind, light_position, light_direction, radiant, light_range, spo
         if kind == DIRECTIONAL:
             lx, ly, lz = -light_direction[0], -light_direction[1], -light_direction[2]
             falloff, reach, d = 1.0, 4.0, 1.0  # a shadow ray beyond the scene (local units)
+            axis = 1.0
         else:
             ox, oy, oz = light_position[0] - position[i, 0], light_position[1] - position[i, 1], \
                 light_position[2] - position[i, 2]
             d = max(math.sqrt(ox * ox + oy * oy + oz * oz), 1e-300)
             lx, ly, lz = ox / d, oy / d, oz / d
-            falloff = 1.0 / (d * d)
-            if math.isfinite(light_range):
-                ratio = d / light_range
-                window = min(max(1.0 - ratio**4, 0.0), 1.0)
-                falloff *= window * window
             reach = max(d / size - eps, 0.0)
-        axis = -(lx * light_direction[0] + ly * light_direction[1] + lz * light_direction[2])
-        if kind == SPOT:
-            a = min(max(axis * spot_scale + spot_offset, 0.0), 1.0)
-            falloff *= a * a
+            axis = -(lx * light_direction[0] + ly * light_direction[1] + lz * light_direction[2])
+            falloff = light_falloff(kind == SPOT, d, axis, light_range, spot_scale, spot_offset, INVERSE_SQUARE, 0.0)
         cos = normal[i, 0] * lx + normal[i, 1] * ly + normal[i, 2] * lz
         cos_g = geometric[i, 0] * lx + geometric[i, 1] * ly + geometric[i, 2] * lz
         lit = cos > 0.0 and cos_g > 0.0 and falloff > 0.0
