@@ -131,8 +131,8 @@ class _Frame:
     def to_local(self, position):
         return (position - self.centre) / self.size
 
-    def area(self, area):
-        """A / pi in local units (the disk term of the form factor)."""
+    def disk(self, area):
+        """The disk term a = A / pi of patch area A, in local units (the form factor's d² + a)."""
         return area / (math.pi * self.size * self.size)
 
 
@@ -207,8 +207,8 @@ def gather_exact_physical(receiver_position, receiver_normal, vpl_position, vpl_
     emitters = (_soa_split((vpl_position - centre) / size, padded) + _soa(vpl_normal, padded)
                 + _soa(vpl_weight, padded))
     out = np.zeros((len(receiver_position), 3))
-    area = _pad(vpl_area / (math.pi * size * size), padded)
-    _in_chunks(gather_physical, receivers, emitters + (area,), out, progress)
+    disk = _pad(vpl_area / (math.pi * size * size), padded)  # a = A / pi, local units
+    _in_chunks(gather_physical, receivers, emitters + (disk,), out, progress)
     return out / (size * size)
 
 

@@ -7,8 +7,10 @@ and the error bounds need, computed from its children (kernels/tree_build.py):
 - the sum and the maximum of its VPLs' weights (intensity discard, report 2.1.1);
 - a bounding box and a bounding sphere of their positions (distance discard, 2.1.2);
 - a cone holding their normals (normal discard, 2.1.3);
-- the range of their patch areas, and a representative VPL (weighted mean position, the cone
-  axis, the mean area), which stands for the whole node where it is approximated.
+- the range of their disk terms a = A / pi (A a VPL's patch area: a is the squared radius of a
+  disk of that area, the form factor's d² + a), and a representative VPL (weighted mean
+  position, the cone axis, the mean disk term), which stands for the whole node where it is
+  approximated.
 VPLs are ordered by view and Morton code of their leaf, so every node's VPLs are one
 contiguous range of that order; the tree keeps the order, not a copy of the VPLs in it.
 
@@ -55,7 +57,7 @@ class LightTree:
     numbers in tree order (VPL k of the tree is the caller's VPL order[k])."""
 
     source: VplArrays  # the caller's VPLs (position, normal, weight, area), float64, world units
-    frame: TreeFrame  # world to tree units: (p - centre) / size, A * area_scale (a = A / pi)
+    frame: TreeFrame  # world to tree units: p -> (p - centre) / size, patch area A -> a = A * disk_scale
     order: np.ndarray  # (K,) int64
     vpl_start: np.ndarray  # (M,) int64 first VPL of the node
     vpl_stop: np.ndarray  # (M,) int64 one past its last
@@ -69,10 +71,10 @@ class LightTree:
     sphere_radius: np.ndarray  # (M,)
     cone_axis: np.ndarray  # (M, 3) unit (zero where the cone is the whole sphere)
     cone_angle: np.ndarray  # (M,) half-angle in radians, at most pi
-    area_min: np.ndarray  # (M,)
-    area_max: np.ndarray  # (M,)
+    disk_min: np.ndarray  # (M,) smallest disk term a = A / pi of its VPLs, tree units
+    disk_max: np.ndarray  # (M,) largest
     rep_position: np.ndarray  # (M, 3) weight-averaged position
-    rep_area: np.ndarray  # (M,) weight-averaged a
+    rep_disk: np.ndarray  # (M,) weight-averaged a
     # Visibility rays' ends (VPLs in tree order; zeros for a tree built without ray targets):
     rep_vpl: np.ndarray  # (M,) int64 the node's brightest VPL (largest channel sum)
     central_vpl: np.ndarray  # (M,) int64 the VPL nearest the node's mean position (of its children's)
@@ -99,15 +101,16 @@ class LightTree:
         return self.source.weight[self.order]
 
     @cached_property
-    def area(self) -> np.ndarray:
-        return self.source.area[self.order] * self.frame.area_scale
+    def disk(self) -> np.ndarray:
+        """(K,) disk terms a = A / pi, tree units."""
+        return self.source.area[self.order] * self.frame.disk_scale
 
 
 def build_light_tree(position, normal, weight, area, view, pixel, frame=None, leaf_pixels=LEAF_PIXELS,
                      ray_targets=True) -> LightTree:
-    """Build the forest from VPL arrays: world positions and patch areas, which the tree's
-    nodes hold in the gather's frame (gather._Frame: local positions, area A / pi in local
-    units), or already so when frame is None. ray_targets: find each node's VPLs to aim
+    """Build the forest from VPL arrays: world positions and patch areas A, which the tree's
+    nodes hold in the gather's frame (gather._Frame: local positions, disk terms a = A / pi in
+    local units), or already in those units when frame is None. ray_targets: find each node's VPLs to aim
     visibility rays at (a pass over every VPL that a bake without rays does not need)."""
     # One tree per view and facing: a node never spans a crease (a wall and the floor beside
     # it), so its representative, which has one normal, fits all of its VPLs.
@@ -116,7 +119,7 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
     order = np.argsort(key, kind="stable")
     key = key[order]
     tree_frame = (TreeFrame(np.zeros(3), 1.0, 1.0) if frame is None else
-                  TreeFrame(np.asarray(frame.centre, dtype=np.float64), float(frame.size), float(frame.area(1.0))))
+                  TreeFrame(np.asarray(frame.centre, dtype=np.float64), float(frame.size), float(frame.disk(1.0))))
     vpls = VplArrays(*(np.ascontiguousarray(a, dtype=np.float64) for a in (position, normal, weight, area)))
 
     # Level 0: the leaves, groups of equal (tree, code); parents: nodes whose codes agree
@@ -149,8 +152,8 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
         box_min=flat.box_min, box_max=flat.box_max,
         sphere_centre=flat.sphere_centre, sphere_radius=flat.sphere_radius,
         cone_axis=flat.cone_axis, cone_angle=flat.cone_angle,
-        area_min=flat.area_min, area_max=flat.area_max,
-        rep_position=flat.rep_position, rep_area=flat.rep_area,
+        disk_min=flat.disk_min, disk_max=flat.disk_max,
+        rep_position=flat.rep_position, rep_disk=flat.rep_disk,
         rep_vpl=flat.rep_vpl, central_vpl=flat.central_vpl, extreme_vpl=flat.extreme_vpl,
         roots=np.arange(sizes[-1], dtype=np.int64),
         depth=len(levels) - 1,

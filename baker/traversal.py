@@ -100,9 +100,9 @@ def _tree_arrays(tree) -> TreeArrays:
         weight_sum=tree.weight_sum, weight_max=tree.weight_max, box_min=tree.box_min, box_max=tree.box_max,
         sphere_centre=tree.sphere_centre, sphere_radius=tree.sphere_radius, cone_axis=tree.cone_axis,
         cone_angle=tree.cone_angle, cone_cos=np.cos(tree.cone_angle), cone_sin=np.sin(tree.cone_angle),
-        area_min=tree.area_min, area_max=tree.area_max, rep_position=tree.rep_position, rep_area=tree.rep_area,
+        disk_min=tree.disk_min, disk_max=tree.disk_max, rep_position=tree.rep_position, rep_disk=tree.rep_disk,
         roots=tree.roots, vpl_order=tree.order, vpl_centre=tree.frame.centre, vpl_size=tree.frame.size,
-        vpl_area_scale=tree.frame.area_scale)
+        vpl_disk_scale=tree.frame.disk_scale)
 
 
 def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder, vpl_triangle, options, out,

@@ -215,9 +215,9 @@ def test_a_flat_tiles_bound_holds_for_a_node_just_behind_its_plane():
         child_count=np.zeros(1, np.int64), weight_sum=np.ones((1, 3)), weight_max=one, box_min=box_min,
         box_max=box_max, sphere_centre=0.5 * (box_min + box_max),
         sphere_radius=np.array([np.linalg.norm(box_max - box_min) / 2]), cone_axis=axis[None],
-        cone_angle=np.array([1e-7]), cone_cos=np.cos([1e-7]), cone_sin=np.sin([1e-7]), area_min=1e-6 * one,
-        area_max=1e-6 * one, rep_position=np.zeros((1, 3)), rep_area=one, roots=np.zeros(1, np.int64),
-        vpl_order=np.zeros(1, np.int64), vpl_centre=np.zeros(3), vpl_size=1.0, vpl_area_scale=1.0)
+        cone_angle=np.array([1e-7]), cone_cos=np.cos([1e-7]), cone_sin=np.sin([1e-7]), disk_min=1e-6 * one,
+        disk_max=1e-6 * one, rep_position=np.zeros((1, 3)), rep_disk=one, roots=np.zeros(1, np.int64),
+        vpl_order=np.zeros(1, np.int64), vpl_centre=np.zeros(3), vpl_size=1.0, vpl_disk_scale=1.0)
     centre, radius, tile_axis = np.zeros(3), 1.0, np.array([0.0, 0.0, 1.0])
     lo, hi = _bounds(0, tree, centre, radius, tile_axis, lean, np.cos(lean), np.sin(lean), 0.0, 0.0)
     rng = np.random.default_rng(0)

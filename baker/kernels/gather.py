@@ -121,7 +121,7 @@ def _make_gather(term, physical):
     return kernel
 
 
-# Physical: extra = a (K,) float32, a = A / (pi L²) in local units; out gains E L² per texel.
+# Physical: extra = the disk term a (K,) float32, a = A / (pi L²) in local units; out gains E L² per texel.
 gather_physical = _make_gather(physical_term, True)
 # Seed: extra = [exp / 2] (1,) float32, coordinates in scene units.
 gather_seed = _make_gather(seed_term, False)
@@ -134,7 +134,8 @@ def gather_naive(position, normal, projection, origin, right, up, forward, half,
 
     position, normal (N, 3) receivers; views as in light_raster; per pixel (V, R, R):
     depth (inf where nothing is seen), pixel_normal (.., 3), weight (.., 3) the reflected
-    flux (physical) or seed weight, area the patch area. seed_exponent <= 0: physical mode.
+    flux (physical) or seed weight, area the patch area A (world units²: the disk term is
+    A / pi). seed_exponent <= 0: physical mode.
     A pixel's position is recomputed from its depth for every pair, as the report's naive
     version does; pixels of zero weight are visited and skipped.
     """

@@ -29,10 +29,10 @@ class Level(NamedTuple):
     sphere_radius: np.ndarray  # (M,) float64
     cone_axis: np.ndarray  # (M, 3) float64 unit, zero where the normals cancel
     cone_angle: np.ndarray  # (M,) float64 half-angle, radians
-    area_min: np.ndarray  # (M,) float64 a = A / pi, tree units
-    area_max: np.ndarray  # (M,) float64
+    disk_min: np.ndarray  # (M,) float64 smallest disk term a = A / pi of its VPLs (A the patch area), tree units
+    disk_max: np.ndarray  # (M,) float64 largest
     rep_position: np.ndarray  # (M, 3) float64 weight-averaged position
-    rep_area: np.ndarray  # (M,) float64 weight-averaged a
+    rep_disk: np.ndarray  # (M,) float64 weight-averaged disk term
     rep_vpl: np.ndarray  # (M,) int64 brightest VPL (ray target)
     central_vpl: np.ndarray  # (M,) int64 VPL nearest the mean position (ray target)
     extreme_vpl: np.ndarray  # (M, 6) int64 VPLs farthest along -x +x -y +y -z +z (ray targets)
@@ -55,11 +55,12 @@ class VplArrays(NamedTuple):
 
 
 class TreeFrame(NamedTuple):
-    """World to tree units: p -> (p - centre) / size, patch area A -> A * area_scale."""
+    """World to tree units: p -> (p - centre) / size, patch area A -> disk term a = A * disk_scale
+    (disk_scale = 1 / (pi size²))."""
 
     centre: np.ndarray  # (3,) float64
     size: float
-    area_scale: float
+    disk_scale: float
 
 
 _VECTOR_WIDTHS = {"weight_sum": 3, "box_min": 3, "box_max": 3, "sphere_centre": 3, "cone_axis": 3, "rep_position": 3,
@@ -82,23 +83,23 @@ def level_slice(level: Level, start: int, count: int) -> Level:
 
 @njit(cache=True, inline="always")
 def _open_node(i, level):
-    """Node i's boxes and area range start empty (every other sum starts at empty_levels' 0)."""
-    level.area_min[i], level.area_max[i] = math.inf, -math.inf
+    """Node i's box and disk range start empty (every other sum starts at empty_levels' 0)."""
+    level.disk_min[i], level.disk_max[i] = math.inf, -math.inf
     for c in range(3):
         level.box_min[i, c], level.box_max[i, c] = math.inf, -math.inf
 
 
 @njit(cache=True, inline="always")
-def _absorb(i, level, j, weight, weight_max, low, high, point, direction, mean_area, area_low, area_high, frame):
+def _absorb(i, level, j, weight, weight_max, low, high, point, direction, mean_disk, disk_low, disk_high, frame):
     """Add member j to node i's sums: a VPL (its weight, its position as box and point, its
-    normal, its area: the input's, taken into the tree's frame (centre, size, area scale) on
-    the way) or a child node (its weight sum, box, mean position, cone axis, mean area and
-    area range; frame (0, 1, 1)). Means and the axis are weighted by the member's channel sum,
+    normal, its patch area: the input's, taken into the tree's frame (positions, and the area to
+    a disk term) on the way) or a child node (its weight sum, box, mean position, cone axis,
+    mean disk term and their range; frame (0, 1, 1)). Means and the axis are weighted by the member's channel sum,
     which is returned; _close_node divides them out."""
     weight_sum, node_weight_max, box_min, box_max = level.weight_sum, level.weight_max, level.box_min, level.box_max
-    axis, area_min, area_max, rep_position, rep_area = (level.cone_axis, level.area_min, level.area_max,
-                                                        level.rep_position, level.rep_area)
-    shift, size, area_scale = frame.centre, frame.size, frame.area_scale
+    axis, disk_min, disk_max, rep_position, rep_disk = (level.cone_axis, level.disk_min, level.disk_max,
+                                                        level.rep_position, level.rep_disk)
+    shift, size, disk_scale = frame.centre, frame.size, frame.disk_scale
     scalar = weight[j, 0] + weight[j, 1] + weight[j, 2]
     node_weight_max[i] = max(node_weight_max[i], weight_max)
     for c in range(3):
@@ -107,9 +108,9 @@ def _absorb(i, level, j, weight, weight_max, low, high, point, direction, mean_a
         box_max[i, c] = max(box_max[i, c], (high[j, c] - shift[c]) / size)
         rep_position[i, c] += (point[j, c] - shift[c]) / size * scalar
         axis[i, c] += direction[j, c] * scalar
-    rep_area[i] += mean_area[j] * area_scale * scalar
-    area_min[i] = min(area_min[i], area_low[j] * area_scale)
-    area_max[i] = max(area_max[i], area_high[j] * area_scale)
+    rep_disk[i] += mean_disk[j] * disk_scale * scalar
+    disk_min[i] = min(disk_min[i], disk_low[j] * disk_scale)
+    disk_max[i] = max(disk_max[i], disk_high[j] * disk_scale)
     return scalar
 
 
@@ -118,11 +119,11 @@ def _close_node(i, scalar_sum, level):
     """After node i's sums: its means, its box's centre, and its cone's unit axis from the
     weighted sum of directions (zero when they cancel). Returns (axis, whether it has one)."""
     box_min, box_max, centre, axis = level.box_min, level.box_max, level.sphere_centre, level.cone_axis
-    rep_position, rep_area = level.rep_position, level.rep_area
+    rep_position, rep_disk = level.rep_position, level.rep_disk
     for c in range(3):
         rep_position[i, c] /= scalar_sum
         centre[i, c] = 0.5 * (box_min[i, c] + box_max[i, c])
-    rep_area[i] /= scalar_sum
+    rep_disk[i] /= scalar_sum
     ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
     length = math.sqrt(ax * ax + ay * ay + az * az)
     if length <= 1e-12:
@@ -224,7 +225,7 @@ def _parent(i, s, e, child, targets, margin, same, level):
     scalar_sum, brightest = 0.0, -1.0
     for j in range(s, e):
         scalar_sum += _absorb(i, level, j, child.weight_sum, child.weight_max[j], child.box_min, child.box_max,
-                              child.rep_position, child.cone_axis, child.rep_area, child.area_min, child.area_max,
+                              child.rep_position, child.cone_axis, child.rep_disk, child.disk_min, child.disk_max,
                               same)
         if targets:
             if child.brightest[j] > brightest:

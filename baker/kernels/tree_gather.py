@@ -1,6 +1,6 @@
 """Traversal of the light quad-trees by tiles of texels, with certified error bounds (numba).
 
-For a tile (bounding sphere, normal cone) and a node (box, sphere, normal cone, area range),
+For a tile (bounding sphere, normal cone) and a node (box, sphere, normal cone, disk range),
 every factor of a VPL's contribution G to any texel of the tile has an interval:
   d in [d_min, d_max]                       (box against the tile's sphere)
   cos θp, cos θc from the angle between each normal cone and the cone of directions between
@@ -101,7 +101,7 @@ def _bounds(m, tree, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_expone
     radius ts, normal cone (axis ta, half-angle tangle, its cosine and sine) and thickness."""
     box_min, box_max, sphere_centre, sphere_radius = tree.box_min, tree.box_max, tree.sphere_centre, tree.sphere_radius
     cone_axis, cone_angle, cone_cos, cone_sin = tree.cone_axis, tree.cone_angle, tree.cone_cos, tree.cone_sin
-    area_min, area_max = tree.area_min, tree.area_max
+    disk_min, disk_max = tree.disk_min, tree.disk_max
     d2_min = 0.0
     d2_max = 0.0
     for c in range(3):
@@ -176,8 +176,8 @@ def _bounds(m, tree, tc, ts, ta, tangle, tile_cos, tile_sin, tthick, seed_expone
         hi = both_hi / (1.0 + d_min**seed_exponent)
         lo = cp_lo * cc_lo / (1.0 + d_max**seed_exponent)
     else:
-        hi = both_hi / (math.pi * (d_min * d_min + area_min[m]))
-        lo = cp_lo * cc_lo / (math.pi * (d_max * d_max + area_max[m]))
+        hi = both_hi / (math.pi * (d_min * d_min + disk_min[m]))
+        lo = cp_lo * cc_lo / (math.pi * (d_max * d_max + disk_max[m]))
     return lo, hi
 
 
@@ -347,7 +347,7 @@ class TreeArrays(NamedTuple):
     """The light trees as the kernels take them (light_tree.LightTree): M nodes over K VPLs.
 
     The VPLs are the caller's arrays, in the caller's order and world units: VPL k of the tree
-    is row vpl_order[k], and the vpl_centre, vpl_size and vpl_area_scale take it into the
+    is row vpl_order[k], and vpl_centre, vpl_size and vpl_disk_scale take it into the
     tree's units (see _vpl)."""
 
     vpl_position: np.ndarray  # (K, 3) float64 world
@@ -368,15 +368,15 @@ class TreeArrays(NamedTuple):
     cone_angle: np.ndarray  # (M,) half-angle, radians
     cone_cos: np.ndarray  # (M,) cos(cone_angle)
     cone_sin: np.ndarray  # (M,) sin(cone_angle)
-    area_min: np.ndarray  # (M,) smallest a = A / pi of its VPLs, tree units
-    area_max: np.ndarray  # (M,)
+    disk_min: np.ndarray  # (M,) smallest disk term a = A / pi of its VPLs, tree units
+    disk_max: np.ndarray  # (M,) largest
     rep_position: np.ndarray  # (M, 3) weight-averaged position
-    rep_area: np.ndarray  # (M,) weight-averaged a
+    rep_disk: np.ndarray  # (M,) weight-averaged disk term
     roots: np.ndarray  # (R,) int64
     vpl_order: np.ndarray  # (K,) int64
     vpl_centre: np.ndarray  # (3,) float64: a VPL at p lies at (p - vpl_centre) / vpl_size in tree units
     vpl_size: float
-    vpl_area_scale: float  # and its patch area A is A * vpl_area_scale there (a = A / pi)
+    vpl_disk_scale: float  # and its patch area A the disk term a = A * vpl_disk_scale there
 
 
 class TraversalParams(NamedTuple):
@@ -476,7 +476,7 @@ def _add_masked(m, exact, mask, tiles, tree, params, t, acc):
     share of it in `mask`."""
     texel_position, texel_normal, texel_order, tile_start = (tiles.texel_position, tiles.texel_normal,
                                                              tiles.texel_order, tiles.tile_start)
-    weight_sum, cone_axis, rep_position, rep_area = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_area
+    weight_sum, cone_axis, rep_position, rep_disk = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_disk
     seed_exponent = params.seed_exponent
     first = tile_start[t]
     for j in range(tile_start[t + 1] - first):
@@ -494,7 +494,7 @@ def _add_masked(m, exact, mask, tiles, tree, params, t, acc):
                 acc[j, 2] += w2 * g
         else:
             g = mask[j] * _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
-                                cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+                                cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
             acc[j, 0] += weight_sum[m, 0] * g
             acc[j, 1] += weight_sum[m, 1] * g
             acc[j, 2] += weight_sum[m, 2] * g
@@ -530,27 +530,27 @@ def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc, share=1.0):
 
 @njit(cache=True, inline="always")
 def _vpl(tree, k):
-    """VPL k of the tree in its units: position, normal, weight, area a = A / pi (TreeArrays)."""
+    """VPL k of the tree in its units: position, normal, weight, disk term a = A / pi (TreeArrays)."""
     position, normal, weight, area = tree.vpl_position, tree.vpl_normal, tree.vpl_weight, tree.vpl_area
     j = tree.vpl_order[k]
     centre, size = tree.vpl_centre, tree.vpl_size
     return ((position[j, 0] - centre[0]) / size, (position[j, 1] - centre[1]) / size,
             (position[j, 2] - centre[2]) / size, normal[j, 0], normal[j, 1], normal[j, 2],
-            weight[j, 0], weight[j, 1], weight[j, 2], area[j] * tree.vpl_area_scale)
+            weight[j, 0], weight[j, 1], weight[j, 2], area[j] * tree.vpl_disk_scale)
 
 
 @njit(cache=True, error_model="numpy")
 def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0):
     """Queue node m's representative (its weight sum times `share` at its mean position,
     normal the cone axis)."""
-    weight_sum, cone_axis, rep_position, rep_area = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_area
+    weight_sum, cone_axis, rep_position, rep_disk = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_disk
     c = tiles.centre[t]
     if n == BATCH:
         _flush_tile(t, tiles, params, batch, n, acc)
         n = 0
     return _add_entry(batch, n, rep_position[m, 0] - c[0], rep_position[m, 1] - c[1], rep_position[m, 2] - c[2],
                       cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], share * weight_sum[m, 0],
-                      share * weight_sum[m, 1], share * weight_sum[m, 2], rep_area[m])
+                      share * weight_sum[m, 1], share * weight_sum[m, 2], rep_disk[m])
 
 
 @njit(cache=True, error_model="numpy")
@@ -594,9 +594,9 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
     heap, the tile's certified error bound, batch size); fills stats[t]."""
     tile_start = tiles.tile_start
     vpl_start, vpl_stop, child_start, child_count = tree.vpl_start, tree.vpl_stop, tree.child_start, tree.child_count
-    weight_sum, weight_max, cone_axis, rep_position, rep_area, roots = (tree.weight_sum, tree.weight_max,
+    weight_sum, weight_max, cone_axis, rep_position, rep_disk, roots = (tree.weight_sum, tree.weight_max,
                                                                         tree.cone_axis, tree.rep_position,
-                                                                        tree.rep_area, tree.roots)
+                                                                        tree.rep_disk, tree.roots)
     mode, tolerance, floor, seed_exponent = params
     n_batch = 0
     n_cut = 0
@@ -641,7 +641,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                 if mode == MODE_TREE:
                     total_est += w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
                                            rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
-                                           cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+                                           cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
             if size < HEAP_CAPACITY:
                 size = _heap_push(keys, items, lows, highs, size, key, m, lo, hi)
                 continue
@@ -663,7 +663,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
             if mode == MODE_TREE:
                 total_est -= w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
                                        rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
-                                       cone_axis[m, 1], cone_axis[m, 2], rep_area[m], seed_exponent)
+                                       cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
             expand = m
     # The heap's nodes are approximated by their representatives: W G(texel, representative)
     # lies in [W lo, W hi], so each adds at most W (hi - lo) to the error of every texel.
