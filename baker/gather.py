@@ -36,11 +36,22 @@ from .visibility import decide_indirect_visibility
 SEED_NC_PIXELS = 200.0  # the report's captions: nc = |Pc| / 200, read as "divide by |Pc| / 200"
 
 
+@dataclass(frozen=True)
+class SecondBounce:
+    """The second bounce of every covered texel, with what is known of its error."""
+
+    irradiance: np.ndarray  # (N, 3) float64, with visibility where rays were cast
+    bound: np.ndarray  # (N,) float64 certified bound of the tree's approximation (channel sum; 0: exact)
+    unoccluded: np.ndarray  # (N,) float64 channel sum of the unoccluded second bounce the bound is about
+    visibility_error: np.ndarray  # (N,) float64 estimated visibility error (channel sum; 0 without rays)
+    info: dict  # the report's second_bounce entry
+
+
 def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
                    bounds: np.ndarray, progress=None, occluder=None,
-                   occluder_missing: str | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Second-bounce irradiance (N, 3) float64 of every covered texel, its certified error
-    bound (N,) (of the channel sum; zero where nothing was approximated), and a report.
+                   occluder_missing: str | None = None) -> SecondBounce:
+    """Second-bounce irradiance of every covered texel, the certified bound of the tree's
+    approximation and the estimate of the visibility rays' error (SecondBounce).
 
     progress, if given, is called with the fraction of texels done (exact method). occluder
     (visibility.Occluder), if given, lets --indirect-visibility cast rays; occluder_missing
@@ -59,10 +70,11 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     }
     out = np.zeros((texels.count, 3))
     error_bound = np.zeros(texels.count)
+    unoccluded, visibility_error = np.zeros(texels.count), np.zeros(texels.count)
     if not reflects.any():
         info["skipped"] = "no VPL reflects any light (black albedo everywhere it is lit)"
         info["pairs_evaluated"] = 0
-        return out, error_bound, info
+        return SecondBounce(out, error_bound, unoccluded, visibility_error, info)
     method = options.gather
     frame = _Frame.of(bounds, options)
     rays_before = occluder.rays if occluder is not None else 0
@@ -102,8 +114,8 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
         info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
         _exact(texels, position, normal, weight, used(vpls.area), options, frame, out, progress)
     else:
-        stats = traverse(texels, texel_position, tree, tiles, frame, options, method, out, error_bound,
-                         occluder=occluder if use_rays else None,
+        stats = traverse(texels, texel_position, tree, tiles, frame, options, method, out, error_bound, unoccluded,
+                         visibility_error, occluder=occluder if use_rays else None,
                          vpl_triangle=vpl_triangle[tree.order] if use_rays else None)
         info["visibility"].update(stats.pop("visibility", {}))
         info.update(stats)
@@ -112,7 +124,9 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
         info["visibility"]["ray_seconds"] = round(occluder.seconds - seconds_before, 4)
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the gather produced NaN or Inf")  # a bug, never an input
-    return out, error_bound, info
+    if method in ("naive", "exact"):
+        unoccluded = out.sum(axis=1)
+    return SecondBounce(out, error_bound, unoccluded, visibility_error, info)
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from .direct import direct_light
 from .atomic import atomic_path
 from .errors import BakeError, BakeWarning, ExportError, OptionsError, UnwrapError
 from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_mask_png, write_preview_png, write_report
-from .gather import indirect_light
+from .gather import SecondBounce, indirect_light
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
 from .gltf_export import baked_gltf
@@ -44,7 +44,9 @@ class BakeResult:
     light_gbuffers: LightGBuffers
     direct: np.ndarray  # (N, 3) float64 direct irradiance per covered texel
     indirect: np.ndarray  # (N, 3) float64 second-bounce irradiance per covered texel
-    indirect_bound: np.ndarray  # (N,) float64 certified bound of the gather's error (channel sum)
+    indirect_bound: np.ndarray  # (N,) float64 certified bound of the tree's approximation (channel sum)
+    indirect_unoccluded: np.ndarray  # (N,) float64 the unoccluded second bounce that bound is about (channel sum)
+    visibility_error: np.ndarray  # (N,) float64 estimated error of the visibility rays (channel sum; 0 without)
     lightmap: np.ndarray  # (H, W, 3) float64 direct + indirect irradiance, dilated into the padding
     report: dict = field(default_factory=dict)
 
@@ -109,25 +111,26 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
-    indirect = np.zeros_like(direct)
-    indirect_bound = np.zeros(texels.count)
-    gather_info = {"skipped": "--bounces 1: no VPLs built, no gather"}
+    nothing = np.zeros(texels.count)
+    second = SecondBounce(np.zeros_like(direct), nothing, nothing, nothing,
+                          {"skipped": "--bounces 1: no VPLs built, no gather"})
     if second_bounce:
         with timer.stage("indirect") as stage_progress:
-            indirect, indirect_bound, gather_info = indirect_light(texels, light_gbuffers, scene.lights, options,
-                                                                   scene.bounds, progress=stage_progress,
-                                                                   occluder=occluder, occluder_missing=occluder_missing)
+            second = indirect_light(texels, light_gbuffers, scene.lights, options, scene.bounds,
+                                    progress=stage_progress, occluder=occluder, occluder_missing=occluder_missing)
+    indirect, gather_info = second.irradiance, second.info
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
     with timer.stage("dilate"):
         lightmap, dilated = dilate(texels.to_image(total), texels.covered)
     if second_bounce:
-        gather_info["error_bound"] = _relative_bound(indirect, indirect_bound)
+        gather_info["error"] = error_report(second)
     report = _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
                      dilated, timer.timings)
     report["direct_light"] = shadows
-    return BakeResult(scene, atlas, texels, light_gbuffers, direct, indirect, indirect_bound, lightmap, report)
+    return BakeResult(scene, atlas, texels, light_gbuffers, direct, indirect, second.bound, second.unoccluded,
+                      second.visibility_error, lightmap, report)
 
 
 def _occluder(soup, scene, options, second_bounce):
@@ -177,24 +180,37 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
             written["preview"] = str(preview)
             written["preview_exposure"] = write_preview_png(tmp, result.lightmap, result.texels.covered)
         if error_images:
-            value = result.indirect.sum(axis=1)
-            relative = np.where(value > 0, result.indirect_bound / np.where(value > 0, value, 1.0), 0.0)
-            bound_path, mask_path = error_image_paths(out)
-            write_exr(outputs.enter_context(atomic_path(bound_path)), result.texels.to_image(relative[:, None]),
-                      "float", {"baker:quantity": "second-bounce error bound / indirect irradiance"})
+            bound_path, visibility_path, mask_path = error_image_paths(out)
+            bound = _relative(result.indirect_bound, result.indirect_unoccluded)
+            write_exr(outputs.enter_context(atomic_path(bound_path)), result.texels.to_image(bound[:, None]),
+                      "float", {"baker:quantity": "certified bound of the tree's approximation / unoccluded "
+                                                  "second-bounce irradiance (channels added)"})
             mask = result.texels.to_image((result.indirect_bound > 0)[:, None].astype(np.float64))
             write_mask_png(outputs.enter_context(atomic_path(mask_path)), mask[:, :, 0] > 0)
             written["error_images"] = [str(bound_path), str(mask_path)]
+            if "visibility_estimate" in result.report["second_bounce"].get("error", {}):
+                estimate = _relative(result.visibility_error, result.indirect.sum(axis=1))
+                write_exr(outputs.enter_context(atomic_path(visibility_path)),
+                          result.texels.to_image(estimate[:, None]), "float",
+                          {"baker:quantity": "estimated visibility error / second-bounce irradiance (channels "
+                                             "added; not certified)"})
+                written["error_images"].insert(1, str(visibility_path))
         full["timings_s"] = dict(full["timings_s"], write=round(time.perf_counter() - started, 4))
         if report is not None:
             write_report(outputs.enter_context(atomic_path(report)), full)
     return full
 
 
-def error_image_paths(out: str | Path) -> tuple[Path, Path]:
-    """Where --error-images writes, beside the lightmap: (bound EXR, approximated-texels PNG)."""
+def error_image_paths(out: str | Path) -> tuple[Path, Path, Path]:
+    """Where --error-images writes, beside the lightmap: (certified bound EXR, visibility
+    estimate EXR, approximated-texels PNG)."""
     out = Path(out)
-    return out.with_suffix(".bound.exr"), out.with_suffix(".approximated.png")
+    return out.with_suffix(".bound.exr"), out.with_suffix(".visibility.exr"), out.with_suffix(".approximated.png")
+
+
+def _relative(error: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """error / value where value > 0, else 0."""
+    return np.where(value > 0, error / np.where(value > 0, value, 1.0), 0.0)
 
 
 def check_output_paths(*paths: str | Path | None) -> None:
@@ -209,14 +225,33 @@ def check_output_paths(*paths: str | Path | None) -> None:
             raise ExportError(f"{path}: the folder {path.parent} does not exist")
 
 
-def _relative_bound(indirect: np.ndarray, bound: np.ndarray) -> dict:
-    """Max and mean of each texel's error bound relative to its indirect irradiance."""
-    value = indirect.sum(axis=1)
-    lit = value > 0
-    relative = bound[lit] / value[lit]
-    return {"max_relative": float(relative.max()) if relative.size else 0.0,
+def error_report(second: SecondBounce) -> dict:
+    """What is known of the second bounce's error, per texel: certified, the tree's
+    approximation relative to the unoccluded sum it bounds; estimated, visibility's, relative
+    to the (visible) second bounce. Texels without light are left out of both."""
+    unoccluded = second.unoccluded
+    lit = unoccluded > 0
+    certified = second.bound[lit] / unoccluded[lit]
+    report = {"certified": {
+        "covers": "the tree gather's approximation of the unoccluded second bounce (no visibility), in exact "
+                  "arithmetic: the float32 evaluation adds its rounding (measured under 1e-5 of a texel's value)",
+        "relative_to": "each texel's unoccluded second bounce",
+        "max_relative": float(certified.max()) if certified.size else 0.0,
+        "mean_relative": float(certified.mean()) if certified.size else 0.0,
+        "texels_with_approximation": int((second.bound > 0).sum())}}
+    visible = second.irradiance.sum(axis=1)
+    seen = visible > 0
+    if second.info.get("visibility", {}).get("mode") == "embree":
+        relative = second.visibility_error[seen] / visible[seen]
+        report["visibility_estimate"] = {
+            "covers": "the visibility rays' error, estimated (not certified): where a tile's probe rays agree "
+                      "on a node, the share of its light they may misjudge, from how often the tile's probes "
+                      "disagree; where they disagree, the binomial spread of each texel's share of rays",
+            "relative_to": "each texel's second bounce (with visibility)",
             "mean_relative": float(relative.mean()) if relative.size else 0.0,
-            "texels_with_approximation": int((bound > 0).sum())}
+            "p95_relative": float(np.quantile(relative, 0.95)) if relative.size else 0.0,
+            "texels_fully_blocked": int((lit & ~seen).sum())}
+    return report
 
 
 def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,

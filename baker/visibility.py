@@ -37,6 +37,7 @@ class RayTargets(NamedTuple):
     vpl_position: np.ndarray  # (K, 3) float64 world
     vpl_normal: np.ndarray  # (K, 3) float64 unit
     vpl_end: np.ndarray  # (K, 3) float64 local frame: each VPL's ray end, lifted
+    vpl_area: np.ndarray  # (K,) float64 patch area A, world units²
     representatives: np.ndarray  # (M, 2) int64 each node's brightest and central VPL
     extremes: np.ndarray  # (M, 6) int64 each node's VPLs farthest along -x +x -y +y -z +z
 
@@ -91,13 +92,14 @@ class Occluder:
                  self._centroids, self.centre, self.size, RAY_OFFSET, start, unit, length)
         return self._cast(start, unit, length)
 
-    def visible_share(self, texel, node, texels, targets, quantile_vpl, column=None) -> np.ndarray:
+    def visible_share(self, texel, node, texels, targets, quantile_vpl, column=None, rays=None) -> np.ndarray:
         """(n,) float32: the share of light-tree node node[i]'s light texel[i] sees, estimated by
         rays to its VPLs at weight quantiles (quantile_vpl (M, S)): visible ones over those
         that carry light, or one ray to its first target's answer where none does
         (kernels.rays.node_ray_masks); with column, one ray to quantile column[i] alone (or
         to the first target where that carries none), so the share is 0 or 1. targets:
-        RayTargets."""
+        RayTargets. rays, if given (n,) int64, gets how many rays each share is of. Each ray to
+        a quantile VPL counts with its geometric term (kernels.rays.node_rays)."""
         share = np.empty(len(texel), dtype=np.float32)
         ends = (texels.position, texels.normal, targets.texel_end, targets.representatives, targets.extremes,
                 targets.vpl_position, targets.vpl_normal, targets.vpl_end)
@@ -108,6 +110,8 @@ class Occluder:
                 start, unit, length = _rays(len(t))
                 probe_rays(t, m, column[pair], quantile_vpl, *ends, start, unit, length)
                 share[pair] = ~self._cast(start, unit, length)
+                if rays is not None:
+                    rays[pair] = 1
                 continue
             mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
             node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets.vpl_position,
@@ -115,8 +119,11 @@ class Occluder:
             first_ray = np.zeros(len(t) + 1, dtype=np.int64)
             np.cumsum(count, out=first_ray[1:])
             start, unit, length = _rays(int(first_ray[-1]))
-            node_rays(t, m, mask, first_ray, quantile_vpl, *ends, start, unit, length)
-            ray_shares(first_ray, self._cast(start, unit, length), share[pair])
+            weight = np.empty(len(length))
+            node_rays(t, m, mask, first_ray, quantile_vpl, *ends, targets.vpl_area, start, unit, length, weight)
+            ray_shares(first_ray, self._cast(start, unit, length), weight, share[pair])
+            if rays is not None:
+                rays[pair] = count
         return share
 
     def lifted(self, position, normal, triangle) -> np.ndarray:

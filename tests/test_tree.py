@@ -61,8 +61,9 @@ def test_every_node_bounds_its_vpls(exact_bakes, leaf_pixels):
 def test_lossless_modes_match_the_exact_gather(exact_bakes, asset, method):
     result = exact_bakes[asset]
     options = dataclasses.replace(SMALL, gather=method)
-    got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
-                                      result.scene.bounds)
+    second = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
+                            result.scene.bounds)
+    got, bound, info = second.irradiance, second.bound, second.info
     np.testing.assert_allclose(got, result.indirect, rtol=1e-5, atol=1e-12 * result.indirect.max())
     assert info["method"] == method and info["nodes_approximated"] == 0
 
@@ -86,8 +87,9 @@ def test_tiles_hold_every_texel_once_and_stay_small():
 def test_lossless_modes_match_the_exact_gather_at_any_leaf_and_tile_size(exact_bakes, leaf_pixels, tile_texels):
     result = exact_bakes["cornell_box.glb"]
     options = dataclasses.replace(SMALL, gather="distance", leaf_pixels=leaf_pixels, tile_texels=tile_texels)
-    got, _, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
-                                  result.scene.bounds)
+    second = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
+                            result.scene.bounds)
+    got, info = second.irradiance, second.info
     np.testing.assert_allclose(got, result.indirect, rtol=1e-5, atol=1e-12 * result.indirect.max())
     assert info["tree"]["leaf_pixels"] == leaf_pixels and info["tree"]["tile_texels"] == tile_texels
 
@@ -97,8 +99,9 @@ def test_lossless_modes_match_the_exact_gather_at_any_leaf_and_tile_size(exact_b
 def test_approximation_error_stays_within_its_bound(exact_bakes, asset, tolerance):
     result = exact_bakes[asset]
     options = dataclasses.replace(SMALL, gather="tree", tolerance=tolerance)
-    got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
-                                      result.scene.bounds)
+    second = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, options,
+                            result.scene.bounds)
+    got, bound, info = second.irradiance, second.bound, second.info
     error = np.abs(got.sum(1) - result.indirect.sum(1))
     # The bound is certified: the measured error of every texel is within it, up to the
     # rounding of the tree's float32 evaluation, relative to the texel's own value (measured
@@ -147,8 +150,9 @@ def test_auto_never_loses_accuracy_against_the_tolerance():
     for asset in ("cornell_box.glb", "cube_lights.glb"):
         result = baker.bake(ASSETS / asset, options)
         auto = dataclasses.replace(options, gather="auto", tolerance=0.01)
-        got, bound, info = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, auto,
-                                          result.scene.bounds)
+        second = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, auto,
+                                result.scene.bounds)
+        got, bound, info = second.irradiance, second.bound, second.info
         assert info["method"] == "tree" and info["auto"]["chosen"] == "tree"
         value = result.indirect.sum(1)
         error = np.abs(got.sum(1) - value)

@@ -83,7 +83,8 @@ def measure(result, options, reference, occluder=None, ref=None):
     run = (result.texels, result.light_gbuffers, result.scene.lights, options, result.scene.bounds)
     indirect_light(*run, occluder=occluder)  # warm
     start = time.perf_counter()
-    got, bound, info = indirect_light(*run, occluder=occluder)
+    second = indirect_light(*run, occluder=occluder)
+    got, bound, info = second.irradiance, second.bound, second.info
     seconds = time.perf_counter() - start
     value = reference.sum(1)
     lit = value > 1e-3 * value.max()
@@ -91,7 +92,7 @@ def measure(result, options, reference, occluder=None, ref=None):
     return seconds, {
         "rmse": float(np.sqrt(np.mean(relative**2))),
         "max": float(relative.max()),
-        "max_bound": float((bound[lit] / value[lit]).max()),
+        "max_bound": float((bound[lit] / np.maximum(second.unoccluded[lit], 1e-300)).max()),
         "chosen": info["method"],
         "rays": info.get("visibility", {}).get("rays", 0),
         "ray_seconds": info.get("visibility", {}).get("ray_seconds", 0.0),

@@ -90,9 +90,14 @@ def lift_points(position, normal, triangle, centroids, centre, size, offset, out
 
 @njit(parallel=True, cache=True)
 def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
-              extremes, vpl_position, vpl_normal, vpl_end, start, unit, length):
+              extremes, vpl_position, vpl_normal, vpl_end, vpl_area, start, unit, length, weight):
     """The segments node_ray_masks chose, pair i's from row first_ray[i] on, in bit order,
-    between ends already lifted (texel_end, vpl_end, from lift_points)."""
+    between ends already lifted (texel_end, vpl_end, from lift_points); weight[row] the
+    geometric term cos θp cos θc / (d² + A / pi) of the texel and the ray's quantile VPL (1 for
+    the first-target ray). Quantile VPLs are drawn by their flux, so weighing each arriving
+    ray by its geometric term estimates the share of the node's light that arrives, not the
+    share of its flux: a node seen at a grazing angle, its near half visible and its far half
+    blocked, gives most of its light through the near half."""
     samples = quantile_vpl.shape[1]
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
@@ -103,8 +108,15 @@ def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_
             if s == 0:
                 k = _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position,
                                   vpl_normal)
+                weight[row] = 1.0
             else:
                 k = quantile_vpl[m, s - 1]
+                dx, dy, dz = (vpl_position[k, 0] - texel_position[t, 0], vpl_position[k, 1] - texel_position[t, 1],
+                              vpl_position[k, 2] - texel_position[t, 2])
+                d2 = dx * dx + dy * dy + dz * dz
+                cp = texel_normal[t, 0] * dx + texel_normal[t, 1] * dy + texel_normal[t, 2] * dz
+                cc = -(vpl_normal[k, 0] * dx + vpl_normal[k, 1] * dy + vpl_normal[k, 2] * dz)
+                weight[row] = max(cp, 0.0) * max(cc, 0.0) / max(d2 * (d2 + vpl_area[k] / math.pi), 1e-300)
             _store(row, texel_end[t, 0], texel_end[t, 1], texel_end[t, 2], vpl_end[k, 0], vpl_end[k, 1],
                    vpl_end[k, 2], start, unit, length)
             row += 1
@@ -128,16 +140,18 @@ def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, 
 
 
 @njit(parallel=True, cache=True)
-def ray_shares(first_ray, blocked, share):
-    """share[i]: the fraction of pair i's rays (rows first_ray[i] to first_ray[i + 1]) that
-    arrive."""
+def ray_shares(first_ray, blocked, weight, share):
+    """share[i]: the weighted fraction of pair i's rays (rows first_ray[i] to first_ray[i + 1])
+    that arrive, each weighing weight[row] (all alike where those add up to 0)."""
     for i in prange(share.shape[0]):
         a, b = first_ray[i], first_ray[i + 1]
-        seen = 0
+        total, seen, arrived = 0.0, 0.0, 0
         for r in range(a, b):
+            total += weight[r]
             if not blocked[r]:
-                seen += 1
-        share[i] = seen / (b - a)
+                seen += weight[r]
+                arrived += 1
+        share[i] = seen / total if total > 0.0 else arrived / (b - a)
 
 
 @njit(cache=True, inline="always")

@@ -274,6 +274,11 @@ def _heap_pop(keys, items, lows, highs, size):
 
 
 BATCH = 16 * BLOCK  # cut entries (representatives or single VPLs) evaluated together
+# With visibility's estimates a batch entry also carries its unoccluded and error weights
+# (rows 10, 11), and a texel's accumulator the unoccluded sum, the agreed nodes' expected
+# error and the mixed nodes' variance (columns 3, 4, 5).
+ESTIMATE_ROWS = 12
+ESTIMATE_COLUMNS = 6
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
@@ -282,13 +287,20 @@ def _flush(batch, n, texel_position, texel_normal, texel_order, first, count, ce
     float32, positions relative to the tile's centre) to every texel of the tile with the exact
     gather's terms, in its manner: float32 over blocks of BLOCK entries with a constant trip
     count (LLVM vectorizes it 16 wide), the block sums in float64. Offsets from the tile's
-    centre keep float32's digits where they matter, for a texel and a VPL close together."""
+    centre keep float32's digits where they matter, for a texel and a VPL close together.
+
+    With visibility's estimates (acc has ESTIMATE_COLUMNS columns, batch ESTIMATE_ROWS rows),
+    the entries' unoccluded weight (row 10) and error weight (row 11) are summed into columns
+    3 and 4 as well."""
     padded = -(-n // BLOCK) * BLOCK
+    rows = batch.shape[0]
     for k in range(n, padded):  # pad the last block with entries that weigh nothing
-        for row in range(10):
+        for row in range(rows):
             batch[row, k] = 1.0 if row == 9 else 0.0
+    estimates = acc.shape[1] > 3
     bx, by, bz, bnx, bny, bnz = batch[0], batch[1], batch[2], batch[3], batch[4], batch[5]
     bw0, bw1, bw2, ba = batch[6], batch[7], batch[8], batch[9]
+    bu, be = batch[rows - 2], batch[rows - 1]  # the unoccluded and error weights, with estimates
     zero = np.float32(0.0)
     physical = seed_exponent == 0.0
     half_exponent = np.float32(0.5 * seed_exponent)
@@ -299,33 +311,58 @@ def _flush(batch, n, texel_position, texel_normal, texel_order, first, count, ce
         py = np.float32(texel_position[i, 1] - centre[1])
         pz = np.float32(texel_position[i, 2] - centre[2])
         nx, ny, nz = np.float32(texel_normal[i, 0]), np.float32(texel_normal[i, 1]), np.float32(texel_normal[i, 2])
-        a0, a1, a2 = 0.0, 0.0, 0.0
+        a0, a1, a2, a3, a4 = 0.0, 0.0, 0.0, 0.0, 0.0
         for block in range(padded // BLOCK):
             base = block * BLOCK
-            s0, s1, s2 = zero, zero, zero
-            for jj in range(BLOCK):
-                k = base + jj
-                if physical:
-                    g = physical_term(px, py, pz, zero, zero, zero, nx, ny, nz, bx[k], by[k], bz[k], zero, zero,
-                                       zero, bnx[k], bny[k], bnz[k], ba[k])
-                else:
-                    g = seed_term(px, py, pz, zero, zero, zero, nx, ny, nz, bx[k], by[k], bz[k], zero, zero, zero,
-                                   bnx[k], bny[k], bnz[k], half_exponent)
-                s0 += bw0[k] * g
-                s1 += bw1[k] * g
-                s2 += bw2[k] * g
+            s0, s1, s2, s3, s4 = zero, zero, zero, zero, zero
+            if estimates:
+                for jj in range(BLOCK):
+                    k = base + jj
+                    g = _entry_term(physical, px, py, pz, nx, ny, nz, bx[k], by[k], bz[k], bnx[k], bny[k], bnz[k],
+                                    ba[k], half_exponent)
+                    s0 += bw0[k] * g
+                    s1 += bw1[k] * g
+                    s2 += bw2[k] * g
+                    s3 += bu[k] * g
+                    s4 += be[k] * g
+            else:
+                for jj in range(BLOCK):
+                    k = base + jj
+                    g = _entry_term(physical, px, py, pz, nx, ny, nz, bx[k], by[k], bz[k], bnx[k], bny[k], bnz[k],
+                                    ba[k], half_exponent)
+                    s0 += bw0[k] * g
+                    s1 += bw1[k] * g
+                    s2 += bw2[k] * g
             a0 += s0
             a1 += s1
             a2 += s2
+            a3 += s3
+            a4 += s4
         acc[j, 0] += a0 * scale
         acc[j, 1] += a1 * scale
         acc[j, 2] += a2 * scale
+        if estimates:
+            acc[j, 3] += a3 * scale
+            acc[j, 4] += a4 * scale
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _entry_term(physical, px, py, pz, nx, ny, nz, x, y, z, mx, my, mz, a, half_exponent):
+    """The exact gather's term of a texel (p, n) and a batch entry (offsets from the tile centre)."""
+    zero = np.float32(0.0)
+    if physical:
+        return physical_term(px, py, pz, zero, zero, zero, nx, ny, nz, x, y, z, zero, zero, zero, mx, my, mz, a)
+    return seed_term(px, py, pz, zero, zero, zero, nx, ny, nz, x, y, z, zero, zero, zero, mx, my, mz, half_exponent)
 
 
 @njit(cache=True, error_model="numpy")
-def _add_entry(batch, n, x, y, z, nx, ny, nz, w0, w1, w2, a):
+def _add_entry(batch, n, x, y, z, nx, ny, nz, w0, w1, w2, a, u, e):
+    """Queue one entry; u (unoccluded weight) and e (error weight) only where the batch has
+    the estimates' rows."""
     batch[0, n], batch[1, n], batch[2, n], batch[3, n], batch[4, n] = x, y, z, nx, ny
     batch[5, n], batch[6, n], batch[7, n], batch[8, n], batch[9, n] = nz, w0, w1, w2, a
+    if batch.shape[0] == ESTIMATE_ROWS:
+        batch[10, n], batch[11, n] = u, e
     return n + 1
 
 
@@ -440,16 +477,22 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_cou
 
 @njit(parallel=True, cache=True)
 def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, visible, mixed_start,
-                 texel_masks, tile_error, out, bound):
+                 texel_masks, texel_square_error, agreed_share, tile_error, out, bound, estimates):
     """Evaluate the cuts tree_cut found for `group`: node k of tile g counts times visible[g, k]
     (the share of it the tile sees) for every texel, or, where that is -1, times each texel j's
-    own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k)."""
+    own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k),
+    whose squared error is texel_square_error[row, j] in expectation.
+
+    estimates (N, 3) gets per texel, channels added: the unoccluded sum of the cut; the
+    expected visibility error of the nodes whose probes agreed, agreed_share[g] of each one's
+    unoccluded light (tile g's); and the mixed nodes' expected squared error, each one's light
+    squared times that of its share."""
     tile_start = tiles.tile_start
     n = group.shape[0]
     max_count = _max_tile(tile_start)
     for chunk in prange(n_chunks):
-        batch = np.empty((10, BATCH), dtype=np.float32)
-        acc = np.empty((max_count, 3))
+        batch = np.empty((ESTIMATE_ROWS, BATCH), dtype=np.float32)
+        acc = np.empty((max_count, ESTIMATE_COLUMNS))
         for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             t = group[g]
             acc[:tile_start[t + 1] - tile_start[t]] = 0.0
@@ -459,45 +502,52 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
                 m = cut_nodes[g, k]
                 share = visible[g, k]
                 if share < 0.0:
-                    _add_masked(m, cut_exact[g, k], texel_masks[row], tiles, tree, params, t, acc)
+                    _add_masked(m, cut_exact[g, k], texel_masks[row], texel_square_error[row], tiles, tree, params, t,
+                                acc)
                     row += 1
-                elif share == 0.0:
-                    continue
-                elif cut_exact[g, k]:
-                    n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share)
+                elif cut_exact[g, k]:  # blocked nodes too: their light is in the unoccluded sum
+                    n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, agreed_share[g])
                 else:
-                    n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc, share)
+                    n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc, share,
+                                                  agreed_share[g])
             _finish_tile(t, tiles, params, batch, n_batch, acc, tile_error[g], out, bound)
+            first = tile_start[t]
+            for j in range(tile_start[t + 1] - first):
+                i = tiles.texel_order[first + j]
+                estimates[i, 0], estimates[i, 1], estimates[i, 2] = acc[j, 3], acc[j, 4], acc[j, 5]
 
 
 @njit(cache=True, error_model="numpy")
-def _add_masked(m, exact, mask, tiles, tree, params, t, acc):
+def _add_masked(m, exact, mask, square_error, tiles, tree, params, t, acc):
     """Node m (its VPLs, or its representative) for the texels of tile t, times each one's
-    share of it in `mask`."""
+    share of it in `mask`, with the estimates (see evaluate_cut)."""
     texel_position, texel_normal, texel_order, tile_start = (tiles.texel_position, tiles.texel_normal,
                                                              tiles.texel_order, tiles.tile_start)
     weight_sum, cone_axis, rep_position, rep_disk = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_disk
     seed_exponent = params.seed_exponent
     first = tile_start[t]
     for j in range(tile_start[t + 1] - first):
-        if mask[j] == 0.0:
-            continue
         i = texel_order[first + j]
         px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
         nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
+        c0, c1, c2 = 0.0, 0.0, 0.0
         if exact:
             for k in range(tree.vpl_start[m], tree.vpl_stop[m]):
                 qx, qy, qz, mx, my, mz, w0, w1, w2, a = _vpl(tree, k)
-                g = mask[j] * _term(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz, a, seed_exponent)
-                acc[j, 0] += w0 * g
-                acc[j, 1] += w1 * g
-                acc[j, 2] += w2 * g
+                g = _term(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz, a, seed_exponent)
+                c0 += w0 * g
+                c1 += w1 * g
+                c2 += w2 * g
         else:
-            g = mask[j] * _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
-                                cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
-            acc[j, 0] += weight_sum[m, 0] * g
-            acc[j, 1] += weight_sum[m, 1] * g
-            acc[j, 2] += weight_sum[m, 2] * g
+            g = _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
+                      cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
+            c0, c1, c2 = weight_sum[m, 0] * g, weight_sum[m, 1] * g, weight_sum[m, 2] * g
+        acc[j, 0] += mask[j] * c0
+        acc[j, 1] += mask[j] * c1
+        acc[j, 2] += mask[j] * c2
+        light = c0 + c1 + c2
+        acc[j, 3] += light
+        acc[j, 5] += light * light * square_error[j]
 
 
 @njit(cache=True)
@@ -515,16 +565,19 @@ def _heap_scratch():
 
 
 @njit(cache=True, error_model="numpy")
-def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc, share=1.0):
-    """Queue node m's VPLs (times `share`, the part of them seen) for exact evaluation,
-    flushing full batches; return the batch size."""
+def _add_node_vpls(m, tiles, tree, params, t, batch, n, acc, share=1.0, error_share=0.0):
+    """Queue node m's VPLs (times `share`, the part of them seen; and, with the estimates' rows,
+    unoccluded and times error_share) for exact evaluation, flushing full batches; return the
+    batch size."""
     c = tiles.centre[t]
     for k in range(tree.vpl_start[m], tree.vpl_stop[m]):
         if n == BATCH:
             _flush_tile(t, tiles, params, batch, n, acc)
             n = 0
         x, y, z, nx, ny, nz, w0, w1, w2, a = _vpl(tree, k)
-        n = _add_entry(batch, n, x - c[0], y - c[1], z - c[2], nx, ny, nz, share * w0, share * w1, share * w2, a)
+        light = w0 + w1 + w2
+        n = _add_entry(batch, n, x - c[0], y - c[1], z - c[2], nx, ny, nz, share * w0, share * w1, share * w2, a,
+                       light, error_share * light)
     return n
 
 
@@ -540,17 +593,18 @@ def _vpl(tree, k):
 
 
 @njit(cache=True, error_model="numpy")
-def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0):
+def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0, error_share=0.0):
     """Queue node m's representative (its weight sum times `share` at its mean position,
-    normal the cone axis)."""
+    normal the cone axis; with the estimates' rows, unoccluded and times error_share)."""
     weight_sum, cone_axis, rep_position, rep_disk = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_disk
     c = tiles.centre[t]
     if n == BATCH:
         _flush_tile(t, tiles, params, batch, n, acc)
         n = 0
+    light = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
     return _add_entry(batch, n, rep_position[m, 0] - c[0], rep_position[m, 1] - c[1], rep_position[m, 2] - c[2],
                       cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], share * weight_sum[m, 0],
-                      share * weight_sum[m, 1], share * weight_sum[m, 2], rep_disk[m])
+                      share * weight_sum[m, 1], share * weight_sum[m, 2], rep_disk[m], light, error_share * light)
 
 
 @njit(cache=True, error_model="numpy")
