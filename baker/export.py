@@ -1,4 +1,4 @@
-"""Stage 8, write: the lightmap as HDR EXR (OpenImageIO), a preview PNG, the JSON report.
+"""Stage 8, write: the lightmap as HDR EXR (OpenImageIO), PNGs (preview, masks), the JSON report.
 
 Every file is written beside its target under a temporary name and renamed into place, so a
 failed bake never leaves a half-written output.
@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path, atomic_write_bytes
+from .basecolor import LUMINANCE, linear_to_srgb
 from .errors import ExportError
 
 HALF_MAX = 65504.0
@@ -25,6 +26,8 @@ EXR_ATTRIBUTES = {
     "baker:encoding": "linear RGB, not multiplied by albedo; outgoing radiance = albedo / pi * E",
     "baker:uv": "glTF TEXCOORD_1; uv (0,0) is the left edge of the top row, v grows downwards",
 }
+# The header attribute that says what the lightmap holds (--lightmap-content).
+EXR_CONTENT = "baker:content"
 
 
 def choose_exr_format(image: np.ndarray, covered: np.ndarray, prefer_half: bool) -> tuple[str, str]:
@@ -85,32 +88,29 @@ def read_exr(path: str | Path) -> tuple[np.ndarray, dict]:
 def write_preview_png(path: str | Path, image: np.ndarray, covered: np.ndarray) -> float:
     """A tone-mapped sRGB PNG for people: exposure puts the 99th percentile of covered texels
     at white, then Reinhard. Returns the exposure used."""
-    from io import BytesIO
-
-    from PIL import Image
-
-    luminance = image[covered] @ np.array([0.2126, 0.7152, 0.0722]) if covered.any() else np.zeros(1)
+    luminance = image[covered] @ LUMINANCE if covered.any() else np.zeros(1)
     white = float(np.percentile(luminance, 99)) if luminance.size else 0.0
     exposure = 1.0 / white if white > 0 else 1.0
     mapped = image * exposure
     mapped = mapped / (1.0 + mapped) * 2.0  # Reinhard, rescaled so exposure 1 maps to 1
-    encoded = np.where(mapped <= 0.0031308, 12.92 * mapped, 1.055 * np.power(np.clip(mapped, 0, None), 1 / 2.4) - 0.055)
-    pixels = (np.clip(encoded, 0, 1) * 255 + 0.5).astype(np.uint8)
-    buffer = BytesIO()
-    Image.fromarray(pixels).save(buffer, format="PNG")
-    atomic_write_bytes(path, buffer.getvalue())
+    atomic_write_bytes(path, png_bytes(np.rint(linear_to_srgb(mapped) * 255).astype(np.uint8)))
     return exposure
 
 
 def write_mask_png(path: str | Path, mask: np.ndarray) -> None:
     """An (H, W) bool mask as a black-and-white PNG."""
+    atomic_write_bytes(path, png_bytes(np.where(mask, 255, 0).astype(np.uint8)))
+
+
+def png_bytes(pixels: np.ndarray) -> bytes:
+    """(H, W), (H, W, 3) or (H, W, 4) uint8 pixels as PNG bytes, as they are (no colour chunks)."""
     from io import BytesIO
 
     from PIL import Image
 
     buffer = BytesIO()
-    Image.fromarray(np.where(mask, 255, 0).astype(np.uint8)).save(buffer, format="PNG")
-    atomic_write_bytes(path, buffer.getvalue())
+    Image.fromarray(np.ascontiguousarray(pixels)).save(buffer, format="PNG", compress_level=9)
+    return buffer.getvalue()
 
 
 def write_report(path: str | Path, report: dict) -> None:
