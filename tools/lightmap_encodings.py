@@ -84,7 +84,8 @@ def main() -> None:
     args = parser.parse_args()
     rows = []
     for asset in sorted((ROOT / "assets").glob("*.glb")):
-        result = baker.bake(asset, baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution))
+        options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution)
+        result = baker.bake(asset, options)
         image, covered = result.lightmap.astype(np.float32).astype(np.float64), result.texels.covered
         lit = lit_texels(image, covered)
         luminance = image @ np.array([0.2126, 0.7152, 0.0722])
