@@ -14,7 +14,7 @@ import warnings
 from pathlib import Path
 
 from .errors import BakeError, BakeWarning, OptionsError
-from .options import BakeOptions
+from .options import BakeOptions, OutputOptions
 from .pipeline import bake, check_output_paths, write_outputs
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--float", action="store_true",
                         help="write 32-bit float instead of half float")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    for f in dataclasses.fields(BakeOptions):
+    for f in dataclasses.fields(BakeOptions) + dataclasses.fields(OutputOptions):
         help_text = f.metadata.get("help")
         if help_text is None:
             continue
@@ -95,6 +95,8 @@ def _run(argv) -> int:
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     options = BakeOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(BakeOptions)
                              if hasattr(args, f.name)}).validated()
+    output = OutputOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(OutputOptions)}).validated(
+        options.lightmap_content)
     if args.out.suffix.lower() != ".exr":
         raise OptionsError(f"--out must name an .exr file, got {args.out}")
     out_mesh = None if args.no_mesh else (args.out_mesh or args.out.with_suffix(".glb"))
@@ -124,18 +126,25 @@ def _run(argv) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BakeWarning)
         result = bake(args.asset, options, lights_file=args.lights, progress=progress)
-    for warning in caught:  # one line each, even with --quiet: the bake differs from what was asked
-        if issubclass(warning.category, BakeWarning):
-            print(f"bake: warning: {warning.message}", file=sys.stderr)
+    _print_warnings(caught)
     if args.compare_reference:
         result.report["reference"] = _compare_reference(result, args.reference_samples, args.reference_texels)
-    report = write_outputs(result, args.out, out_mesh=out_mesh, report=args.report,
-                           preview=args.preview, half=not args.float, error_images=args.error_images)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BakeWarning)
+        report = write_outputs(result, args.out, out_mesh=out_mesh, report=args.report, preview=args.preview,
+                               half=not args.float, error_images=args.error_images, output=output)
+    _print_warnings(caught)
     if progress:
         lm = report["lightmap"]
         print(f"bake: wrote {args.out} ({lm['width']}x{lm['height']}, {report['outputs']['lightmap_format']}, "
               f"{lm['texels_covered']} texels baked)" + (f" and {out_mesh}" if out_mesh else ""), file=sys.stderr)
     return EXIT_OK
+
+
+def _print_warnings(caught) -> None:
+    for warning in caught:  # one line each, even with --quiet: the bake differs from what was asked
+        if issubclass(warning.category, BakeWarning):
+            print(f"bake: warning: {warning.message}", file=sys.stderr)
 
 
 def _compare_reference(result, samples: int, texels: int) -> dict:

@@ -28,6 +28,9 @@ DECODE = ("RGBE8 in an RGBA PNG (no colour space: the bytes as they are): linear
           "(R, G, B) * 2^(A - 136) where A > 0, else 0; R, G, B, A are the 8-bit channel values "
           "(0..255); decode each texel, then filter the decoded values (bilinear, clamp to edge), "
           "never the encoded bytes; multiply by the material's MOZ_lightmap intensity")
+# The same, short enough to repeat in every material's MOZ_lightmap.
+DECODE_SHORT = ("(r, g, b) = (R, G, B) * 2^(A - 136) where A > 0, else 0, from the PNG's 8-bit values; "
+                "filter after decoding")
 _EXPONENT_BIAS = 128
 _SMALLEST = 2.0 ** -128  # below this a texel is stored as black (A = 0)
 _LARGEST = 2.0 ** 126  # A = 255 holds up to 2^127

@@ -16,6 +16,8 @@ from .errors import OptionsError
 GATHERS = ("naive", "exact", "intensity", "distance", "tree", "auto")
 VISIBILITIES = ("none", "embree", "auto")
 SHADOWS = ("auto", "shadowmap", "embree")
+LIGHTMAP_CONTENTS = ("all", "indirect")
+BAKE_INTO = ("lightmap", "basecolor")
 
 
 @dataclass(frozen=True)
@@ -137,6 +139,12 @@ class BakeOptions:
         default=8192,
         metadata={"help": "largest lightmap side --texel-density may lead to"},
     )
+    lightmap_content: str = field(
+        default="all",
+        metadata={"help": "all: direct + indirect light (the baked asset then drops the lights it baked, "
+                  "unless --keep-lights); indirect: the second bounce alone, for engines that draw "
+                  "direct light and shadows in real time (the lights stay)", "choices": LIGHTMAP_CONTENTS},
+    )
 
     def validated(self) -> "BakeOptions":
         """Return self when every option is in range; raise OptionsError naming the first that is not."""
@@ -191,6 +199,10 @@ class BakeOptions:
         _require(0 < self.exp <= 16, f"--exp must be above 0 and at most 16, got {self.exp}")
         if self.nc is not None:
             _require(0 < self.nc < float("inf"), f"--nc must be a positive number, got {self.nc}")
+        _require(self.lightmap_content in LIGHTMAP_CONTENTS,
+                 f"--lightmap-content must be all or indirect, got {self.lightmap_content!r}")
+        _require(self.lightmap_content == "all" or self.bounces == 2,
+                 "--lightmap-content indirect is the second bounce: it needs --bounces 2")
         return self
 
     def as_dict(self) -> dict:
@@ -205,3 +217,39 @@ class BakeOptions:
 def _require(condition: bool, message: str) -> None:
     if not condition:
         raise OptionsError(message)
+
+
+@dataclass(frozen=True)
+class OutputOptions:
+    """How the baked asset carries the light; they change no texel of the lightmap EXR."""
+
+    bake_into: str = field(
+        default="lightmap",
+        metadata={"help": "lightmap: the baked asset's materials keep their PBR look and read the "
+                  "lightmap through MOZ_lightmap (an RGBE8 PNG on TEXCOORD_1); basecolor: for viewers "
+                  "with no lightmap support, each material becomes unlit (KHR_materials_unlit) with a "
+                  "baseColor texture on TEXCOORD_1 of albedo x E / pi, times --exposure, sRGB",
+                  "choices": BAKE_INTO},
+    )
+    exposure: float | None = field(
+        default=None,
+        metadata={"help": "multiplier of the outgoing radiance albedo x E / pi before it is clipped to "
+                  "[0, 1] and sRGB-encoded (three.js's linear tone mapping): for --bake-into basecolor, "
+                  "and the viewer's starting exposure; default: the brightest hundredth of the lit "
+                  "texels reach white"},
+    )
+    keep_lights: bool = field(
+        default=False,
+        metadata={"help": "with --lightmap-content all, keep the baked lights in the baked asset "
+                  "(a viewer then lights those surfaces twice: in the lightmap and in real time)"},
+    )
+
+    def validated(self, lightmap_content: str = "all") -> "OutputOptions":
+        """Return self when every option is in range and fits what the lightmap holds."""
+        _require(self.bake_into in BAKE_INTO, f"--bake-into must be lightmap or basecolor, got {self.bake_into!r}")
+        if self.exposure is not None:
+            _require(0 < self.exposure < float("inf"), f"--exposure must be a positive number, got {self.exposure}")
+        _require(self.bake_into != "basecolor" or lightmap_content == "all",
+                 "--bake-into basecolor needs --lightmap-content all: an unlit material shows no "
+                 "real-time light")
+        return self

@@ -17,17 +17,20 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
+from .basecolor import auto_exposure, baked_basecolor, outgoing_radiance
 from .dilate import dilate
 from .direct import direct_light
 from .atomic import atomic_path
 from .errors import BakeError, BakeWarning, ExportError, OptionsError, UnwrapError
-from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_mask_png, write_preview_png, write_report
+from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
+                     write_preview_png, write_report)
 from .gather import indirect_light
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
-from .gltf_export import baked_gltf
+from .gltf_export import CONTENTS, BakedLight, baked_gltf
 from .light_gbuffer import LightGBuffers, build_light_gbuffers
-from .options import BakeOptions
+from .lightmap_png import decode_rgbe, read_png_rgba, relative_error, rgbe_png_bytes
+from .options import BakeOptions, OutputOptions
 from .scene import Scene, load_scene
 from .unwrap import Atlas, unwrap
 from .visibility import Occluder, embree_missing
@@ -45,7 +48,8 @@ class BakeResult:
     direct: np.ndarray  # (N, 3) float64 direct irradiance per covered texel
     indirect: np.ndarray  # (N, 3) float64 second-bounce irradiance per covered texel
     indirect_bound: np.ndarray  # (N,) float64 certified bound of the gather's error (channel sum)
-    lightmap: np.ndarray  # (H, W, 3) float64 direct + indirect irradiance, dilated into the padding
+    lightmap: np.ndarray  # (H, W, 3) float64 irradiance (direct + indirect, or indirect: the
+    #                      options' lightmap_content), dilated into the padding
     report: dict = field(default_factory=dict)
 
 
@@ -117,13 +121,15 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
+    stored = indirect if options.lightmap_content == "indirect" else total
     with timer.stage("dilate"):
-        lightmap, dilated = dilate(texels.to_image(total), texels.covered)
+        lightmap, dilated = dilate(texels.to_image(stored), texels.covered)
     if second_bounce:
         gather_info["error_bound"] = _relative_bound(indirect, indirect_bound)
     report = _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
                      dilated, timer.timings)
     report["direct_light"] = shadows
+    report["lightmap"]["content"] = CONTENTS[options.lightmap_content]
     return BakeResult(scene, atlas, texels, light_gbuffers, direct, indirect, indirect_bound, lightmap, report)
 
 
@@ -145,9 +151,11 @@ def _occluder(soup, scene, options, second_bounce):
 
 def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | None = None,
                   report: str | Path | None = None, preview: str | Path | None = None,
-                  half: bool = True, error_images: bool = False) -> dict:
+                  half: bool = True, error_images: bool = False, output: OutputOptions = OutputOptions()) -> dict:
     """Write the lightmap EXR and, where asked, the baked GLB, a preview PNG and the report.
 
+    output: how the baked GLB carries the light (`OutputOptions`: lightmap or basecolor form,
+    exposure, whether baked lights are kept).
     error_images: also `<out>.bound.exr`, every texel's certified error bound of the second
     bounce relative to its indirect irradiance (one channel), and `<out>.approximated.png`,
     white where the tree gather approximated part of a texel's light.
@@ -157,9 +165,12 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
     was written.
     """
     out = Path(out)
+    content = result.report["options"]["lightmap_content"]
+    output = output.validated(content)
     started = time.perf_counter()
     pixel_format, why = choose_exr_format(result.lightmap, result.texels.covered, half)
-    attributes = dict(EXR_ATTRIBUTES, **{"baker:version": __version__, "baker:asset": result.scene.source.name})
+    attributes = dict(EXR_ATTRIBUTES, **{"baker:version": __version__, "baker:asset": result.scene.source.name,
+                                         EXR_CONTENT: CONTENTS[content]})
     written = {"lightmap": str(out), "lightmap_format": pixel_format, "lightmap_format_reason": why}
     full = dict(result.report, outputs=written)
     with contextlib.ExitStack() as outputs:
@@ -167,8 +178,14 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
         if out_mesh is not None:
             out_mesh = Path(out_mesh)
             uri = os.path.relpath(out.resolve(), out_mesh.resolve().parent).replace(os.sep, "/")
-            baked_gltf(result.scene, result.atlas, uri).write(outputs.enter_context(atomic_path(out_mesh)))
+            light = _baked_light(result, uri, pixel_format, content, output)
+            builder, summary = baked_gltf(result.scene, result.atlas, light)
+            builder.write(outputs.enter_context(atomic_path(out_mesh)))
+            for warning in summary.pop("warnings"):
+                warnings.warn(warning, BakeWarning, stacklevel=2)
+                full.setdefault("warnings", []).append(warning)
             written["mesh"] = str(out_mesh)
+            written["mesh_light"] = dict(summary, exposure=light.exposure, encoding_error=light.encoding_error)
         if preview is not None:
             tmp = outputs.enter_context(atomic_path(preview))
             written["preview"] = str(preview)
@@ -186,6 +203,23 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
         if report is not None:
             write_report(outputs.enter_context(atomic_path(report)), full)
     return full
+
+
+def _baked_light(result: BakeResult, master: str, pixel_format: str, content: str,
+                 output: OutputOptions) -> BakedLight:
+    """The light the baked GLB carries: the lightmap as RGBE8 (encoded from the values the
+    EXR holds, with its decoded error against them), or the basecolor atlas."""
+    texels = result.texels
+    rows, cols = texels.texel_index.T
+    exposure = output.exposure or auto_exposure(outgoing_radiance(texels.albedo, result.lightmap[rows, cols]))
+    common = dict(form=output.bake_into, content=content, master=master, exposure=exposure,
+                  keep_lights=output.keep_lights)
+    if output.bake_into == "basecolor":
+        return BakedLight(basecolor_png=png_bytes(baked_basecolor(texels, result.lightmap, exposure)), **common)
+    stored = result.lightmap.astype(np.float16 if pixel_format == "half" else np.float32).astype(np.float64)
+    png = rgbe_png_bytes(stored)
+    error = relative_error(decode_rgbe(read_png_rgba(png)), stored, texels.covered)
+    return BakedLight(lightmap_png=png, encoding_error=error, **common)
 
 
 def error_image_paths(out: str | Path) -> tuple[Path, Path]:

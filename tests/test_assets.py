@@ -70,9 +70,10 @@ def test_real_asset_bakes(tmp_path, sun_file, relative, has_lights):
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["lightmap"]["texels_covered"] > 0
     assert report["lightmap"]["texels_unlit"] < report["lightmap"]["texels_covered"]
-    # The baked asset loads back with lightmap UVs on every primitive.
+    # The baked asset loads back with lightmap UVs on every primitive (its own lights, in the
+    # lightmap, are dropped: the sun lights the second bake).
     baked = baker.bake(tmp_path / "lm.glb", baker.BakeOptions(resolution=32, light_resolution=32),
-                       lights_file=None if has_lights else sun_file)
+                       lights_file=sun_file)
     assert baked.atlas.source == "TEXCOORD_1"
 
 

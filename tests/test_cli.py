@@ -40,6 +40,12 @@ def _glb_with(tmp_path, name, positions, indices=(0, 1, 2), mode=4, lights=True)
     return path
 
 
+def _sun(tmp_path):
+    path = tmp_path / "sun.json"
+    path.write_text(json.dumps({"lights": [{"type": "directional", "direction": [0, -1, 0]}]}))
+    return path
+
+
 def _bad_inputs(tmp_path):
     """(name, asset path, extra args, expected fragment of the message)."""
     good = ASSETS / "cornell_box.glb"
@@ -107,11 +113,13 @@ def test_a_bake_writes_lightmap_mesh_and_report(tmp_path):
     assert set(report["timings_s"]) >= {"load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "write"}
     assert report["scene"]["triangles"] == 34 and report["lightmap"]["texels_covered"] > 0
     assert report["lights"][0]["vpls"] > 0 and report["options"]["resolution"] == 64
-    # The baked mesh carries the lightmap's TEXCOORD_1 and names the lightmap.
-    baked = load_scene(tmp_path / "lm.glb")
+    # The baked mesh carries the lightmap's TEXCOORD_1, names the lightmap and, its light
+    # being in the lightmap, no longer the lamp.
+    baked = load_scene(tmp_path / "lm.glb", lights_file=_sun(tmp_path))
     assert all(inst.uv1 is not None for inst in baked.instances)
-    assert baked.document.gltf["extras"]["baker"]["lightmap"] == "lm.exr"
-    assert baked.triangle_count == 34 and len(baked.lights) == 1
+    extras = baked.document.gltf["extras"]["baker"]
+    assert extras["lightmap"] == "lm.exr" and extras["lights_dropped"] == ["ceiling_lamp"]
+    assert baked.triangle_count == 34 and [light.name for light in baked.lights] == ["sun[0]"]
 
 
 def test_exr_rows_are_the_texel_rows_of_the_gltf_uv_convention(tmp_path):
@@ -129,8 +137,9 @@ def test_exr_rows_are_the_texel_rows_of_the_gltf_uv_convention(tmp_path):
 
 
 def test_baked_mesh_reproduces_the_atlas(tmp_path):
-    """Re-baking the baked GLB (which keeps its TEXCOORD_1) gives the same lightmap."""
-    assert main([str(ASSETS / "cornell_box.glb"), "--out", str(tmp_path / "a.exr"), *SMALL, "--float"]) == 0
+    """Re-baking the baked GLB (which keeps its TEXCOORD_1, and here its light) gives the same lightmap."""
+    assert main([str(ASSETS / "cornell_box.glb"), "--out", str(tmp_path / "a.exr"), *SMALL, "--float",
+                 "--keep-lights"]) == 0
     assert main([str(tmp_path / "a.glb"), "--out", str(tmp_path / "b.exr"), "--no-mesh", *SMALL, "--float"]) == 0
     a, _ = read_exr(tmp_path / "a.exr")
     b, _ = read_exr(tmp_path / "b.exr")
