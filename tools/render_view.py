@@ -5,19 +5,25 @@
 Each pixel shows the outgoing radiance albedo / pi * E of the surface it sees, E read from the
 lightmap by a bilinear lookup at the surface's TEXCOORD_1, so seams and leaks show as they would
 in an engine. Pass the baked .glb (the one beside the lightmap) so TEXCOORD_1 is the baked one.
+The camera is tools/view.py's (vertical field of view --fov, square image, up +Y), and so are
+the colours: radiance times --exposure (default: the bake's, extras.baker.exposure), clipped,
+sRGB, so a screenshot of the viewer can be held against this render.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from baker.export import read_exr, write_preview_png  # noqa: E402
+from baker.basecolor import auto_exposure, tone_map_srgb8  # noqa: E402
+from baker.export import png_bytes, read_exr  # noqa: E402
 from baker.geometry import build_soup, surface_at  # noqa: E402
 from baker.kernels.light_raster import PERSPECTIVE, rasterize_views  # noqa: E402
 from baker.options import BakeOptions  # noqa: E402
@@ -25,8 +31,12 @@ from baker.scene import load_scene  # noqa: E402
 from baker.unwrap import unwrap  # noqa: E402
 
 
-def render(asset, lightmap_path, eye, target, size=512, fov_degrees=60.0, lights=None):
-    scene = load_scene(asset, lights)
+def render(asset, lightmap_path, eye, target, size=512, fov_degrees=60.0):
+    """(size, size, 3) outgoing radiance of the surface each pixel sees, and (size, size) hit mask."""
+    with tempfile.TemporaryDirectory() as folder:  # lights do not matter here, and a baked asset has none
+        placeholder = Path(folder) / "lights.json"
+        placeholder.write_text(json.dumps({"lights": [{"type": "directional", "direction": [0, -1, 0]}]}))
+        scene = load_scene(asset, placeholder)
     atlas = unwrap(scene, BakeOptions())
     if atlas.source != "TEXCOORD_1":
         raise SystemExit(f"{asset}: has no usable TEXCOORD_1; pass the baked .glb")
@@ -71,11 +81,22 @@ def main() -> None:
     parser.add_argument("--eye", type=float, nargs=3, required=True)
     parser.add_argument("--target", type=float, nargs=3, required=True)
     parser.add_argument("--size", type=int, default=512)
-    parser.add_argument("--fov", type=float, default=60.0)
+    parser.add_argument("--fov", type=float, default=60.0, help="vertical field of view in degrees")
+    parser.add_argument("--exposure", type=float, help="default: the bake's (extras.baker.exposure), "
+                        "else the brightest hundredth of the image at white")
     args = parser.parse_args()
     image, hit = render(args.asset, args.lightmap, args.eye, args.target, args.size, args.fov)
-    write_preview_png(args.out, image, hit)
+    exposure = args.exposure or baked_exposure(args.asset) or auto_exposure(image[hit])
+    args.out.write_bytes(png_bytes(tone_map_srgb8(image, exposure)))
     print(args.out)
+
+
+def baked_exposure(asset) -> float | None:
+    """The exposure a baked asset suggests (extras.baker.exposure), if it has one."""
+    from baker.gltf_document import read_gltf
+
+    extras = read_gltf(asset).gltf.get("extras", {})
+    return extras.get("baker", {}).get("exposure") if isinstance(extras, dict) else None
 
 
 if __name__ == "__main__":
