@@ -1,10 +1,10 @@
 """Dropping what nothing references from a one-buffer glTF, and renumbering the rest.
 
-After re-meshing, the input's meshes, their accessors and buffer views, and the images of
-textures no material reads any more are dead weight. `compact` keeps every node, scene,
-material, skin, animation, sampler, camera and light, follows their references to meshes,
-textures, images, accessors and buffer views, and keeps exactly those it reaches, in their
-order, with the binary rebuilt from the kept views alone.
+After re-meshing, the input's meshes, their accessors and buffer views, and the images and
+samplers of textures no material reads any more are dead weight. `compact` keeps every node,
+scene, material, skin, animation, camera and light, follows their references to meshes,
+textures, images, samplers, accessors and buffer views, and keeps exactly those it reaches, in
+their order, with the binary rebuilt from the kept views alone.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 # The kinds this pass drops when unreferenced; every other top-level array is kept whole.
-COMPACTED = ("meshes", "textures", "images", "accessors", "bufferViews")
+COMPACTED = ("meshes", "textures", "images", "samplers", "accessors", "bufferViews")
 # Kinds that are always kept, so their references are always followed.
 _ROOTS = ("nodes", "materials", "animations", "skins")
 _ALIGN = 4  # a kept view starts on a 4-byte boundary, so every accessor stays aligned
@@ -20,7 +20,7 @@ _ALIGN = 4  # a kept view starts on a 4-byte boundary, so every accessor stays a
 
 def compact(gltf: dict, data: bytes) -> tuple[dict, bytearray]:
     """(gltf, binary) of a glTF whose bufferViews all lie in `data` (buffer 0), without the
-    meshes, textures, images, accessors and bufferViews nothing kept references."""
+    meshes, textures, images, samplers, accessors and bufferViews nothing kept references."""
     live = {kind: set() for kind in COMPACTED}
     work = [(kind, i) for kind in _ROOTS for i in range(len(gltf.get(kind, [])))]
     while work:
@@ -88,6 +88,8 @@ def _references(kind: str, obj: dict) -> Iterator[tuple[dict, str, str, int]]:
     elif kind == "textures":
         if "source" in obj:
             yield obj, "source", "images", obj["source"]
+        if "sampler" in obj:
+            yield obj, "sampler", "samplers", obj["sampler"]
         for extension in obj.get("extensions", {}).values():  # EXT_texture_webp, KHR_texture_basisu, ...
             if isinstance(extension, dict) and "source" in extension:
                 yield extension, "source", "images", extension["source"]
