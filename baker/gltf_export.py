@@ -36,7 +36,7 @@ import numpy as np
 from .gltf_compact import compact
 from .gltf_write import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GlbBuilder
 from .lightmap_png import DECODE, DECODE_SHORT, ENCODING
-from .scene import Scene, gpu_instance_matrices, primitive_attributes
+from .scene import Scene, primitive_attributes
 from .transforms import frame_around
 from .unwrap import Atlas
 
@@ -252,7 +252,7 @@ class _AttributeWriter:
                                for name, index in target.items()} for target in prim["targets"]]
         index_type = np.uint16 if len(source) <= 65535 else np.uint32  # 65535 is primitive restart
         out["indices"] = self._accessor(split.triangles.reshape(-1).astype(index_type), target=ELEMENT_ARRAY_BUFFER)
-        out["mode"] = 4
+        out.pop("mode", None)  # triangles, the default
         return out
 
     def _vertex_accessor(self, values, name: str, source: np.ndarray) -> int:
@@ -304,21 +304,25 @@ def _unit_normals(normals: np.ndarray, positions, triangles: np.ndarray, source:
 
 
 def _expand_gpu_instances(doc, nodes: list, new_meshes: dict) -> None:
-    """Replace each EXT_mesh_gpu_instancing node's mesh by one child node per instance."""
+    """Replace each EXT_mesh_gpu_instancing node's mesh by one child node per instance, placed
+    by the instance's translation, rotation and scale."""
     for node_index in sorted({n for n, g in new_meshes if g >= 0}):
         node = nodes[node_index]
-        instances = dict(gpu_instance_matrices(doc, doc.get("nodes")[node_index], np.eye(4)))
+        attributes = node["extensions"]["EXT_mesh_gpu_instancing"]["attributes"]
+        columns = {key.lower(): doc.accessor(attributes[key]) for key in ("TRANSLATION", "ROTATION", "SCALE")
+                   if key in attributes}
+        instances = {i: {key: [float(str(np.float32(v))) for v in values[i]] for key, values in columns.items()}
+                     for i in range(min(len(v) for v in columns.values()))}
         node.pop("mesh", None)
         node.get("extensions", {}).pop("EXT_mesh_gpu_instancing", None)
         if not node.get("extensions"):
             node.pop("extensions", None)
         children = node.setdefault("children", [])
-        for gpu, local in sorted(instances.items()):
+        for gpu, trs in sorted(instances.items()):
             if (node_index, gpu) not in new_meshes:
                 continue
             nodes.append({"name": f"{node.get('name', f'node{node_index}')}#{gpu}",
-                          "mesh": new_meshes[(node_index, gpu)],
-                          "matrix": local.T.reshape(-1).tolist()})
+                          "mesh": new_meshes[(node_index, gpu)], **trs})
             children.append(len(nodes) - 1)
 
 
@@ -444,20 +448,20 @@ def _place_lights(scene: Scene, gltf: dict, light: BakedLight) -> dict:
 
 
 def _default_scene_nodes(gltf: dict) -> list[int]:
-    """Every node of the default scene (the ones baker baked), roots first."""
+    """Every node of the default scene (the ones baker baked), in the document's order."""
     nodes = gltf.get("nodes", [])
     if gltf.get("scenes"):
         stack = list(gltf["scenes"][gltf.get("scene", 0)].get("nodes", []))
     else:
         children = {c for n in nodes for c in n.get("children", [])}
         stack = [i for i in range(len(nodes)) if i not in children]
-    seen = []
+    seen = set()
     while stack:
         index = stack.pop()
         if index not in seen:
-            seen.append(index)
+            seen.add(index)
             stack.extend(nodes[index].get("children", []))
-    return seen
+    return sorted(seen)
 
 
 def _drop_unreferenced_lights(gltf: dict) -> None:
