@@ -35,7 +35,7 @@ _EXPONENT_BIAS = 128
 _SMALLEST = 2.0 ** -128  # below this a texel is stored as black (A = 0)
 _LARGEST = 2.0 ** 126  # A = 255 holds up to 2^127
 
-# Texels dimmer than this share of the median covered texel are not held to the figure.
+# Texels dimmer than this share of the median lit texel are not held to the figure.
 LIT_SHARE_OF_MEDIAN = 0.01
 
 
@@ -88,9 +88,10 @@ def read_png_rgba(blob: bytes) -> np.ndarray:
 
 def lit_texels(reference: np.ndarray, covered: np.ndarray) -> np.ndarray:
     """(H, W) bool: covered texels whose luminance is above LIT_SHARE_OF_MEDIAN of the median
-    covered texel's, the texels an encoding is held to."""
+    lit texel's (covered, luminance > 0), the texels an encoding is held to. (Of the median of
+    all covered texels, where more than half are dark: the threshold would be 0.)"""
     luminance = reference[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
-    values = luminance[covered]
+    values = luminance[covered & (luminance > 0)]
     if values.size == 0:
         return np.zeros(covered.shape, dtype=bool)
     return covered & (luminance > LIT_SHARE_OF_MEDIAN * float(np.median(values)))
