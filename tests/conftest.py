@@ -116,3 +116,155 @@ def scaled_asset(source: Path, target: Path, scale: float, intensity_factor: flo
             light["range"] *= scale
     builder.write(target)
     return target
+
+
+# Every bundled asset, and every shared real asset but the two that cannot bake, baked once for
+# the tests of the baked glTF (tests/test_gltf_output.py, tests/test_viewer.py) in both forms.
+NOT_BAKING = {"assimp_BadBoxes/BoxWithInfinites.glb": "infinite positions",
+              "meshopt_BoxMeshopt/BoxMeshopt.glb": "EXT_meshopt_compression"}
+# Assets whose charts need more room than the 128² the others bake at.
+LARGER = {"khronos_SimpleInstancing/SimpleInstancing.gltf": 256, "quaternius_modular_scifi/Props_Crate.glb": 256}
+FORMS = ("lightmap", "basecolor")
+
+
+class BakedAsset:
+    """One asset baked once, its outputs written in both forms beside one EXR."""
+
+    def __init__(self, name: str, source: Path, result, exr: Path, meshes: dict, reports: dict, lights_file):
+        self.name, self.source, self.result, self.exr = name, source, result, exr
+        self.meshes = meshes  # form -> baked .glb
+        self.reports = reports  # form -> write_outputs' report
+        self.lights_file = lights_file  # the sun it was lit with, or None (its own lights)
+
+    def __repr__(self):
+        return self.name
+
+
+def asset_sources() -> list[tuple[str, Path]]:
+    """(name, path) of every asset the baked-glTF tests bake: bundled, then shared real ones."""
+    sources = [(f"assets/{p.name}", p) for p in sorted(ASSETS.glob("*.glb"))]
+    if REAL_ASSETS.is_dir():
+        for path in sorted(REAL_ASSETS.rglob("*")):
+            name = path.relative_to(REAL_ASSETS).as_posix()
+            if path.suffix in (".glb", ".gltf") and name not in NOT_BAKING:
+                sources.append((name, path))
+    return sources
+
+
+@pytest.fixture(scope="session")
+def baked_assets(tmp_path_factory) -> list[BakedAsset]:
+    import json
+    import warnings
+
+    import baker
+    from baker.errors import SceneError
+    from baker.options import OutputOptions
+
+    folder = tmp_path_factory.mktemp("baked")
+    sun = folder / "sun.json"
+    sun.write_text(json.dumps({"lights": [{"type": "directional", "intensity": 1, "direction": [-0.3, -0.8, -0.5]}]}))
+    baked = []
+    for index, (name, source) in enumerate(asset_sources()):
+        stem = f"{index:02d}_{source.stem.replace(' ', '_')}"
+        options = baker.BakeOptions(resolution=LARGER.get(name, 128), light_resolution=64)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the assets' own quirks; tests/test_assets.py looks at them
+            try:
+                result, lights = baker.bake(source, options), None
+            except SceneError as exc:  # an asset without lights is lit by the sun
+                if "no light" not in str(exc):
+                    raise
+                result, lights = baker.bake(source, options, lights_file=sun), sun
+            exr = folder / f"{stem}.exr"
+            meshes = {form: folder / f"{stem}.{form}.glb" for form in FORMS}
+            reports = {form: baker.write_outputs(result, exr, out_mesh=meshes[form],
+                                                 output=OutputOptions(bake_into=form)) for form in FORMS}
+        baked.append(BakedAsset(name, source, result, exr, meshes, reports, lights))
+    return baked
+
+
+
+def _checker_png(colour_a, colour_b, size=8) -> bytes:
+    from baker.export import png_bytes
+
+    ij = np.add.outer(np.arange(size), np.arange(size)) % 2
+    return png_bytes(np.where(ij[..., None] == 0, colour_a, colour_b).astype(np.uint8))
+
+
+def write_structured_asset(path: Path) -> Path:
+    """A small level with what an artist's file has: several materials (two sharing one
+    texture, one with a normal map), a mesh of two primitives, nested nodes, one mesh placed
+    three times (once mirrored), two animations and a point light."""
+    from baker.gltf_write import ELEMENT_ARRAY_BUFFER, GlbBuilder
+    from baker.scene_builder import box, quad
+
+    gltf = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"name": "level", "nodes": [0]}],
+            "extensionsUsed": ["KHR_lights_punctual"]}
+    builder = GlbBuilder(gltf)
+
+    def primitive(geometry, material):
+        positions, triangles, normals = geometry
+        uv = (positions[:, [0, 2]] - positions[:, [0, 2]].min(0)) / 2.0 + positions[:, [1]] * 0.25
+        return {"attributes": {"POSITION": builder.add_accessor(positions.astype(np.float32), with_bounds=True),
+                               "NORMAL": builder.add_accessor(normals.astype(np.float32)),
+                               "TEXCOORD_0": builder.add_accessor(uv.astype(np.float32))},
+                "indices": builder.add_accessor(triangles.reshape(-1).astype(np.uint16), target=ELEMENT_ARRAY_BUFFER),
+                "material": material}
+
+    images = [_checker_png((200, 60, 40), (230, 220, 200)), _checker_png((128, 128, 255), (140, 140, 255))]
+    gltf["images"] = [{"name": f"image{i}", "mimeType": "image/png", "bufferView": builder.add_view(blob)}
+                      for i, blob in enumerate(images)]
+    gltf["samplers"] = [{"magFilter": 9729, "minFilter": 9729}]
+    gltf["textures"] = [{"name": "checker", "source": 0, "sampler": 0}, {"name": "bumps", "source": 1, "sampler": 0}]
+    gltf["materials"] = [
+        {"name": "brick", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, "metallicFactor": 0}},
+        {"name": "metal", "pbrMetallicRoughness": {"baseColorFactor": [0.5, 0.5, 0.6, 1], "metallicFactor": 0.2},
+         "normalTexture": {"index": 1}},
+        {"name": "paint", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0},
+                                                   "baseColorFactor": [0.4, 0.8, 0.4, 1], "metallicFactor": 0}},
+    ]
+    gltf["meshes"] = [
+        {"name": "ground", "primitives": [primitive(quad((-3, 0, 3), (6, 0, 0), (0, 0, -6)), 0)]},
+        {"name": "crate", "primitives": [primitive(box((-0.4, 0, -0.4), (0.4, 0.8, 0.4)), 1),
+                                         primitive(quad((-0.4, 0.81, 0.4), (0.8, 0, 0), (0, 0, -0.8)), 2)]},
+        {"name": "pillar", "primitives": [primitive(box((-0.2, 0, -0.2), (0.2, 2, 0.2)), 2)]},
+    ]
+    gltf["nodes"] = [
+        {"name": "level", "children": [1, 2, 7]},
+        {"name": "ground", "mesh": 0},
+        {"name": "props", "translation": [0, 0, 0.5], "children": [3, 4, 5, 6]},
+        {"name": "crate_a", "mesh": 1, "translation": [-1.5, 0, 0]},
+        {"name": "crate_b", "mesh": 1, "translation": [0, 0, -1], "rotation": [0, 0.3826834, 0, 0.9238795]},
+        {"name": "crate_mirrored", "mesh": 1, "translation": [1.5, 0, 0], "scale": [-1, 1, 1]},
+        {"name": "stack", "translation": [0, 0, 1.2], "children": [8]},
+        {"name": "lamp", "translation": [0, 2.5, 0], "extensions": {"KHR_lights_punctual": {"light": 0}}},
+        {"name": "pillar", "mesh": 2, "translation": [0.6, 0, 0]},
+    ]
+    gltf["extensions"] = {"KHR_lights_punctual": {"lights": [{"name": "lamp", "type": "point", "intensity": 8}]}}
+    times = builder.add_accessor(np.array([0, 1, 2], np.float32), target=None, with_bounds=True)
+    spins = builder.add_accessor(np.array([[0, 0, 0, 1], [0, 0.7071068, 0, 0.7071068], [0, 1, 0, 0]], np.float32),
+                                 target=None)
+    bobs = builder.add_accessor(np.array([[0, 0, 1.2], [0, 0.3, 1.2], [0, 0, 1.2]], np.float32), target=None)
+    gltf["animations"] = [
+        {"name": "spin", "samplers": [{"input": times, "output": spins, "interpolation": "LINEAR"}],
+         "channels": [{"sampler": 0, "target": {"node": 4, "path": "rotation"}}]},
+        {"name": "bob", "samplers": [{"input": times, "output": bobs, "interpolation": "STEP"}],
+         "channels": [{"sampler": 0, "target": {"node": 6, "path": "translation"}}]},
+    ]
+    builder.write(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def structured_asset(tmp_path_factory) -> BakedAsset:
+    import baker
+    from baker.options import OutputOptions
+
+    folder = tmp_path_factory.mktemp("structured")
+    source = write_structured_asset(folder / "level.glb")
+    result = baker.bake(source, baker.BakeOptions(resolution=128, light_resolution=64))
+    exr = folder / "level.exr"
+    meshes = {form: folder / f"level.{form}.glb" for form in FORMS}
+    reports = {form: baker.write_outputs(result, exr, out_mesh=meshes[form], output=OutputOptions(bake_into=form))
+               for form in FORMS}
+    return BakedAsset("level.glb (tests/conftest.py)", source, result, exr, meshes, reports, None)
