@@ -42,8 +42,9 @@ ALLOWED_WARNINGS = {
 # The screenshot of the baked Cornell box against tools/render_view.py's render of the same
 # camera: mean absolute difference of the 8-bit sRGB images, in levels of 255. Measured 0.043 to
 # 0.045 with 64² to 256² lightmaps (a few silhouette pixels the two rasterizers cover
-# differently, and 8-bit rounding); a lightmap shifted by half a texel measured 0.74, one 5%
-# too bright 0.95, a flipped v 19-27, the wrong UV set 23-25, no lightmap 38.
+# differently, and 8-bit rounding), 0.10-0.13 for the basecolor form (tone-mapped texels,
+# filtered after); a lightmap shifted by half a texel measured 0.74, one 5% too bright 0.95, a
+# flipped v 19-27, the wrong UV set 23-25, no lightmap 38.
 SCREENSHOT_BOUND = 0.25
 EYE, TARGET = (0.5, 0.5, 2.2), (0.5, 0.5, 0.0)
 
