@@ -112,7 +112,8 @@ def test_own_texcoord1_is_kept_unless_unwrap_is_forced(tmp_path):
     import baker
 
     first = baker.bake(ASSETS / "cornell_box.glb", BakeOptions(resolution=64, light_resolution=64))
-    baker.write_outputs(first, tmp_path / "lm.exr", out_mesh=tmp_path / "baked.glb")
+    baker.write_outputs(first, tmp_path / "lm.exr", out_mesh=tmp_path / "baked.glb",
+                        output=baker.OutputOptions(keep_lights=True))  # lit again below
     _, kept, _ = _layout(tmp_path / "baked.glb", resolution=64)
     assert kept.source == "TEXCOORD_1"
     _, forced, _ = _layout(tmp_path / "baked.glb", resolution=64, unwrap=True)
