@@ -181,9 +181,8 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
             light = _baked_light(result, uri, pixel_format, content, output)
             builder, summary = baked_gltf(result.scene, result.atlas, light)
             builder.write(outputs.enter_context(atomic_path(out_mesh)))
-            for warning in summary.pop("warnings"):
+            for warning in summary["warnings"]:  # also in the report, under mesh_light
                 warnings.warn(warning, BakeWarning, stacklevel=2)
-                full.setdefault("warnings", []).append(warning)
             written["mesh"] = str(out_mesh)
             written["mesh_light"] = dict(summary, exposure=light.exposure, encoding_error=light.encoding_error)
         if preview is not None:

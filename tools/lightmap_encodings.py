@@ -23,12 +23,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import baker  # noqa: E402
+from baker.basecolor import linear_to_srgb  # noqa: E402
 from baker.geometry import srgb_to_linear  # noqa: E402
 from baker.lightmap_png import decode_rgbe, encode_rgbe, lit_texels, relative_error  # noqa: E402
-
-
-def _linear_to_srgb(x):
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(np.clip(x, 0, None), 1 / 2.4) - 0.055)
 
 
 def linear8(image):
@@ -43,7 +40,7 @@ def linear16(image):
 
 def srgb8(image):
     top = image.max() or 1.0
-    return srgb_to_linear(np.rint(_linear_to_srgb(np.clip(image / top, 0, 1)) * 255) / 255) * top
+    return srgb_to_linear(np.rint(linear_to_srgb(image / top) * 255) / 255) * top
 
 
 def rgbm8(image):
