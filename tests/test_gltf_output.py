@@ -126,7 +126,8 @@ def test_materials_that_share_a_texture_get_their_own_light(structured_asset):
              np.array([inst.material for inst in structured_asset.result.scene.instances])[texels.instance]]
     rows, cols = texels.texel_index.T
     baked = _image_of(doc, doc.gltf["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["index"])
-    expected = tone_map_srgb8(outgoing_radiance(texels.albedo, lightmap[rows, cols]), doc.gltf["extras"]["baker"]["exposure"])
+    exposure = doc.gltf["extras"]["baker"]["exposure"]
+    expected = tone_map_srgb8(outgoing_radiance(texels.albedo, lightmap[rows, cols]), exposure)
     for name in ("brick", "paint"):
         mine = np.array(names) == name
         assert mine.sum() > 100
@@ -168,7 +169,8 @@ def test_lights_in_the_lightmap_are_dropped_unless_kept(tmp_path):
     result = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(**FAST))
     report = baker.write_outputs(result, tmp_path / "lm.exr", out_mesh=tmp_path / "lm.glb")
     gltf = read_gltf(tmp_path / "lm.glb").gltf
-    assert "KHR_lights_punctual" not in gltf.get("extensions", {}) and "KHR_lights_punctual" not in gltf["extensionsUsed"]
+    assert "KHR_lights_punctual" not in gltf.get("extensions", {})
+    assert "KHR_lights_punctual" not in gltf["extensionsUsed"]
     assert "ceiling_lamp" in [n.get("name") for n in gltf["nodes"]]  # the node stays, empty
     assert gltf["extras"]["baker"]["lights_dropped"] == ["ceiling_lamp"]
     assert report["outputs"]["mesh_light"]["lights_dropped"] == ["ceiling_lamp"]
@@ -208,7 +210,8 @@ def test_output_options_from_the_command_line(tmp_path, capsys):
                  "--report", str(tmp_path / "r.json")]) == 0
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["outputs"]["mesh_light"]["form"] == "basecolor" and report["outputs"]["mesh_light"]["exposure"] == 2
-    for flags, message in ((["--bake-into", "basecolor", "--lightmap-content", "indirect"], "needs --lightmap-content all"),
+    for flags, message in ((["--bake-into", "basecolor", "--lightmap-content", "indirect"],
+                            "needs --lightmap-content all"),
                            (["--lightmap-content", "indirect", "--bounces", "1"], "needs --bounces 2"),
                            (["--exposure", "0"], "--exposure must be a positive number"),
                            (["--bake-into", "vertex"], "invalid choice")):
