@@ -52,7 +52,11 @@ def viewer_missing() -> str | None:
 
 
 def chromium_path() -> str | None:
-    return os.environ.get("BAKER_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
+    """$BAKER_CHROMIUM if it names a program, else Debian's chromium; None where there is none."""
+    named = os.environ.get("BAKER_CHROMIUM")
+    if named:
+        return shutil.which(named)
+    return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 class _Handler(http.server.SimpleHTTPRequestHandler):
@@ -140,7 +144,8 @@ def run_page(models: list[Path], query: dict, wanted: str, size: int = 512, time
                     raise ViewerError(f"the viewer did not answer within {timeout:.0f} s "
                                       f"({_last_line(log) or 'Chromium said nothing'})") from None
                 if kind == "error":
-                    raise ViewerError(f"the viewer failed: {json.loads(body)['message']}")
+                    message = " ".join(str(json.loads(body)["message"]).split())  # one line
+                    raise ViewerError(f"the viewer failed: {message}")
                 if kind == wanted:
                     return body
         finally:
