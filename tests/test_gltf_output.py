@@ -19,7 +19,7 @@ from baker.lightmap_png import decode_rgbe, encode_rgbe, relative_error
 from baker.options import OutputOptions
 
 # The embedded lightmap's decoded error against the EXR over the lit texels: the figure the
-# README states (measured 0.06-0.25% relative RMSE over the 43 assets below, no texel 0.6% off).
+# README states (measured 0.06-0.25% relative RMSE over the 45 assets baked, no texel 0.6% off).
 MAX_RELATIVE_RMSE = 0.005
 MAX_RELATIVE = 0.01
 
