@@ -1,74 +1,90 @@
-"""The baked asset: the input glTF as a self-contained GLB whose TEXCOORD_1 is the lightmap's.
+"""The baked asset: the input glTF as a self-contained, lean GLB that carries its light.
 
-Everything the input had is kept (materials, textures, animations, skins, extensions): its
-buffers are copied whole and its images embedded, so the file stands alone. What changes:
-- every placed primitive gets its own mesh copy, re-indexed through the atlas's vertex split
-  (seams), with TEXCOORD_1 set to the lightmap UVs; an asset's own TEXCOORD_1 that --unwrap
-  replaced moves to the next free TEXCOORD_n and the material textures that read it follow;
-- EXT_mesh_gpu_instancing instances become child nodes (each needs charts of its own);
-- lights given with --lights are added as KHR_lights_punctual nodes;
-- `extras.baker` at the root names the lightmap image, what it stores and its texCoord.
+Everything the input had is kept (nodes, materials, textures, animations, skins, extensions),
+its images embedded so the file stands alone. What changes:
+- the meshes: every placed primitive re-indexed with the lightmap's TEXCOORD_1
+  (`baker.gltf_remesh`);
+- the light, in one of two forms (`form`):
+  "lightmap": the lightmap as an RGBE8 PNG (`baker.lightmap_png`), linked from every baked
+  material by MOZ_lightmap (index, texCoord 1, intensity 1), in extensionsUsed only, so a
+  viewer without it still loads the asset;
+  "basecolor": every baked material becomes unlit (KHR_materials_unlit) with a baseColor
+  texture on TEXCOORD_1 of albedo x E / pi, tone-mapped (`baker.basecolor`);
+- lights: with the lightmap's content "all", the punctual lights it baked are dropped
+  (a viewer would light those surfaces twice) unless `keep_lights`; lights of a --lights file
+  are added as KHR_lights_punctual nodes where they are kept;
+- `extras.baker` at the root says what the light is, its encoding and decode, and which
+  lights were dropped; meshes, accessors, buffer views, textures, samplers and images that
+  nothing references any more are dropped (`baker.gltf_compact`).
 """
 
 from __future__ import annotations
 
 import copy
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .gltf_write import ELEMENT_ARRAY_BUFFER, GlbBuilder
-from .scene import Scene, gpu_instance_matrices, primitive_attributes
+from .gltf_compact import compact
+from .gltf_remesh import remesh, shift_own_uv1
+from .gltf_write import GlbBuilder
+from .lightmap_png import DECODE, DECODE_SHORT, ENCODING
+from .scene import Scene
 from .transforms import frame_around
 from .unwrap import Atlas
 
 _IMAGE_MIME = {b"\x89PNG": "image/png", b"\xff\xd8\xff": "image/jpeg", b"RIFF": "image/webp"}
+_NEAREST, _LINEAR, _CLAMP_TO_EDGE = 9728, 9729, 33071
+_LIGHTS = "KHR_lights_punctual"
+_UNLIT = "KHR_materials_unlit"
+_LIGHTMAP = "MOZ_lightmap"
+# Declared for the whole file rather than in an "extensions" object; kept where the input had it.
+_DECLARATION_ONLY = ("KHR_mesh_quantization",)
+
+STORES = "irradiance E (linear RGB, W/m^2; not multiplied by albedo); outgoing radiance = albedo / pi * E"
+CONTENTS = {"all": "direct + indirect irradiance (two bounces)",
+            "indirect": "indirect irradiance alone (the second bounce): draw direct light and shadows "
+                        "in real time"}
 
 
-def baked_gltf(scene: Scene, atlas: Atlas, lightmap_uri: str) -> GlbBuilder:
-    """Build the baked GLB (not yet written) for `scene` laid out by `atlas`."""
+@dataclass(frozen=True)
+class BakedLight:
+    """What the baked asset carries of the light, besides the scene and its atlas."""
+
+    form: str  # "lightmap" | "basecolor"
+    content: str  # "all" | "indirect": what the lightmap holds
+    master: str  # the lightmap EXR's path relative to the asset
+    exposure: float  # the basecolor form's exposure, and the viewer's starting one
+    keep_lights: bool  # content "all" only: keep the baked lights
+    lightmap_png: bytes | None = None  # form "lightmap": the RGBE8 PNG
+    basecolor_png: bytes | None = None  # form "basecolor": the sRGB atlas of albedo x E / pi
+    encoding_error: dict = field(default_factory=dict)  # the PNG's decoded error against the EXR
+
+
+def baked_gltf(scene: Scene, atlas: Atlas, light: BakedLight) -> tuple[GlbBuilder, dict]:
+    """The baked GLB (not yet written) for `scene` laid out by `atlas`, and what it did, for
+    the report: the lights dropped, the materials baked, warnings."""
     doc = scene.document
     gltf = copy.deepcopy(doc.gltf)
     builder = GlbBuilder(gltf)
     _copy_buffers(doc, gltf, builder)
     _embed_images(doc, gltf, builder)
+    declared = list(gltf.get("extensionsUsed", []))
+    required = list(gltf.get("extensionsRequired", []))
 
-    uv1_slot = _relocate_own_uv1(gltf) if atlas.source == "xatlas" else None
-    new_meshes: dict[tuple[int, int], int] = {}  # (node, gpu instance) -> mesh index
-    replaced = {(inst.node, inst.gpu_instance, inst.primitive): i for i, inst in enumerate(scene.instances)}
-    meshes = gltf.setdefault("meshes", [])
-    for node, gpu in sorted({(node, gpu) for node, gpu, _ in replaced}):
-        source_mesh = doc.get("meshes")[doc.get("nodes")[node]["mesh"]]
-        mesh = {k: v for k, v in source_mesh.items() if k != "primitives"}
-        mesh["primitives"] = []
-        for p, prim in enumerate(source_mesh["primitives"]):
-            key = (node, gpu, p)
-            if key not in replaced:  # points, lines, or all-degenerate: kept as they were
-                mesh["primitives"].append(copy.deepcopy(prim))
-                continue
-            i = replaced[key]
-            mesh["primitives"].append(
-                _rebaked_primitive(doc, prim, scene.instances[i], atlas.instances[i], builder, uv1_slot)
-            )
-        meshes.append(mesh)
-        new_meshes[(node, gpu)] = len(meshes) - 1
-
-    nodes = gltf["nodes"]
-    for (node, gpu), mesh_index in new_meshes.items():
-        if gpu < 0:
-            nodes[node]["mesh"] = mesh_index
-    _expand_gpu_instances(doc, nodes, new_meshes)
-    _drop_unused_extensions(gltf)
-    if scene.added_lights:
-        _add_lights(gltf, scene.added_lights)
-    gltf.setdefault("extras", {})["baker"] = {
-        "lightmap": lightmap_uri,
-        "texCoord": 1,
-        "stores": "irradiance E (linear RGB, W/m^2; not multiplied by albedo); "
-        "outgoing radiance = albedo / pi * E",
-    }
+    shift_uv = atlas.source == "xatlas" and shift_own_uv1(gltf)
+    baked_prims = remesh(scene, atlas, gltf, builder, shift_uv)
+    materials_baked, warnings = _bake_materials(gltf, builder, baked_prims, light)
+    lights_info = _place_lights(scene, gltf, light)
+    _extras(gltf)["baker"] = _root_extras(light, lights_info)
     gltf.setdefault("asset", {})["generator"] = "baker"
-    return builder
+    compacted, data = compact(gltf, builder.data)
+    _declare_extensions(compacted, declared, required)
+    builder.gltf, builder.data = compacted, data
+    summary = {"form": light.form, "materials_baked": materials_baked, "primitives_baked": len(baked_prims),
+               **lights_info, "warnings": warnings}
+    return builder, summary
 
 
 def _copy_buffers(doc, gltf: dict, builder: GlbBuilder) -> None:
@@ -94,107 +110,161 @@ def _embed_images(doc, gltf: dict, builder: GlbBuilder) -> None:
         image.setdefault("mimeType", next((m for k, m in _IMAGE_MIME.items() if blob.startswith(k)), "image/png"))
 
 
-def _relocate_own_uv1(gltf: dict) -> int | None:
-    """Where an asset's own TEXCOORD_1 goes when the lightmap takes slot 1; retarget materials."""
-    slots = [
-        int(name.split("_")[1])
-        for mesh in gltf.get("meshes", [])
-        for prim in mesh.get("primitives", [])
-        for name in prim.get("attributes", {})
-        if name.startswith("TEXCOORD_")
-    ]
-    if 1 not in slots:
-        return None
-    slot = max(slots) + 1
+def _bake_materials(gltf: dict, builder: GlbBuilder, baked_prims: list[dict],
+                    light: BakedLight) -> tuple[int, list[str]]:
+    """Point every baked primitive at a material that carries the light; return how many
+    materials carry it, and warnings.
 
-    def retarget(value):
-        if isinstance(value, dict):
-            if "index" in value and value.get("texCoord") == 1:
-                value["texCoord"] = slot
-            for child in value.values():
-                retarget(child)
-        elif isinstance(value, list):
-            for child in value:
-                retarget(child)
-
-    retarget(gltf.get("materials", []))
-    return slot
-
-
-def _rebaked_primitive(doc, prim, inst, chart, builder: GlbBuilder, uv1_slot) -> dict:
-    where = f"{doc.path.name}: mesh {inst.mesh} primitive {inst.primitive}"
-    attributes = primitive_attributes(doc, prim, where)
-    attributes.pop("indices", None)
-    out = {k: v for k, v in prim.items() if k not in ("attributes", "indices", "targets", "extensions")}
-    extensions = {k: v for k, v in prim.get("extensions", {}).items() if k != "KHR_draco_mesh_compression"}
-    if extensions:
-        out["extensions"] = extensions
-    source = chart.vertex_source
-    new_attributes = {}
-    for name, values in attributes.items():
-        if name == "TEXCOORD_1" and uv1_slot is not None:
-            name = f"TEXCOORD_{uv1_slot}"
-        values = np.asarray(values)[source]
-        if values.dtype.kind == "f":
-            values = values.astype(np.float32)
-        new_attributes[name] = builder.add_accessor(values, with_bounds=(name == "POSITION"))
-    new_attributes["TEXCOORD_1"] = builder.add_accessor(chart.uv.astype(np.float32))
-    out["attributes"] = new_attributes
-    if "targets" in prim:
-        out["targets"] = [
-            {name: builder.add_accessor(doc.accessor(index)[source], with_bounds=(name == "POSITION"))
-             for name, index in target.items()}
-            for target in prim["targets"]
-        ]
-    triangles = chart.triangles
-    if inst.mirrored:  # the loader turned these counter-clockwise in world space; undo it
-        triangles = triangles[:, [0, 2, 1]]
-    out["indices"] = builder.add_accessor(triangles.reshape(-1).astype(np.uint32), target=ELEMENT_ARRAY_BUFFER)
-    out["mode"] = 4
-    return out
+    A material also used by primitives that were not baked (points, lines, meshes outside the
+    default scene) is copied, so those keep the original; baked primitives with no material
+    get one white diffuse material, as baker lit them."""
+    materials = gltf.setdefault("materials", [])
+    baked_ids = {id(p) for p in baked_prims}
+    unbaked_use = {prim.get("material") for mesh_index in _referenced_meshes(gltf)
+                   for prim in gltf["meshes"][mesh_index].get("primitives", []) if id(prim) not in baked_ids}
+    target: dict = {}
+    for prim in baked_prims:
+        source = prim.get("material")
+        if source not in target:
+            if source is None:
+                materials.append({"name": "baker_default", "pbrMetallicRoughness": {"metallicFactor": 0.0}})
+                target[source] = len(materials) - 1
+            elif source in unbaked_use:
+                materials.append(copy.deepcopy(materials[source]))
+                target[source] = len(materials) - 1
+            else:
+                target[source] = source
+        prim["material"] = target[source]
+    texture = _add_texture(gltf, builder, light)
+    warnings = []
+    for index in sorted(set(target.values())):
+        if light.form == "lightmap":
+            materials[index].setdefault("extensions", {})[_LIGHTMAP] = {
+                "index": texture, "texCoord": 1, "intensity": 1.0,
+                "extras": {"encoding": ENCODING, "decode": DECODE_SHORT, "content": light.content}}
+        else:
+            warnings += _unlit_material(materials, index, texture)
+    return len(set(target.values())), warnings
 
 
-def _expand_gpu_instances(doc, nodes: list, new_meshes: dict) -> None:
-    """Replace each EXT_mesh_gpu_instancing node's mesh by one child node per instance."""
-    for node_index in sorted({n for n, g in new_meshes if g >= 0}):
-        node = nodes[node_index]
-        instances = dict(gpu_instance_matrices(doc, doc.get("nodes")[node_index], np.eye(4)))
-        node.pop("mesh", None)
-        node.get("extensions", {}).pop("EXT_mesh_gpu_instancing", None)
-        if not node.get("extensions"):
-            node.pop("extensions", None)
-        children = node.setdefault("children", [])
-        for gpu, local in sorted(instances.items()):
-            if (node_index, gpu) not in new_meshes:
-                continue
-            nodes.append({"name": f"{node.get('name', f'node{node_index}')}#{gpu}",
-                          "mesh": new_meshes[(node_index, gpu)],
-                          "matrix": local.T.reshape(-1).tolist()})
-            children.append(len(nodes) - 1)
+def _referenced_meshes(gltf: dict) -> set[int]:
+    return {node["mesh"] for node in gltf.get("nodes", []) if "mesh" in node}
 
 
-def _drop_unused_extensions(gltf: dict) -> None:
-    """Declare Draco and GPU instancing only where a kept primitive or node still uses them."""
-    still_used = set()
-    for mesh in gltf.get("meshes", []):
-        for prim in mesh.get("primitives", []):
-            still_used.update(prim.get("extensions", {}))
-    for node in gltf.get("nodes", []):
-        still_used.update(node.get("extensions", {}))
-    for key in ("extensionsUsed", "extensionsRequired"):
-        if key in gltf:
-            dropped = {"KHR_draco_mesh_compression", "EXT_mesh_gpu_instancing"} - still_used
-            gltf[key] = [e for e in gltf[key] if e not in dropped]
-            if not gltf[key]:
-                gltf.pop(key)
+def _extras(obj: dict) -> dict:
+    """obj's extras as a dict (glTF allows any JSON there; anything else moves under "value")."""
+    if not isinstance(obj.get("extras", {}), dict):
+        obj["extras"] = {"value": obj["extras"]}
+    return obj.setdefault("extras", {})
+
+
+def _add_texture(gltf: dict, builder: GlbBuilder, light: BakedLight) -> int:
+    """The light's image, sampler and texture; returns the texture's index."""
+    if light.form == "lightmap":
+        blob, name = light.lightmap_png, f"lightmap ({ENCODING}: decode before filtering)"
+        # Encoded texels must not be filtered: a shader that decodes samples them as they are.
+        sampler = {"magFilter": _NEAREST, "minFilter": _NEAREST, "wrapS": _CLAMP_TO_EDGE, "wrapT": _CLAMP_TO_EDGE}
+    else:
+        blob, name = light.basecolor_png, "baked basecolor (albedo x E / pi, sRGB)"
+        # No mip-maps: the charts of the atlas are a few texels apart.
+        sampler = {"magFilter": _LINEAR, "minFilter": _LINEAR, "wrapS": _CLAMP_TO_EDGE, "wrapT": _CLAMP_TO_EDGE}
+    images = gltf.setdefault("images", [])
+    images.append({"name": name, "mimeType": "image/png", "bufferView": builder.add_view(blob)})
+    samplers = gltf.setdefault("samplers", [])
+    samplers.append({"name": name, **sampler})
+    textures = gltf.setdefault("textures", [])
+    textures.append({"name": name, "source": len(images) - 1, "sampler": len(samplers) - 1})
+    return len(textures) - 1
+
+
+def _unlit_material(materials: list, index: int, texture: int) -> list[str]:
+    """Turn material `index` into KHR_materials_unlit with the baked texture; return warnings."""
+    old = materials[index]
+    name = old.get("name", f"material{index}")
+    pbr = old.get("pbrMetallicRoughness", {})
+    alpha = float(pbr.get("baseColorFactor", [1, 1, 1, 1])[3])
+    warnings = []
+    if old.get("alphaMode", "OPAQUE") != "OPAQUE" and "baseColorTexture" in pbr:
+        warnings.append(f"material {name}: --bake-into basecolor keeps its alphaMode and baseColorFactor "
+                        "alpha, not its texture's alpha")
+    if any(old.get("emissiveFactor", [0, 0, 0])) or "emissiveTexture" in old:
+        warnings.append(f"material {name}: its emission is not in the baked basecolor (baker does not bake emitters)")
+    new = {"name": name,
+           "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, alpha],
+                                    "baseColorTexture": {"index": texture, "texCoord": 1},
+                                    # The unlit extension's fallback for viewers without it.
+                                    "metallicFactor": 0.0, "roughnessFactor": 1.0},
+           "extensions": {_UNLIT: {}},
+           "extras": dict(_extras(old), baker="basecolor: albedo x E / pi, exposed, sRGB")}
+    for key in ("alphaMode", "alphaCutoff", "doubleSided"):
+        if key in old:
+            new[key] = old[key]
+    materials[index] = new
+    return warnings
+
+
+def _place_lights(scene: Scene, gltf: dict, light: BakedLight) -> dict:
+    """Drop the baked punctual lights, or keep them and add the --lights ones; say which."""
+    drop = light.content == "all" and not light.keep_lights
+    lights = gltf.get("extensions", {}).get(_LIGHTS, {}).get("lights", [])
+    dropped = []
+    if drop and lights:
+        for index in _default_scene_nodes(gltf):
+            node = gltf["nodes"][index]
+            ref = node.get("extensions", {}).pop(_LIGHTS, None)
+            if ref is not None:
+                spec = lights[ref["light"]]
+                dropped.append(spec.get("name") or node.get("name") or f"light{ref['light']}")
+            if "extensions" in node and not node["extensions"]:
+                del node["extensions"]
+        _drop_unreferenced_lights(gltf)
+    if drop:
+        dropped += [added.name for added in scene.added_lights]
+    elif scene.added_lights:
+        _add_lights(gltf, scene.added_lights)
+    if drop:
+        return {"lights_dropped": dropped, "lights_dropped_why": (
+            "the lightmap holds their light (--lightmap-content all): a viewer would light those "
+            "surfaces twice; --keep-lights keeps them")}
+    return {"lights_dropped": [], "lights_kept_why": (
+        "--lightmap-content indirect: the engine draws their direct light" if light.content == "indirect"
+        else "--keep-lights")}
+
+
+def _default_scene_nodes(gltf: dict) -> list[int]:
+    """Every node of the default scene (the ones baker baked), in the document's order."""
+    nodes = gltf.get("nodes", [])
+    if gltf.get("scenes"):
+        stack = list(gltf["scenes"][gltf.get("scene", 0)].get("nodes", []))
+    else:
+        children = {c for n in nodes for c in n.get("children", [])}
+        stack = [i for i in range(len(nodes)) if i not in children]
+    seen = set()
+    while stack:
+        index = stack.pop()
+        if index not in seen:
+            seen.add(index)
+            stack.extend(nodes[index].get("children", []))
+    return sorted(seen)
+
+
+def _drop_unreferenced_lights(gltf: dict) -> None:
+    """Remove the KHR_lights_punctual lights no node references, renumbering the rest."""
+    khr = gltf["extensions"][_LIGHTS]
+    refs = [node["extensions"][_LIGHTS] for node in gltf.get("nodes", []) if _LIGHTS in node.get("extensions", {})]
+    kept = sorted({ref["light"] for ref in refs})
+    for ref in refs:
+        ref["light"] = kept.index(ref["light"])
+    khr["lights"] = [khr["lights"][i] for i in kept]
+    if not khr["lights"]:
+        del gltf["extensions"][_LIGHTS]
+        if not gltf["extensions"]:
+            del gltf["extensions"]
 
 
 def _add_lights(gltf: dict, lights) -> None:
-    khr = gltf.setdefault("extensions", {}).setdefault("KHR_lights_punctual", {"lights": []})
+    khr = gltf.setdefault("extensions", {}).setdefault(_LIGHTS, {"lights": []})
     khr.setdefault("lights", [])
-    used = gltf.setdefault("extensionsUsed", [])
-    if "KHR_lights_punctual" not in used:
-        used.append("KHR_lights_punctual")
     if not gltf.get("scenes"):
         children = {c for n in gltf.get("nodes", []) for c in n.get("children", [])}
         gltf["scenes"] = [{"nodes": [i for i in range(len(gltf.get("nodes", []))) if i not in children]}]
@@ -210,6 +280,51 @@ def _add_lights(gltf: dict, lights) -> None:
         z = -light.direction  # a light shines along its node's -Z
         y, x = frame_around(z)
         matrix[:3, 0], matrix[:3, 1], matrix[:3, 2], matrix[:3, 3] = x, y, z, light.position
-        gltf["nodes"].append({"name": light.name, "matrix": matrix.T.reshape(-1).tolist(),
-                              "extensions": {"KHR_lights_punctual": {"light": len(khr["lights"]) - 1}}})
+        gltf.setdefault("nodes", []).append({"name": light.name, "matrix": matrix.T.reshape(-1).tolist(),
+                                             "extensions": {_LIGHTS: {"light": len(khr["lights"]) - 1}}})
         scene_nodes.append(len(gltf["nodes"]) - 1)
+
+
+def _root_extras(light: BakedLight, lights_info: dict) -> dict:
+    extras = {
+        "form": light.form,
+        "lightmap": light.master,
+        "content": light.content,
+        "content_means": CONTENTS[light.content],
+        "stores": STORES,
+        "texCoord": 1,
+        "exposure": light.exposure,
+        **lights_info,
+    }
+    if light.form == "lightmap":
+        extras.update(encoding=ENCODING, decode=DECODE, extension=_LIGHTMAP, encoding_error=light.encoding_error)
+    else:
+        extras["basecolor"] = ("KHR_materials_unlit baseColor on TEXCOORD_1: sRGB(clip(albedo x E / pi x "
+                               "exposure, 0, 1)); the EXR named by 'lightmap' holds E")
+    return extras
+
+
+def _declare_extensions(gltf: dict, declared: list[str], required: list[str]) -> None:
+    """extensionsUsed: exactly the extensions the document uses (in the input's order, then the
+    new ones); extensionsRequired: the input's that are still used. MOZ_lightmap and
+    KHR_materials_unlit are never required: viewers without them still show the asset."""
+    used = set(_extension_names(gltf)) | {e for e in declared if e in _DECLARATION_ONLY}
+    ordered = [e for e in declared if e in used] + sorted(used - set(declared))
+    still_required = [e for e in required if e in used and e not in (_LIGHTMAP, _UNLIT)]
+    for key, names in (("extensionsUsed", ordered), ("extensionsRequired", still_required)):
+        if names:
+            gltf[key] = names
+        else:
+            gltf.pop(key, None)
+
+
+def _extension_names(value):
+    if isinstance(value, dict):
+        for key, child in value.items():
+            if key == "extensions" and isinstance(child, dict):
+                yield from child
+            if key != "extras":
+                yield from _extension_names(child)
+    elif isinstance(value, list):
+        for child in value:
+            yield from _extension_names(child)
