@@ -121,6 +121,12 @@ def load_lights_file(path: str | Path) -> list[Light]:
     entries = doc.get("lights") if isinstance(doc, dict) else None
     if not isinstance(entries, list):
         raise SceneError(f'{where}: expected an object with a "lights" list')
+    return lights_from_entries(entries, where, path.stem)
+
+
+def lights_from_entries(entries, where: str, name: str = "light") -> list[Light]:
+    """Lights from the entries of a lights file's "lights" list (see load_lights_file), given
+    as plain data; `where` names them in errors, `name` is the stem of unnamed lights' names."""
     lights = []
     for i, entry in enumerate(entries):
         entry_where = f"{where}: light {i}"
@@ -132,7 +138,7 @@ def load_lights_file(path: str | Path) -> list[Light]:
                 _finite_vector(entry["direction"], 3, f"{entry_where}: direction"), entry_where
             )
         world = node_local_matrix(placement, entry_where)
-        lights.append(light_from_khr(entry, world, entry.get("name", f"{path.stem}[{i}]"), entry_where))
+        lights.append(light_from_khr(entry, world, entry.get("name", f"{name}[{i}]"), entry_where))
     return lights
 
 

@@ -82,12 +82,15 @@ class _Timer:
 
 
 def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
-         progress: Progress | None = None) -> BakeResult:
-    """Bake the asset at `path` into a lightmap of direct plus (bounces 2) indirect irradiance."""
+         progress: Progress | None = None, extra_lights=()) -> BakeResult:
+    """Bake the asset at `path` into a lightmap of direct plus (bounces 2) indirect irradiance.
+
+    Lights from `lights_file` (JSON, see lights.load_lights_file) and `extra_lights` (its
+    "lights" entries as plain data) are added to the asset's own."""
     options = options.validated()
     timer = _Timer(progress, skipped=("indirect",) if options.bounces == 1 else ())
     with timer.stage("load"):
-        scene = load_scene(path, lights_file)
+        scene = load_scene(path, lights_file, extra_lights)
     with timer.stage("unwrap"):
         atlas = unwrap(scene, options)
         soup = build_soup(scene, atlas)

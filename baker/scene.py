@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import SceneError
 from .gltf_document import GltfDocument, read_gltf
-from .lights import Light, light_from_khr, load_lights_file
+from .lights import Light, light_from_khr, lights_from_entries, load_lights_file
 from .transforms import node_local_matrix, trs_matrix
 
 _TRIANGLES, _STRIP, _FAN = 4, 5, 6
@@ -86,8 +86,9 @@ class Scene:
         return float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
 
 
-def load_scene(path: str | Path, lights_file: str | Path | None = None) -> Scene:
-    """Read the asset at `path` (and extra lights from `lights_file`) into world space."""
+def load_scene(path: str | Path, lights_file: str | Path | None = None, extra_lights=()) -> Scene:
+    """Read the asset at `path` (and extra lights from `lights_file`, then `extra_lights`: entries
+    as a lights file lists them) into world space."""
     doc = read_gltf(path)
     stats = {
         "triangles_read": 0,
@@ -117,6 +118,8 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None) -> Scene
                 )
 
     added = tuple(load_lights_file(lights_file)) if lights_file is not None else ()
+    if extra_lights:
+        added += tuple(lights_from_entries(extra_lights, f"{doc.path.name}: lights given inline"))
     lights.extend(added)
     if not instances:
         raise SceneError(f"{doc.path.name}: the asset has no triangles to bake")
