@@ -1,8 +1,14 @@
-"""Outputs appear whole or not at all: written to a temporary file beside the target, then renamed."""
+"""Outputs appear whole or not at all: written to a temporary file beside the target, then renamed.
+
+A process killed while writing (SIGKILL, power loss) leaves its temporary file behind, named
+`.<target name>.<random>.tmp<target suffix>`: hidden, never taken for the target, and found
+again by `remove_stale_temporaries(target)`.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import tempfile
 from pathlib import Path
@@ -22,7 +28,7 @@ def atomic_path(path: str | Path):
     if not path.parent.exists():
         raise ExportError(f"{path}: the folder {path.parent} does not exist")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=_temporary_suffix(path), dir=path.parent)
     except OSError as exc:
         raise ExportError(f"{path}: cannot write here ({exc.strerror})") from None
     os.close(fd)
@@ -48,3 +54,20 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
             Path(tmp).write_bytes(data)
         except OSError as exc:
             raise ExportError(f"{path}: cannot write ({exc.strerror})") from None
+
+
+def remove_stale_temporaries(path: str | Path) -> list[Path]:
+    """Remove the temporary files that writes of `path` killed before their rename left
+    behind; return them. Only call it where no other process is writing `path`."""
+    path = Path(path)
+    pattern = f"{glob.escape(str(path.parent))}/{glob.escape('.' + path.name)}.*{glob.escape(_temporary_suffix(path))}"
+    removed = []
+    for stale in map(Path, glob.glob(pattern)):
+        with contextlib.suppress(FileNotFoundError):
+            stale.unlink()
+            removed.append(stale)
+    return removed
+
+
+def _temporary_suffix(path: Path) -> str:
+    return f".tmp{path.suffix}"
