@@ -147,16 +147,7 @@ def read_gltf(path: str | Path) -> GltfDocument:
     if not path.is_file():
         raise SceneError(f"{path}: not a file")
     data = path.read_bytes()
-    if data[:4] == _GLB_MAGIC:
-        gltf, bin_chunk = _parse_glb(data, path)
-    else:
-        bin_chunk = None
-        try:
-            gltf = json.loads(data.decode("utf-8-sig"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            raise SceneError(f"{path}: not a glTF file (neither GLB nor glTF JSON)") from None
-    if not isinstance(gltf, dict) or "asset" not in gltf:
-        raise SceneError(f"{path}: not a glTF file (no 'asset' object)")
+    gltf, bin_chunk = _parse_container(data, path)
     version = str(gltf["asset"].get("version", ""))
     if not version.startswith("2"):
         raise SceneError(f"{path}: glTF version {version or '?'} is not supported (2.0 is)")
@@ -181,6 +172,26 @@ def read_gltf(path: str | Path) -> GltfDocument:
             )
         buffers.append(blob)
     return GltfDocument(path=path, gltf=gltf, buffers=tuple(buffers))
+
+
+def parse_gltf_json(data: bytes, path: Path) -> dict:
+    """The JSON of a `.glb` or `.gltf` file's bytes, without reading its buffers."""
+    return _parse_container(data, path)[0]
+
+
+def _parse_container(data: bytes, path: Path) -> tuple[dict, bytes | None]:
+    """(the glTF JSON, the GLB's binary chunk or None) of a `.glb` or `.gltf` file's bytes."""
+    if data[:4] == _GLB_MAGIC:
+        gltf, bin_chunk = _parse_glb(data, path)
+    else:
+        bin_chunk = None
+        try:
+            gltf = json.loads(data.decode("utf-8-sig"))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise SceneError(f"{path}: not a glTF file (neither GLB nor glTF JSON)") from None
+    if not isinstance(gltf, dict) or "asset" not in gltf:
+        raise SceneError(f"{path}: not a glTF file (no 'asset' object)")
+    return gltf, bin_chunk
 
 
 def _parse_glb(data: bytes, path: Path) -> tuple[dict, bytes | None]:
