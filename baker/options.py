@@ -202,6 +202,32 @@ class BakeOptions:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+@dataclass(frozen=True)
+class OutputOptions:
+    """What a bake writes besides the lightmap, and how: the batch step's per-asset outputs.
+
+    They change the files a bake leaves, so the batch step's cache keys on them as on
+    BakeOptions. A field whose default is True is turned off by `--no-<name>`.
+    """
+
+    float: bool = field(default=False, metadata={"help": "write 32-bit float EXRs instead of half float"})
+    mesh: bool = field(default=True, metadata={"help": "do not write the baked asset <stem>.glb"})
+    preview: bool = field(default=False, metadata={"help": "also write preview.png, the lightmap tone-mapped"})
+    error_images: bool = field(
+        default=False,
+        metadata={"help": "also write lightmap.bound.exr and lightmap.approximated.png (see the one-asset "
+                  "form's --error-images)"},
+    )
+
+    def validated(self, options: BakeOptions) -> "OutputOptions":
+        """Return self when it fits `options`; raise OptionsError otherwise."""
+        _require(not self.error_images or options.bounces == 2, "--error-images needs the second bounce (--bounces 2)")
+        return self
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
 def _require(condition: bool, message: str) -> None:
     if not condition:
         raise OptionsError(message)
