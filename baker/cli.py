@@ -29,7 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="bake",
         description="Bake diffuse global illumination of a glTF asset into an HDR lightmap.",
-        epilog="exit codes: 0 success, 2 bad input or options, 1 internal error",
+        epilog="exit codes: 0 success, 2 bad input or options, 1 internal error. "
+        "Many assets: bake INPUT... --out-dir DIR, or bake --manifest bake.toml "
+        "(bake --out-dir DIR --help lists the batch options)",
     )
     parser.add_argument("asset", type=Path, help="the .glb or .gltf asset to bake")
     parser.add_argument("--out", type=Path, required=True, help="lightmap to write (.exr)")
@@ -57,24 +59,46 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--float", action="store_true",
                         help="write 32-bit float instead of half float")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    for f in dataclasses.fields(BakeOptions):
-        help_text = f.metadata.get("help")
-        if help_text is None:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(f.default, bool):
-            parser.add_argument(flag, dest=f.name, action="store_true", help=help_text)
-        else:
-            kind = {"float": float, "float | None": float, "str": str}.get(f.type, int)
-            default = "" if f.default is None else f" (default {f.default})"
-            parser.add_argument(flag, dest=f.name, type=kind, default=f.default, help=help_text + default,
-                                choices=f.metadata.get("choices"))
+    add_option_flags(parser)
     return parser
 
 
+def add_option_flags(parser: argparse.ArgumentParser, options_class=BakeOptions, explicit_only: bool = False) -> None:
+    """A flag for every field of `options_class` (BakeOptions, OutputOptions) that has a help
+    text, named after the field: `--no-<name>` where its default is True. With explicit_only a
+    flag not given sets nothing (its help still shows the default), so a caller can tell the
+    options given from the defaults."""
+    for f in dataclasses.fields(options_class):
+        help_text = f.metadata.get("help")
+        if help_text is None:
+            continue
+        name = f.name.replace("_", "-")
+        unset = {"default": argparse.SUPPRESS} if explicit_only else {}
+        if isinstance(f.default, bool):
+            parser.add_argument(f"--no-{name}" if f.default else f"--{name}", dest=f.name,
+                                action="store_false" if f.default else "store_true", help=help_text, **unset)
+        else:
+            kind = {"float": float, "float | None": float, "str": str}.get(f.type, int)
+            default = "" if f.default is None else f" (default {f.default})"
+            parser.add_argument(f"--{name}", dest=f.name, type=kind, help=help_text + default,
+                                choices=f.metadata.get("choices"), **(unset or {"default": f.default}))
+
+
 def main(argv: list[str] | None = None) -> int:
+    """`bake`: one asset (`bake asset.glb --out lightmap.exr`), or a batch where --out-dir or
+    --manifest is given (baker/batch/cli.py)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(arg.split("=")[0] in ("--out-dir", "--manifest") for arg in argv):
+        from .batch.cli import run as run_batch
+
+        return run_command(run_batch, argv)
+    return run_command(_run, argv)
+
+
+def run_command(run, argv: list[str]) -> int:
+    """run(argv) -> exit code, with every failure turned into one line on stderr and its code."""
     try:
-        return _run(argv)
+        return run(argv)
     except SystemExit as exc:  # --help
         return exc.code if isinstance(exc.code, int) else EXIT_OK
     except BakeError as exc:
@@ -92,7 +116,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(argv) -> int:
     parser = build_parser()
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv)
+    if args.asset.is_dir():
+        raise OptionsError(f"{args.asset} is a folder: bake the assets in it with --out-dir DIR")
     options = BakeOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(BakeOptions)
                              if hasattr(args, f.name)}).validated()
     if args.out.suffix.lower() != ".exr":
