@@ -25,5 +25,9 @@ class ExportError(BakeError):
     """An output file could not be written."""
 
 
+class ClusterError(BakeError):
+    """The Dask cluster a batch was sent to cannot be used (not installed, not reachable)."""
+
+
 class BakeWarning(UserWarning):
     """Something a bake did differently than asked, and went on (the report says it too)."""

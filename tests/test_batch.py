@@ -291,6 +291,14 @@ def test_bad_usage_is_one_line_and_exit_2_before_anything_bakes(tmp_path, capsys
     assert "--out-dir" in capsys.readouterr().err
 
 
+def test_the_cluster_backend_says_how_to_install_it(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if baker[cluster] were not installed
+    shutil.copy2(ASSETS / "cornell_box.glb", tmp_path)
+    assert main([str(tmp_path / "cornell_box.glb"), "--out-dir", str(tmp_path / "out"),
+                 "--scheduler", "tcp://127.0.0.1:8786"]) == 2
+    assert "pip install 'baker[cluster]'" in capsys.readouterr().err
+
+
 def test_a_folder_another_batch_is_baking_is_refused(tmp_path, capsys):
     import fcntl
 
