@@ -7,7 +7,8 @@ Each lit pixel of every light image is a virtual point light (light_gbuffer.py).
 
 Seed mode (the report's equation 1.2): E_p = Σ_l nc_l Σ_pc I_pc cos θp cos θc pc_color /
 (1 + d^exp), with I_pc the light arriving at the pixel by equation 1.1 and nc_l = 200 / |Pc_l|
-(|Pc_l| the pixels light l's images see) unless --nc gives it.
+(|Pc_l| the pixels of light l's images that become VPLs: not the guard band, not back
+faces, not pixels without flux) unless --nc gives it.
 
 Methods: `exact` (default) sums precomputed VPL arrays, culled of VPLs that reflect nothing,
 in a blocked float32 kernel; `naive` is the report's straightforward double loop over every
@@ -23,11 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .gbuffer import TexelGBuffer
+from .kernels.falloff import SEED
 from .kernels.gather import BLOCK, gather_naive, gather_physical, gather_seed
 from .light_gbuffer import LightGBuffers
 from .light_tree import (LEAF_PIXELS, LEAF_PIXELS_WITH_RAYS, TILE_TEXELS, TILE_TEXELS_WITH_RAYS, build_light_tree,
                          build_texel_tiles)
-from .lights import spot_attenuation
 from .options import BakeOptions
 from .traversal import choose_method, traverse
 from .visibility import decide_indirect_visibility
@@ -130,8 +131,8 @@ class _Frame:
     def to_local(self, position):
         return (position - self.centre) / self.size
 
-    def area(self, area):
-        """A / pi in local units (the disk term of the form factor)."""
+    def disk(self, area):
+        """The disk term a = A / pi of patch area A, in local units (the form factor's d² + a)."""
         return area / (math.pi * self.size * self.size)
 
 
@@ -147,8 +148,8 @@ def vpl_weights(light_gbuffers: LightGBuffers, lights, options: BakeOptions) -> 
         rows = light_index == index
         if not rows.any():
             continue
-        pixels_seen = light_gbuffers.per_light[index]["pixels_hit"]
-        nc = options.nc if options.nc is not None else SEED_NC_PIXELS / max(pixels_seen, 1)
+        pc = int(rows.sum())  # |Pc|: this light's pixels that are VPLs
+        nc = options.nc if options.nc is not None else SEED_NC_PIXELS / pc
         intensity = seed_direct(light, vpls.position[rows], vpls.normal[rows], options.exp)
         weight[rows] = intensity * vpls.albedo[rows] * nc
     return weight
@@ -167,9 +168,7 @@ def seed_direct(light, position: np.ndarray, normal: np.ndarray, exponent: float
     d = np.linalg.norm(offset, axis=1)
     to_light = offset / np.maximum(d, 1e-300)[:, None]
     cos = np.clip(np.einsum("nc,nc->n", normal, to_light), 0.0, None)
-    falloff = 1.0 / (1.0 + d**exponent)
-    if light.kind == "spot":
-        falloff = falloff * spot_attenuation(-to_light @ light.direction, light.inner_cone, light.outer_cone)
+    falloff = light.falloff(d, -to_light @ light.direction, SEED, exponent)
     return (cos * falloff)[:, None] * light.radiant[None, :]
 
 
@@ -208,8 +207,8 @@ def gather_exact_physical(receiver_position, receiver_normal, vpl_position, vpl_
     emitters = (_soa_split((vpl_position - centre) / size, padded) + _soa(vpl_normal, padded)
                 + _soa(vpl_weight, padded))
     out = np.zeros((len(receiver_position), 3))
-    area = _pad(vpl_area / (math.pi * size * size), padded)
-    _in_chunks(gather_physical, receivers, emitters + (area,), out, progress)
+    disk = _pad(vpl_area / (math.pi * size * size), padded)  # a = A / pi, local units
+    _in_chunks(gather_physical, receivers, emitters + (disk,), out, progress)
     return out / (size * size)
 
 

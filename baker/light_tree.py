@@ -7,8 +7,10 @@ and the error bounds need, computed from its children (kernels/tree_build.py):
 - the sum and the maximum of its VPLs' weights (intensity discard, report 2.1.1);
 - a bounding box and a bounding sphere of their positions (distance discard, 2.1.2);
 - a cone holding their normals (normal discard, 2.1.3);
-- the range of their patch areas, and a representative VPL (weighted mean position, the cone
-  axis, the mean area), which stands for the whole node where it is approximated.
+- the range of their disk terms a = A / pi (A a VPL's patch area: a is the squared radius of a
+  disk of that area, the form factor's d² + a), and a representative VPL (weighted mean
+  position, the cone axis, the mean disk term), which stands for the whole node where it is
+  approximated.
 VPLs are ordered by view and Morton code of their leaf, so every node's VPLs are one
 contiguous range of that order; the tree keeps the order, not a copy of the VPLs in it.
 
@@ -26,9 +28,11 @@ from functools import cached_property
 import numpy as np
 
 from .kernels.tree_build import (
-    LEVEL_FIELDS,
+    TreeFrame,
+    VplArrays,
     empty_levels,
     leaf_level,
+    level_slice,
     parent_level,
     sort_keys,
     texel_keys,
@@ -52,8 +56,8 @@ class LightTree:
     """A forest of quad-trees, one per view and facing, flattened. M nodes, K VPLs, which it
     numbers in tree order (VPL k of the tree is the caller's VPL order[k])."""
 
-    source: tuple  # the caller's (position (K, 3), normal, weight, area (K,)) float64, world units
-    frame: tuple  # (centre (3,), size, area scale): the tree's units are (p - centre) / size, a scale
+    source: VplArrays  # the caller's VPLs (position, normal, weight, area), float64, world units
+    frame: TreeFrame  # world to tree units: p -> (p - centre) / size, patch area A -> a = A * disk_scale
     order: np.ndarray  # (K,) int64
     vpl_start: np.ndarray  # (M,) int64 first VPL of the node
     vpl_stop: np.ndarray  # (M,) int64 one past its last
@@ -67,10 +71,10 @@ class LightTree:
     sphere_radius: np.ndarray  # (M,)
     cone_axis: np.ndarray  # (M, 3) unit (zero where the cone is the whole sphere)
     cone_angle: np.ndarray  # (M,) half-angle in radians, at most pi
-    area_min: np.ndarray  # (M,)
-    area_max: np.ndarray  # (M,)
+    disk_min: np.ndarray  # (M,) smallest disk term a = A / pi of its VPLs, tree units
+    disk_max: np.ndarray  # (M,) largest
     rep_position: np.ndarray  # (M, 3) weight-averaged position
-    rep_area: np.ndarray  # (M,) weight-averaged a
+    rep_disk: np.ndarray  # (M,) weight-averaged a
     # Visibility rays' ends (VPLs in tree order; zeros for a tree built without ray targets):
     rep_vpl: np.ndarray  # (M,) int64 the node's brightest VPL (largest channel sum)
     central_vpl: np.ndarray  # (M,) int64 the VPL nearest the node's mean position (of its children's)
@@ -82,30 +86,31 @@ class LightTree:
     # gather's kernels read `source` through `order`.
     @cached_property
     def position(self) -> np.ndarray:
-        return (self.world_position - self.frame[0]) / self.frame[1]
+        return (self.world_position - self.frame.centre) / self.frame.size
 
     @cached_property
     def world_position(self) -> np.ndarray:
-        return self.source[0][self.order]
+        return self.source.position[self.order]
 
     @cached_property
     def normal(self) -> np.ndarray:
-        return self.source[1][self.order]
+        return self.source.normal[self.order]
 
     @cached_property
     def weight(self) -> np.ndarray:
-        return self.source[2][self.order]
+        return self.source.weight[self.order]
 
     @cached_property
-    def area(self) -> np.ndarray:
-        return self.source[3][self.order] * self.frame[2]
+    def disk(self) -> np.ndarray:
+        """(K,) disk terms a = A / pi, tree units."""
+        return self.source.area[self.order] * self.frame.disk_scale
 
 
 def build_light_tree(position, normal, weight, area, view, pixel, frame=None, leaf_pixels=LEAF_PIXELS,
                      ray_targets=True) -> LightTree:
-    """Build the forest from VPL arrays: world positions and patch areas, which the tree's
-    nodes hold in the gather's frame (gather._Frame: local positions, area A / pi in local
-    units), or already so when frame is None. ray_targets: find each node's VPLs to aim
+    """Build the forest from VPL arrays: world positions and patch areas A, which the tree's
+    nodes hold in the gather's frame (gather._Frame: local positions, disk terms a = A / pi in
+    local units), or already in those units when frame is None. ray_targets: find each node's VPLs to aim
     visibility rays at (a pass over every VPL that a bake without rays does not need)."""
     # One tree per view and facing: a node never spans a crease (a wall and the floor beside
     # it), so its representative, which has one normal, fits all of its VPLs.
@@ -113,10 +118,9 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
     sort_keys(view, np.asarray(normal, dtype=np.float64), pixel, leaf_pixels, _FACINGS, key)
     order = np.argsort(key, kind="stable")
     key = key[order]
-    centre, size, area_scale = ((np.zeros(3), 1.0, 1.0) if frame is None else
-                                (np.asarray(frame.centre, dtype=np.float64), frame.size, frame.area(1.0)))
-    vpls = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (position, normal, weight, area))
-    tree_frame = (centre, float(size), float(area_scale))
+    tree_frame = (TreeFrame(np.zeros(3), 1.0, 1.0) if frame is None else
+                  TreeFrame(np.asarray(frame.centre, dtype=np.float64), float(frame.size), float(frame.disk(1.0))))
+    vpls = VplArrays(*(np.ascontiguousarray(a, dtype=np.float64) for a in (position, normal, weight, area)))
 
     # Level 0: the leaves, groups of equal (tree, code); parents: nodes whose codes agree
     # above their lowest 2 bits, per tree, until one per tree. The levels' sizes first, so
@@ -135,23 +139,22 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
     sizes = [len(g[0]) for g in groups]
     offsets = np.cumsum([0] + sizes[::-1])[::-1][1:]  # offsets[l] is where level l starts
     flat = empty_levels(int(sum(sizes)))
-    levels = [tuple(field[o:o + n] for field in flat) for o, n in zip(offsets, sizes)]
+    levels = [level_slice(flat, o, n) for o, n in zip(offsets, sizes)]
     leaf_level(*groups[0], order, vpls, tree_frame, ray_targets, _ANGLE_MARGIN, levels[0])
     for l in range(1, len(levels)):
         parent_level(*groups[l], levels[l - 1], ray_targets, _ANGLE_MARGIN, levels[l])
-        levels[l][LEVEL_FIELDS.index("first_child")][:] += offsets[l - 1]  # an index into the flat arrays
-    flat = dict(zip(LEVEL_FIELDS, flat))
+        levels[l].first_child[:] += offsets[l - 1]  # an index into the flat arrays
     return LightTree(
         source=vpls, frame=tree_frame, order=order,
-        vpl_start=flat["vpl_start"], vpl_stop=flat["vpl_stop"],
-        child_start=flat["first_child"], child_count=flat["children"],
-        weight_sum=flat["weight_sum"], weight_max=flat["weight_max"],
-        box_min=flat["box_min"], box_max=flat["box_max"],
-        sphere_centre=flat["sphere_centre"], sphere_radius=flat["sphere_radius"],
-        cone_axis=flat["cone_axis"], cone_angle=flat["cone_angle"],
-        area_min=flat["area_min"], area_max=flat["area_max"],
-        rep_position=flat["rep_position"], rep_area=flat["rep_area"],
-        rep_vpl=flat["rep_vpl"], central_vpl=flat["central_vpl"], extreme_vpl=flat["extreme_vpl"],
+        vpl_start=flat.vpl_start, vpl_stop=flat.vpl_stop,
+        child_start=flat.first_child, child_count=flat.children,
+        weight_sum=flat.weight_sum, weight_max=flat.weight_max,
+        box_min=flat.box_min, box_max=flat.box_max,
+        sphere_centre=flat.sphere_centre, sphere_radius=flat.sphere_radius,
+        cone_axis=flat.cone_axis, cone_angle=flat.cone_angle,
+        disk_min=flat.disk_min, disk_max=flat.disk_max,
+        rep_position=flat.rep_position, rep_disk=flat.rep_disk,
+        rep_vpl=flat.rep_vpl, central_vpl=flat.central_vpl, extreme_vpl=flat.extreme_vpl,
         roots=np.arange(sizes[-1], dtype=np.int64),
         depth=len(levels) - 1,
     )

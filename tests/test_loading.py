@@ -1,5 +1,6 @@
 """Loading: node transforms, instancing, primitive modes, lights and their units."""
 
+import dataclasses
 import json
 import math
 
@@ -9,7 +10,7 @@ from conftest import real_asset
 
 from baker.errors import SceneError
 from baker.gltf_write import ELEMENT_ARRAY_BUFFER, GlbBuilder
-from baker.lights import load_lights_file, range_window, spot_attenuation
+from baker.lights import Light, load_lights_file
 from baker.scene import load_scene
 
 TRIANGLE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float32)
@@ -99,15 +100,20 @@ def test_lights_units_directions_and_cone(tmp_path):
 
 
 def test_spot_cone_and_range_window_follow_the_extension():
+    from baker.kernels.falloff import INVERSE_SQUARE, PER_STERADIAN, SEED
+
     inner, outer = 0.2, 0.5
-    assert spot_attenuation(1.0, inner, outer) == 1.0
-    assert spot_attenuation(math.cos(inner), inner, outer) == pytest.approx(1.0)
-    assert spot_attenuation(math.cos(outer), inner, outer) == pytest.approx(0.0, abs=1e-12)
+    spot = Light("s", "spot", np.zeros(3), np.array([0.0, 0, -1]), np.ones(3), 1.0, 10.0, inner, outer)
     mid = math.cos(0.35)
     a = (mid - math.cos(outer)) / (math.cos(inner) - math.cos(outer))
-    assert spot_attenuation(mid, inner, outer) == pytest.approx(a * a)
-    assert range_window(5.0, 10.0) == pytest.approx((1 - 0.5**4) ** 2)
-    assert range_window(10.0, 10.0) == 0.0
+    cone = spot.falloff(np.ones(4), np.array([1.0, math.cos(inner), math.cos(outer), mid]), PER_STERADIAN)
+    window = (1 - 0.1**4) ** 2  # at d = 1 of a range of 10
+    np.testing.assert_allclose(cone, np.array([1.0, 1.0, 0.0, a * a]) * window, atol=1e-12)
+    np.testing.assert_allclose(spot.falloff([5.0, 10.0, 12.0], 1.0, PER_STERADIAN), [(1 - 0.5**4) ** 2, 0, 0])
+    np.testing.assert_allclose(spot.falloff([2.0], mid, INVERSE_SQUARE), a * a * (1 - 0.2**4) ** 2 / 4)
+    np.testing.assert_allclose(spot.falloff([2.0], mid, SEED, 3.0), a * a / (1 + 2.0**3))  # no window
+    point = dataclasses.replace(spot, kind="point", range=math.inf)
+    np.testing.assert_allclose(point.falloff([2.0, 1e5], -1.0, INVERSE_SQUARE), [0.25, 1e-10])  # no cone
 
 
 def test_lights_file_places_lights_like_nodes(tmp_path):
@@ -163,6 +169,64 @@ def test_textured_albedo_is_decoded_from_srgb():
     assert 0.49 < float(srgb_to_linear(188 / 255)) < 0.51
 
 
+REPEAT, CLAMP, MIRROR = 10497, 33071, 33648
+
+
+def _distinct_texels(height=3, width=4):
+    """An (H, W, 3) image whose every texel has its own value, and those values in linear."""
+    from baker.geometry import srgb_to_linear
+
+    codes = (np.arange(height * width).reshape(height, width) * 17 + 20).astype(np.uint8)
+    image = np.stack([codes, 255 - codes, np.full_like(codes, 9)], axis=2)
+    return image, srgb_to_linear(image / 255.0)
+
+
+def test_texture_lookup_is_v_down_and_hits_each_texel_at_its_centre():
+    from baker.geometry import sample_srgb_texture
+
+    image, linear = _distinct_texels()
+    h, w = image.shape[:2]
+    rows, cols = np.mgrid[0:h, 0:w]
+    uv = np.stack([(cols.ravel() + 0.5) / w, (rows.ravel() + 0.5) / h], axis=1)  # uv (0, 0): top left
+    got = sample_srgb_texture(image, uv, (REPEAT, REPEAT))
+    np.testing.assert_allclose(got, linear.reshape(-1, 3), rtol=1e-12)
+
+
+def test_texture_lookup_weights_its_four_neighbours_bilinearly_in_linear():
+    from baker.geometry import sample_srgb_texture
+
+    image, linear = _distinct_texels()
+    h, w = image.shape[:2]
+    # A point 30% of the way from texel (row 1, col 1)'s centre to col 2's and 80% to row 2's.
+    fx, fy = 0.3, 0.8
+    uv = np.array([[(1.5 + fx) / w, (1.5 + fy) / h]])
+    expected = ((1 - fx) * (1 - fy) * linear[1, 1] + fx * (1 - fy) * linear[1, 2]
+                + (1 - fx) * fy * linear[2, 1] + fx * fy * linear[2, 2])
+    np.testing.assert_allclose(sample_srgb_texture(image, uv, (REPEAT, REPEAT))[0], expected, rtol=1e-12)
+
+
+@pytest.mark.parametrize("mode, beyond_left, beyond_right", [
+    (REPEAT, 3, 0),  # a texel past the left edge is the last column, past the right the first
+    (CLAMP, 0, 3),  # the edge texels stretch outward
+    (MIRROR, 0, 3),  # the image reflected about its edges: the edge texels again
+])
+def test_texture_wrap_modes_past_each_edge(mode, beyond_left, beyond_right):
+    from baker.geometry import sample_srgb_texture
+
+    image, linear = _distinct_texels()
+    h, w = image.shape[:2]
+    v = 1.5 / h  # the centre of row 1
+    uv = np.array([[-0.5 / w, v], [(w + 0.5) / w, v], [(w + 1.5) / w, v], [-1.5 / w, v]])
+    got = sample_srgb_texture(image, uv, (mode, REPEAT))
+    second_right = {REPEAT: 1, CLAMP: 3, MIRROR: 2}[mode]  # two texels past the right edge
+    second_left = {REPEAT: 2, CLAMP: 0, MIRROR: 1}[mode]  # two past the left
+    expected = linear[1, [beyond_left, beyond_right, second_right, second_left]]
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+    # And along v: the row past the bottom edge.
+    below = sample_srgb_texture(image, np.array([[1.5 / w, (h + 0.5) / h]]), (REPEAT, mode))
+    np.testing.assert_allclose(below[0], linear[{REPEAT: 0, CLAMP: h - 1, MIRROR: h - 1}[mode], 1], rtol=1e-12)
+
+
 def test_base_color_texture_reaches_the_texels(sun_file):
     import baker
 
@@ -172,3 +236,84 @@ def test_base_color_texture_reaches_the_texels(sun_file):
     # The CesiumLogo texture has dark and light regions, sRGB-decoded into [0, 1].
     assert albedo.min() >= 0 and albedo.max() <= 1
     assert albedo.std(axis=0).max() > 0.05
+
+
+def _png(color, size=4):
+    from io import BytesIO
+
+    from PIL import Image
+
+    buffer = BytesIO()
+    Image.fromarray(np.full((size, size, 3), color, dtype=np.uint8)).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _two_quads(tmp_path, materials, second_material=None, textures=(), images=(), name="quads.glb"):
+    """Two unit quads side by side in one mesh, as two primitives with TEXCOORD_0 (and a sun):
+    the first names material 0, the second `second_material` (or none)."""
+    gltf = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0, 1]}],
+            "nodes": [{"mesh": 0}, {"rotation": [-0.7071068, 0, 0, 0.7071068],
+                                    "extensions": {"KHR_lights_punctual": {"light": 0}}}],
+            "materials": materials, "textures": list(textures),
+            "extensions": {"KHR_lights_punctual": {"lights": [{"type": "directional", "intensity": 1}]}}}
+    builder = GlbBuilder(gltf)
+    gltf["images"] = [{"bufferView": builder.add_view(blob), "mimeType": mime} for blob, mime in images]
+    prims = []
+    for i, material in enumerate([0, second_material]):
+        positions = np.array([[i, 0, 0], [i + 1, 0, 0], [i + 1, 0, -1], [i, 0, -1]], np.float32)
+        prim = {"attributes": {"POSITION": builder.add_accessor(positions, with_bounds=True),
+                               "TEXCOORD_0": builder.add_accessor(np.array([[0, 1], [1, 1], [1, 0], [0, 0]],
+                                                                           np.float32))},
+                "indices": builder.add_accessor(np.array([0, 1, 2, 0, 2, 3], np.uint32), target=ELEMENT_ARRAY_BUFFER)}
+        if material is not None:
+            prim["material"] = material
+        prims.append(prim)
+    gltf["meshes"] = [{"primitives": prims}]
+    path = tmp_path / name
+    builder.write(path)
+    return path
+
+
+def _albedo_per_primitive(path):
+    import baker
+
+    result = baker.bake(path, baker.BakeOptions(resolution=32, light_resolution=32, bounces=1))
+    first = result.texels.position[:, 0] < 0.95
+    second = result.texels.position[:, 0] > 1.05
+    return result.texels.albedo[first], result.texels.albedo[second]
+
+
+def test_a_primitive_without_a_material_is_glTFs_white_default_not_material_0(tmp_path):
+    red = [{"name": "red", "pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.1, 0.1, 1]}}]
+    first, second = _albedo_per_primitive(_two_quads(tmp_path, red))
+    np.testing.assert_allclose(first, [[0.8, 0.1, 0.1]] * len(first))
+    np.testing.assert_allclose(second, 1.0)
+    assert len(load_scene(_two_quads(tmp_path, red)).materials) == 2  # red, and the default
+
+
+@pytest.mark.parametrize("index", [-1, 1, 7, 1.0, True])
+def test_a_material_index_out_of_range_is_an_error(tmp_path, index):
+    red = [{"pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.1, 0.1, 1]}}]
+    with pytest.raises(SceneError, match="names missing material"):
+        load_scene(_two_quads(tmp_path, red, second_material=index))
+
+
+def test_a_texture_extension_baker_cannot_decode_falls_back_to_the_plain_source(tmp_path):
+    from io import BytesIO
+
+    from PIL import Image
+
+    webp = BytesIO()
+    Image.fromarray(np.full((4, 4, 3), 255, dtype=np.uint8)).save(webp, format="WEBP", lossless=True)
+    images = [(_png((255, 0, 0)), "image/png"), (b"\xabKTX 20\xbb\r\n\x1a\n" + bytes(64), "image/ktx2"),
+              (webp.getvalue(), "image/webp")]
+    textures = [{"source": 0, "extensions": {"KHR_texture_basisu": {"source": 1}}},  # KTX2: the PNG
+                {"source": 0, "extensions": {"EXT_texture_webp": {"source": 2}}}]  # WebP decodes: white
+    materials = [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}},
+                 {"pbrMetallicRoughness": {"baseColorTexture": {"index": 1}}}]
+    first, second = _albedo_per_primitive(_two_quads(tmp_path, materials, 1, textures, images))
+    np.testing.assert_allclose(first, [[1.0, 0.0, 0.0]] * len(first))
+    np.testing.assert_allclose(second, 1.0)
+    only_basisu = [{"extensions": {"KHR_texture_basisu": {"source": 1}}}, textures[1]]
+    with pytest.raises(SceneError, match="KHR_texture_basisu.*no plain source"):
+        load_scene(_two_quads(tmp_path, materials, 1, only_basisu, images))
