@@ -46,6 +46,47 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     (visibility.Occluder), if given, lets --indirect-visibility cast rays; occluder_missing
     says why there is none.
     """
+    plan = plan_indirect(texels, light_gbuffers, lights, options, bounds, occluder, occluder_missing)
+    return assemble_indirect(plan, [evaluate_indirect(plan, occluder=occluder, progress=progress)])
+
+
+@dataclass(frozen=True)
+class IndirectPlan:
+    """The second bounce decided but not evaluated: its method and everything evaluating it
+    reads. Disjoint parts of its texels (`indirect_parts`) can be evaluated apart, in other
+    processes or on other machines, and put together (`assemble_indirect`) into what one
+    evaluation gives, bit for bit: a texel's sum depends on its own texel tile (tree methods)
+    or on itself alone (exact, naive)."""
+
+    method: str  # naive | exact | intensity | distance | tree; "" where nothing is gathered
+    options: BakeOptions
+    frame: "_Frame"
+    texels: TexelGBuffer
+    info: dict  # the report's second_bounce entry so far
+    vpls: tuple = ()  # exact: (position, normal, weight, area) of the VPLs that reflect light
+    tree: object = None  # tree methods: light_tree.LightTree, its texel tiles, the texels in the frame
+    tiles: object = None
+    texel_position: np.ndarray | None = None
+    occluder: object = None  # with rays: the visibility.Occluder (pickled, its triangles), and the soup
+    vpl_triangle: np.ndarray | None = None  # triangle of every tree VPL, in tree order
+    naive: tuple = ()  # naive: (light G-buffers, every VPL's weight)
+
+
+@dataclass(frozen=True)
+class IndirectPart:
+    """A part of the second bounce evaluated: texels (n,) int64 rows of the texel G-buffer,
+    their irradiance (n, 3) and error bounds (n,), the evaluation's counts."""
+
+    texel: np.ndarray
+    light: np.ndarray
+    bound: np.ndarray
+    stats: dict
+
+
+def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
+                  bounds: np.ndarray, occluder=None, occluder_missing: str | None = None) -> IndirectPlan:
+    """Decide the second bounce (method, light trees and texel tiles, visibility) without
+    evaluating it; arguments as indirect_light's."""
     vpls = light_gbuffers.vpls
     all_weight = weight = vpl_weights(light_gbuffers, lights, options)
     reflects = (weight[:, 0] > 0) | (weight[:, 1] > 0) | (weight[:, 2] > 0)
@@ -57,14 +98,12 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
         "vpls_skipped": {"black albedo: reflects nothing": int((~reflects).sum())},
         "pixels_not_vpls": _merged_not_vpls(light_gbuffers),
     }
-    out = np.zeros((texels.count, 3))
-    error_bound = np.zeros(texels.count)
+    frame = _Frame.of(bounds, options)
     if not reflects.any():
         info["skipped"] = "no VPL reflects any light (black albedo everywhere it is lit)"
         info["pairs_evaluated"] = 0
-        return out, error_bound, info
+        return IndirectPlan("", options, frame, texels, info)
     method = options.gather
-    frame = _Frame.of(bounds, options)
     rays_before = occluder.rays if occluder is not None else 0
     seconds_before = occluder.seconds if occluder is not None else 0.0
     keep = None if reflects.all() else np.flatnonzero(reflects)  # in most scenes every VPL reflects
@@ -82,7 +121,7 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     if use_rays and method == "auto":
         method = "tree"
         info["auto"] = {"chosen": "tree", "why": "visibility casts its rays along the tree's cut"}
-    tree = tiles = None
+    tree = tiles = texel_position = None
     if method in ("intensity", "distance", "tree", "auto"):
         texel_position = frame.to_local(texels.position)
         leaf_pixels = options.leaf_pixels or (LEAF_PIXELS_WITH_RAYS if use_rays else LEAF_PIXELS)
@@ -95,24 +134,95 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     if method == "auto":
         method, info["auto"] = choose_method(texels, texel_position, tree, tiles, frame, options, int(reflects.sum()))
     info["method"] = method
-    if method == "naive":
-        info["pairs_evaluated"] = int(texels.count) * int(light_gbuffers.triangle.size)
-        _naive(texels, light_gbuffers, all_weight, options, out)  # every pixel, as the report's loop
-    elif method == "exact":
-        info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
-        _exact(texels, position, normal, weight, used(vpls.area), options, frame, out, progress)
-    else:
-        stats = traverse(texels, texel_position, tree, tiles, frame, options, method, out, error_bound,
-                         occluder=occluder if use_rays else None,
-                         vpl_triangle=vpl_triangle[tree.order] if use_rays else None)
-        info["visibility"].update(stats.pop("visibility", {}))
-        info.update(stats)
-    if use_rays:
+    if use_rays:  # the rays that decided; evaluation adds its own
         info["visibility"]["rays"] = occluder.rays - rays_before
         info["visibility"]["ray_seconds"] = round(occluder.seconds - seconds_before, 4)
+    if method == "naive":
+        info["pairs_evaluated"] = int(texels.count) * int(light_gbuffers.triangle.size)
+        return IndirectPlan(method, options, frame, texels, info, naive=(light_gbuffers, all_weight))
+    if method == "exact":
+        info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
+        return IndirectPlan(method, options, frame, texels, info, vpls=(position, normal, weight, used(vpls.area)))
+    return IndirectPlan(method, options, frame, texels, info, tree=tree, tiles=tiles, texel_position=texel_position,
+                        occluder=occluder if use_rays else None,
+                        vpl_triangle=vpl_triangle[tree.order] if use_rays else None)
+
+
+def indirect_parts(plan: IndirectPlan, count: int) -> list[np.ndarray]:
+    """At most `count` disjoint parts of the plan's work, together all of it: texel tiles
+    (tree methods; dealt round-robin, so each part has tiles from everywhere and about the
+    same cost) or runs of texels (exact, naive)."""
+    if plan.tiles is not None:
+        tiles = len(plan.tiles.radius)
+        return [np.arange(first, tiles, count, dtype=np.int64) for first in range(min(count, tiles))]
+    edges = np.linspace(0, plan.texels.count, min(count, plan.texels.count) + 1).astype(np.int64)
+    return [np.arange(a, b, dtype=np.int64) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def evaluate_indirect(plan: IndirectPlan, part: np.ndarray | None = None, occluder=None,
+                      progress=None) -> IndirectPart:
+    """Evaluate the plan over one of `indirect_parts` (None: all of it); rays go through
+    `occluder`, or the plan's (its copy where the plan was sent to another process)."""
+    texels, options, frame = plan.texels, plan.options, plan.frame
+    every = np.arange(texels.count, dtype=np.int64)
+    if plan.method in ("", "naive", "exact"):
+        texel = every if part is None else part
+        out = np.zeros((len(texel), 3))
+        if plan.method == "naive":
+            light_gbuffers, all_weight = plan.naive
+            _naive(texels.position[texel], texels.normal[texel], light_gbuffers, all_weight, options, out)
+        elif plan.method == "exact":
+            _exact(texels.position[texel], texels.normal[texel], *plan.vpls, options, frame, out, progress)
+        return IndirectPart(texel, out, np.zeros(len(texel)), {})
+    occluder = (occluder or plan.occluder) if plan.occluder is not None else None
+    rays_before = occluder.rays if occluder is not None else 0
+    seconds_before = occluder.seconds if occluder is not None else 0.0
+    out = np.zeros((texels.count, 3))
+    error_bound = np.zeros(texels.count)
+    stats = traverse(texels, plan.texel_position, plan.tree, plan.tiles, frame, options, plan.method, out,
+                     error_bound, tile_subset=part, occluder=occluder, vpl_triangle=plan.vpl_triangle)
+    if occluder is not None:
+        stats["visibility"] = dict(stats.get("visibility", {}), rays=occluder.rays - rays_before,
+                                   ray_seconds=round(occluder.seconds - seconds_before, 4))
+    if part is None:
+        return IndirectPart(every, out, error_bound, stats)
+    tiles = plan.tiles
+    texel = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]] for t in part])
+    return IndirectPart(texel, out[texel], error_bound[texel], stats)
+
+
+def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart]) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(irradiance (N, 3), error bound (N,), report) of the parts evaluated (all of the plan's)."""
+    out = np.zeros((plan.texels.count, 3))
+    error_bound = np.zeros(plan.texels.count)
+    info = dict(plan.info)
+    if "visibility" in info:
+        info["visibility"] = dict(info["visibility"])
+    for part in parts:
+        out[part.texel] = part.light
+        error_bound[part.texel] = part.bound
+        for key, value in part.stats.items():
+            if key == "visibility":
+                for name, number in value.items():
+                    info["visibility"][name] = _added(name, info["visibility"].get(name), number)
+            else:
+                info[key] = _added(key, info.get(key), value)
+    if "ray_seconds" in info.get("visibility", {}):
+        info["visibility"]["ray_seconds"] = round(info["visibility"]["ray_seconds"], 4)
     if not np.all(np.isfinite(out)):
         raise FloatingPointError("the gather produced NaN or Inf")  # a bug, never an input
     return out, error_bound, info
+
+
+# What traverse() reports that is a setting, the same in every part, not a count.
+_SAME_IN_EVERY_PART = ("probes_per_tile", "rays_per_texel_where_mixed")
+
+
+def _added(name, total, value):
+    """A count of the parts so far plus the next part's; descriptions and settings stay."""
+    if total is None or isinstance(value, str) or name in _SAME_IN_EVERY_PART:
+        return value
+    return total + value
 
 
 @dataclass(frozen=True)
@@ -172,9 +282,10 @@ def seed_direct(light, position: np.ndarray, normal: np.ndarray, exponent: float
     return (cos * falloff)[:, None] * light.radiant[None, :]
 
 
-def _exact(texels, position, normal, weight, area, options, frame, out, progress=None) -> None:
+def _exact(receiver_position, receiver_normal, position, normal, weight, area, options, frame, out,
+           progress=None) -> None:
     """Blocked float32 gather over the VPLs that reflect light."""
-    args = (texels.position, texels.normal, position, normal, weight)
+    args = (receiver_position, receiver_normal, position, normal, weight)
     if options.falloff == "physical":
         out += gather_exact_physical(*args, area, frame.centre, frame.size, progress)
     else:
@@ -226,7 +337,7 @@ def gather_exact_seed(receiver_position, receiver_normal, vpl_position, vpl_norm
     return out
 
 
-def _naive(texels, light_gbuffers, weight, options, out) -> None:
+def _naive(receiver_position, receiver_normal, light_gbuffers, weight, options, out) -> None:
     """The plain double loop over every pixel of every light image, in float64."""
     vpls = light_gbuffers.vpls
     shape = light_gbuffers.triangle.shape
@@ -238,7 +349,7 @@ def _naive(texels, light_gbuffers, weight, options, out) -> None:
     pixel_weight[vpls.view, rows, cols] = weight
     pixel_area[vpls.view, rows, cols] = vpls.area
     gather_naive(
-        texels.position, texels.normal, *light_gbuffers.view_arrays(), light_gbuffers.distance, pixel_normal, pixel_weight, pixel_area,
+        receiver_position, receiver_normal, *light_gbuffers.view_arrays(), light_gbuffers.distance, pixel_normal, pixel_weight, pixel_area,
         float(options.exp) if options.falloff == "seed" else 0.0,
         out,
     )

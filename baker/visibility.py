@@ -53,14 +53,21 @@ def embree_missing() -> str | None:
 
 @dataclass
 class Occluder:
-    """Every triangle of the scene in an Embree scene, and counts of the rays it has cast."""
+    """Every triangle of the scene in an Embree scene, and counts of the rays it has cast.
+
+    Pickled, it is its triangles: unpickled (in another process), it builds its Embree scene
+    again, with its counts at zero."""
 
     centre: np.ndarray
     size: float
     _scene: object = field(repr=False)
     _centroids: np.ndarray = field(repr=False)  # (T, 3) local triangle centroids
+    _triangles: np.ndarray = field(repr=False)  # (T, 3, 3) world, as built from
     rays: int = 0
     seconds: float = 0.0
+
+    def __reduce__(self):
+        return Occluder.build, (self._triangles, self.centre, self.size)
 
     @staticmethod
     def build(triangles: np.ndarray, centre: np.ndarray, size: float) -> Occluder:
@@ -71,7 +78,7 @@ class Occluder:
         scene = rtcore_scene.EmbreeScene()
         local = (triangles - centre) / size
         TriangleMesh(scene, np.ascontiguousarray(local, dtype=np.float32))
-        return Occluder(np.asarray(centre, dtype=np.float64), float(size), scene, local.mean(axis=1))
+        return Occluder(np.asarray(centre, dtype=np.float64), float(size), scene, local.mean(axis=1), triangles)
 
     def blocked(self, origin, origin_normal, target, target_normal, origin_triangle=None,
                 target_triangle=None) -> np.ndarray:
