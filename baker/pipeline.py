@@ -7,6 +7,7 @@ them in order, times them, reports progress through a callback, and gathers the 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import time
 import warnings
@@ -22,7 +23,7 @@ from .direct import direct_light
 from .atomic import atomic_path
 from .errors import BakeError, BakeWarning, ExportError, OptionsError, UnwrapError
 from .export import EXR_ATTRIBUTES, choose_exr_format, write_exr, write_mask_png, write_preview_png, write_report
-from .gather import indirect_light
+from .gather import IndirectPart, IndirectPlan, assemble_indirect, indirect_light, plan_indirect
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
 from .gltf_export import baked_gltf
@@ -89,6 +90,65 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     "lights" entries as plain data) are added to the asset's own."""
     options = options.validated()
     timer = _Timer(progress, skipped=("indirect",) if options.bounces == 1 else ())
+    prepared, occluder, occluder_missing = _up_to_second_bounce(path, options, lights_file, extra_lights, timer)
+    indirect, indirect_bound, gather_info = _no_second_bounce(prepared)
+    if options.bounces == 2:
+        with timer.stage("indirect") as stage_progress:
+            indirect, indirect_bound, gather_info = indirect_light(
+                prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options, prepared.scene.bounds,
+                progress=stage_progress, occluder=occluder, occluder_missing=occluder_missing)
+    return _finished(prepared, indirect, indirect_bound, gather_info, timer)
+
+
+@dataclass(frozen=True)
+class PreparedBake:
+    """A bake up to its second bounce, which `plan` describes (None with --bounces 1) but
+    nobody has evaluated: prepare_bake makes it, the plan's parts are evaluated wherever
+    (gather.evaluate_indirect), and finish_bake makes the BakeResult of them, identical to
+    bake()'s."""
+
+    path: str | Path  # as bake() was given it
+    options: BakeOptions
+    scene: Scene
+    atlas: Atlas
+    texels: TexelGBuffer
+    light_gbuffers: LightGBuffers
+    direct: np.ndarray  # (N, 3) float64 direct irradiance per covered texel
+    shadows: dict  # the report's direct_light entry
+    timings: dict  # seconds per stage so far
+    plan: IndirectPlan | None = None
+
+
+def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
+                 extra_lights=()) -> PreparedBake:
+    """bake() up to its second bounce, planned (gather.plan_indirect) and not evaluated."""
+    options = options.validated()
+    timer = _Timer(None)
+    prepared, occluder, occluder_missing = _up_to_second_bounce(path, options, lights_file, extra_lights, timer)
+    if options.bounces == 1:
+        return prepared
+    with timer.stage("indirect"):
+        plan = plan_indirect(prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options,
+                             prepared.scene.bounds, occluder, occluder_missing)
+    return dataclasses.replace(prepared, plan=plan, timings=dict(timer.timings))
+
+
+def finish_bake(prepared: PreparedBake, parts: list[IndirectPart], seconds: float = 0.0) -> BakeResult:
+    """The BakeResult of a prepared bake whose plan was evaluated in `parts` (all of them;
+    gather.indirect_parts), which took `seconds` (added to the indirect stage's time)."""
+    timer = _Timer(None)
+    timer.timings.update(prepared.timings)
+    indirect, indirect_bound, gather_info = _no_second_bounce(prepared)
+    if prepared.plan is not None:
+        indirect, indirect_bound, gather_info = assemble_indirect(prepared.plan, parts)
+        gather_info["evaluated_in_parts"] = len(parts)
+        timer.timings["indirect"] = round(timer.timings["indirect"] + seconds, 4)
+    return _finished(prepared, indirect, indirect_bound, gather_info, timer)
+
+
+def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
+    """(PreparedBake without a plan, occluder or None, why there is none): the stages before
+    the second bounce."""
     with timer.stage("load"):
         scene = load_scene(path, lights_file, extra_lights)
     with timer.stage("unwrap"):
@@ -112,25 +172,32 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
-    indirect = np.zeros_like(direct)
-    indirect_bound = np.zeros(texels.count)
-    gather_info = {"skipped": "--bounces 1: no VPLs built, no gather"}
-    if second_bounce:
-        with timer.stage("indirect") as stage_progress:
-            indirect, indirect_bound, gather_info = indirect_light(texels, light_gbuffers, scene.lights, options,
-                                                                   scene.bounds, progress=stage_progress,
-                                                                   occluder=occluder, occluder_missing=occluder_missing)
+    prepared = PreparedBake(path, options, scene, atlas, texels, light_gbuffers, direct, shadows,
+                            dict(timer.timings))
+    return prepared, occluder, occluder_missing
+
+
+def _no_second_bounce(prepared):
+    """Zero indirect light and its bound, and the report of a bake with --bounces 1."""
+    count = prepared.texels.count
+    return np.zeros((count, 3)), np.zeros(count), {"skipped": "--bounces 1: no VPLs built, no gather"}
+
+
+def _finished(prepared, indirect, indirect_bound, gather_info, timer) -> BakeResult:
+    """The stages after the second bounce, and the report."""
+    scene, texels, direct = prepared.scene, prepared.texels, prepared.direct
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
     with timer.stage("dilate"):
         lightmap, dilated = dilate(texels.to_image(total), texels.covered)
-    if second_bounce:
+    if prepared.options.bounces == 2:
         gather_info["error_bound"] = _relative_bound(indirect, indirect_bound)
-    report = _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
-                     dilated, timer.timings)
-    report["direct_light"] = shadows
-    return BakeResult(scene, atlas, texels, light_gbuffers, direct, indirect, indirect_bound, lightmap, report)
+    report = _report(prepared.path, prepared.options, scene, prepared.atlas, texels, prepared.light_gbuffers, direct,
+                     indirect, gather_info, dilated, timer.timings)
+    report["direct_light"] = prepared.shadows
+    return BakeResult(scene, prepared.atlas, texels, prepared.light_gbuffers, direct, indirect, indirect_bound,
+                      lightmap, report)
 
 
 def _occluder(soup, scene, options, second_bounce):
