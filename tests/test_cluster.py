@@ -1,5 +1,6 @@
 """The batch on a Dask cluster (baker[cluster]): the summary, cache and exit codes of local
-workers, and lightmaps equal to theirs bit for bit."""
+workers, and lightmaps equal to theirs bit for bit, baked one task per asset or with the
+second bounce split into tasks over texel tiles."""
 
 import json
 import shutil
@@ -17,8 +18,25 @@ from baker.cli import main
 from baker.export import read_exr
 
 BAKE = [sys.executable, "-m", "baker"]
-SMALL = ["--resolution", "64", "--light-resolution", "64", "--float"]  # float: equal means equal, not rounded alike
-STEMS = ("cornell_box", "cube_lights", "two_rooms")  # rays and a tree; 24 light views; two rooms behind a wall
+# cornell_box: the tree with visibility rays, split in 3; spot_room: the exact sum, split in 2;
+# cube_lights (24 light views, the tree without rays) and two_rooms: one task each.
+MANIFEST = """
+[defaults]
+resolution = 64
+light_resolution = 64
+float = true  # equal pixels then mean equal lightmaps, not lightmaps rounded to the same halves
+[[asset]]
+input = "in"
+[[asset]]
+input = "in/cornell_box.glb"
+split_texels = 3
+[[asset]]
+input = "in/spot_room.glb"
+gather = "exact"
+split_texels = 2
+"""
+STEMS = ("cornell_box", "cube_lights", "spot_room", "two_rooms")
+SPLIT = {"cornell_box": 3, "spot_room": 2}
 
 
 def lightmaps(out: Path) -> dict:
@@ -30,36 +48,57 @@ def summary_of(path: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def assets(tmp_path_factory):
-    """The inputs, and their lightmaps baked by local worker processes."""
+def batch(tmp_path_factory):
+    """The manifest, its inputs, and their lightmaps baked by local worker processes."""
     root = tmp_path_factory.mktemp("cluster")
     (root / "in").mkdir()
     for stem in STEMS:
         shutil.copy2(ASSETS / f"{stem}.glb", root / "in")
-    proc = subprocess.run([*BAKE, str(root / "in"), "--out-dir", str(root / "local"), *SMALL, "--quiet"],
+    (root / "bake.toml").write_text(MANIFEST)
+    proc = subprocess.run([*BAKE, "--manifest", str(root / "bake.toml"), "--out-dir", str(root / "local")],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    return root / "in", lightmaps(root / "local")
+    assert "split_texels applies to cluster bakes (--scheduler): baking 2 asset(s) whole" in proc.stderr
+    return root / "bake.toml", lightmaps(root / "local")
 
 
-def test_a_local_cluster_bakes_the_lightmaps_local_workers_bake(assets, tmp_path):
-    inputs, local = assets
-    out, summary = tmp_path / "out", tmp_path / "s.json"
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        args = [str(inputs), "--out-dir", str(out), *SMALL, "--scheduler", cluster.scheduler_address,
-                "--summary", str(summary), "--quiet"]
-        assert main(args) == 0
-        baked = summary_of(summary)
-        assert main(args) == 0  # the cache holds them: no task is sent
-        cached = summary_of(summary)
-    assert {e["status"] for e in baked.values()} == {"baked"} and {e["status"] for e in cached.values()} == {"cached"}
+def check_cluster_bake(out: Path, summary: Path, local: dict) -> dict:
+    entries = summary_of(summary)
+    assert {e["status"] for e in entries.values()} == {"baked"}
     for stem, pixels in lightmaps(out).items():
         assert np.array_equal(pixels, local[stem]), stem
-    assert json.loads(summary.read_text())["backend"].startswith("dask tcp://127.0.0.1:")
+    for stem in STEMS:
+        second_bounce = json.loads((out / stem / "report.json").read_text())["second_bounce"]
+        assert second_bounce.get("evaluated_in_parts") == SPLIT.get(stem), stem
+    assert entries["spot_room"]["methods"]["second_bounce"] == "exact"
+    assert entries["cornell_box"]["methods"]["indirect_visibility"] == "embree"
+    return entries
 
 
-def test_a_scheduler_and_two_worker_processes_bake_the_lightmaps_local_workers_bake(assets, tmp_path):
-    inputs, local = assets
+def test_a_local_cluster_bakes_the_lightmaps_local_workers_bake(batch, tmp_path, capfd):
+    manifest, local = batch
+    out, summary = tmp_path / "out", tmp_path / "s.json"
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "corrupt.glb").write_bytes((ASSETS / "two_rooms.glb").read_bytes()[:2000])
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        args = ["--manifest", str(manifest), "--out-dir", str(out), "--scheduler", cluster.scheduler_address,
+                "--summary", str(summary), "--quiet"]
+        assert main(args) == 0
+        check_cluster_bake(out, summary, local)
+        assert main(args) == 0  # the cache holds them: no task is sent
+        assert {e["status"] for e in summary_of(summary).values()} == {"cached"}
+        assert json.loads(summary.read_text())["backend"].startswith("dask tcp://127.0.0.1:")
+        capfd.readouterr()
+        # A bad asset split into tasks fails in one line, in its summary entry and on stderr.
+        assert main([str(tmp_path / "bad"), "--out-dir", str(tmp_path / "bad_out"), "--split-texels", "2",
+                     "--scheduler", cluster.scheduler_address, "--summary", str(summary), "--quiet"]) == 1
+    assert "truncated GLB" in summary_of(summary)["corrupt"]["error"]
+    err = capfd.readouterr().err
+    assert "bake: error: " in err and "truncated GLB" in err and "Traceback" not in err
+
+
+def test_a_scheduler_and_two_worker_processes_bake_the_lightmaps_local_workers_bake(batch, tmp_path):
+    manifest, local = batch
     scheduler_file = tmp_path / "scheduler.json"
     common = ["--no-dashboard", "--scheduler-file", str(scheduler_file)]
     processes = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
@@ -71,24 +110,21 @@ def test_a_scheduler_and_two_worker_processes_bake_the_lightmaps_local_workers_b
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(2)]
         with distributed.Client(scheduler_file=str(scheduler_file), timeout=30) as client:
             client.wait_for_workers(2, timeout=120)
-        proc = subprocess.run([*BAKE, str(inputs), "--out-dir", str(tmp_path / "out"), *SMALL, "--scheduler",
-                               str(scheduler_file), "--summary", str(tmp_path / "s.json")],
+        proc = subprocess.run([*BAKE, "--manifest", str(manifest), "--out-dir", str(tmp_path / "out"),
+                               "--scheduler", str(scheduler_file), "--summary", str(tmp_path / "s.json")],
                               capture_output=True, text=True, timeout=600)
     finally:
-        for process in processes:
+        for process in reversed(processes):  # the workers first: they say goodbye to the scheduler
             process.terminate()
-        for process in processes:
+        for process in reversed(processes):
             try:
                 process.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
     assert proc.returncode == 0, proc.stderr
-    entries = summary_of(tmp_path / "s.json")
-    assert {e["status"] for e in entries.values()} == {"baked"}
-    assert len({e["worker"] for e in entries.values()}) == 2  # both workers baked
-    for stem, pixels in lightmaps(tmp_path / "out").items():
-        assert np.array_equal(pixels, local[stem]), stem
+    entries = check_cluster_bake(tmp_path / "out", tmp_path / "s.json", local)
+    assert len({worker for e in entries.values() for worker in e["workers"]}) == 2  # both workers baked
 
 
 def _wait_for(condition, seconds: float = 60) -> None:

@@ -7,6 +7,13 @@ shared one, across machines). A worker process bakes one asset at a time whateve
 --nthreads, since a bake's numba kernels already use all of its cores: start one worker
 process per machine (`dask worker ADDRESS --nthreads 1`).
 
+An asset with split_texels N > 1 is N + 3 tasks instead: `prepare` runs the bake up to its
+second bounce and plans it (pipeline.prepare_bake: the light trees, texel tiles, method and
+visibility, built once), `plan` takes the plan out of it, N `part` tasks each evaluate one
+share of the texel tiles (gather.indirect_parts), the plan sent to every worker that runs
+one, and `finish` assembles the parts, dilates and writes the outputs as a whole bake does.
+The lightmap is the whole bake's, bit for bit (tests/test_cluster.py).
+
 dask.distributed is imported only here, when a batch asks for a cluster.
 """
 
@@ -15,11 +22,15 @@ from __future__ import annotations
 import threading
 import time
 import uuid
+import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..errors import ClusterError
-from .task import bake_job, failed_summary
+from ..errors import BakeWarning, ClusterError
+from ..gather import IndirectPart, evaluate_indirect, indirect_parts
+from ..pipeline import PreparedBake, finish_bake, prepare_bake
+from .task import asset_summary, bake_job, failed_summary, write_job
 
 _INSTALL_HINT = "pip install 'baker[cluster]'"
 # One bake at a time in a worker process (see the module).
@@ -46,8 +57,11 @@ def run_on_cluster(todo: list[tuple], scheduler, on_start: Callable, on_finish: 
     client = connect(scheduler)
     futures, jobs, started = {}, {}, {}
     for index, job, record in todo:
-        future = client.submit(_bake_on_worker, job, record, key=f"bake-{job.stem}-{uuid.uuid4().hex[:8]}",
-                               pure=False)
+        tag = f"{job.stem}-{uuid.uuid4().hex[:8]}"
+        if job.split_texels > 1:
+            future = _submit_split(client, job, record, tag)
+        else:
+            future = client.submit(_bake_on_worker, job, record, key=f"bake-{tag}", pure=False)
         futures[future], jobs[index], started[index] = index, job, time.perf_counter()
         on_start(index)
     pending = distributed.as_completed(list(futures), loop=client.loop)
@@ -67,12 +81,97 @@ def run_on_cluster(todo: list[tuple], scheduler, on_start: Callable, on_finish: 
 
 def _bake_on_worker(job, record) -> dict:
     """task.bake_job on a worker, one bake at a time per worker process; the summary names
-    the worker."""
-    from distributed import get_worker
-
+    the worker (`workers`, as a split asset's names those of its tasks)."""
     with _ONE_BAKE:
         summary = bake_job(job, record)
-    return dict(summary, worker=get_worker().address)
+    return dict(summary, workers=[_worker()])
+
+
+def _submit_split(client, job, record, tag: str):
+    """The tasks of an asset whose second bounce is split (see the module); the future of its
+    summary."""
+    prepared = client.submit(_prepare_on_worker, job, key=f"prepare-{tag}", pure=False)
+    plan = client.submit(_plan_of, prepared, key=f"plan-{tag}", pure=False)
+    parts = [client.submit(_part_on_worker, plan, job.split_texels, number, key=f"part-{tag}-{number}", pure=False)
+             for number in range(job.split_texels)]
+    return client.submit(_finish_on_worker, job, record, prepared, *parts, key=f"finish-{tag}", pure=False)
+
+
+# A failing task returns its exception rather than raising it (a raised one is a traceback in
+# the worker's log), and the tasks after it hand it on to `finish`, which makes it the summary.
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    bake: PreparedBake | None
+    warnings: list
+    seconds: float
+    worker: str
+    error: Exception | None = None
+
+
+@dataclass(frozen=True)
+class _Part:
+    part: IndirectPart | None  # None: it failed, or there were fewer tiles than parts
+    seconds: float
+    worker: str
+    error: Exception | None = None
+
+
+def _prepare_on_worker(job) -> _Prepared:
+    started = time.perf_counter()
+    prepared, error = None, None
+    with _ONE_BAKE, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BakeWarning)
+        try:
+            prepared = prepare_bake(job.source, job.options, lights_file=job.lights_file,
+                                    extra_lights=job.extra_lights)
+        except Exception as exc:  # noqa: BLE001 (see above)
+            error = exc
+    messages = [str(w.message) for w in caught if issubclass(w.category, BakeWarning)]
+    return _Prepared(prepared, messages, time.perf_counter() - started, _worker(), error)
+
+
+def _plan_of(prepared: _Prepared):
+    return prepared.bake.plan if prepared.bake is not None else None
+
+
+def _part_on_worker(plan, count: int, number: int) -> _Part:
+    started = time.perf_counter()
+    part, error = None, None
+    if plan is not None:
+        shares = indirect_parts(plan, count)
+        if number < len(shares):
+            with _ONE_BAKE:
+                try:
+                    part = evaluate_indirect(plan, shares[number])
+                except Exception as exc:  # noqa: BLE001 (see above)
+                    error = exc
+    return _Part(part, time.perf_counter() - started, _worker(), error)
+
+
+def _finish_on_worker(job, record, prepared: _Prepared, *parts: _Part) -> dict:
+    started = time.perf_counter()
+    evaluated = sum(part.seconds for part in parts)
+    error = prepared.error or next((part.error for part in parts if part.error is not None), None)
+    if error is None:
+        with _ONE_BAKE:
+            try:
+                result = finish_bake(prepared.bake, [part.part for part in parts if part.part is not None], evaluated)
+                report = write_job(job, result, record, prepared.warnings)
+            except Exception as exc:  # noqa: BLE001 (see above)
+                error = exc
+    seconds = prepared.seconds + evaluated + time.perf_counter() - started
+    if error is not None:
+        return failed_summary(job, error, seconds)
+    workers = sorted({prepared.worker, _worker(), *(part.worker for part in parts)})
+    return dict(asset_summary(job, "baked", seconds, report), workers=workers)
+
+
+def _worker() -> str:
+    from distributed import get_worker
+
+    return get_worker().address
 
 
 def _summary(future, job, seconds: float) -> dict:
