@@ -60,9 +60,10 @@ def remove_stale_temporaries(path: str | Path) -> list[Path]:
     """Remove the temporary files that writes of `path` killed before their rename left
     behind; return them. Only call it where no other process is writing `path`."""
     path = Path(path)
-    pattern = f"{glob.escape(str(path.parent))}/{glob.escape('.' + path.name)}.*{glob.escape(_temporary_suffix(path))}"
+    pattern = f"{glob.escape('.' + path.name)}.*{glob.escape(_temporary_suffix(path))}"
     removed = []
-    for stale in map(Path, glob.glob(pattern)):
+    for stale in map(Path, glob.glob(pattern, root_dir=path.parent)):
+        stale = path.parent / stale
         with contextlib.suppress(FileNotFoundError):
             stale.unlink()
             removed.append(stale)

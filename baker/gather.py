@@ -349,7 +349,8 @@ def _naive(receiver_position, receiver_normal, light_gbuffers, weight, options, 
     pixel_weight[vpls.view, rows, cols] = weight
     pixel_area[vpls.view, rows, cols] = vpls.area
     gather_naive(
-        receiver_position, receiver_normal, *light_gbuffers.view_arrays(), light_gbuffers.distance, pixel_normal, pixel_weight, pixel_area,
+        receiver_position, receiver_normal, *light_gbuffers.view_arrays(), light_gbuffers.distance, pixel_normal,
+        pixel_weight, pixel_area,
         float(options.exp) if options.falloff == "seed" else 0.0,
         out,
     )

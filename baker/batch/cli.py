@@ -29,6 +29,7 @@ from .run import BatchProgress, exit_code, run_batch
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="bake",
+        allow_abbrev=False,  # --out (the one-asset form's) must not pass for --out-dir
         usage="bake INPUT... --out-dir DIR [options]\n       bake --manifest bake.toml [--out-dir DIR] [options]",
         description="Bake many assets: each into DIR/<stem>/ (lightmap.exr, <stem>.glb, report.json), "
         "skipping those whose inputs and settings did not change since their last bake.",
