@@ -1,19 +1,23 @@
 """The batch step against baking one asset per process: wall time and peak memory.
 
-    python tools/bench_batch.py [--resolution 512] [--light-resolution 256] [--jobs 2] [--assets a.glb ...]
+    python tools/bench_batch.py [--resolution 512] [--light-resolution 256] [--jobs 2] [--rounds 2]
+                                [--assets a.glb ...]
 
 Runs, one after another on the bundled assets (or --assets): a `bake asset.glb --out ...`
 process per asset (what a pipeline looping over its assets pays, start-up included), then
 `bake ASSETS... --out-dir DIR --force` with --jobs 1 and with --jobs N, then the same batch
-again with nothing changed (every asset cached). Peak memory is the largest sum of the
-resident set sizes of a run's process and all its descendants (the batch's workers),
-sampled every 20 ms (psutil). The kernels are compiled before anything is timed.
+again with nothing changed (every asset cached); all of it --rounds times in turn, each
+figure the best of its rounds (the machine is shared: a busy moment slows one run, not one
+kind of run). Peak memory is the largest sum of the resident set sizes of a run's process
+and all its descendants (the batch's workers), sampled every 20 ms (psutil). The kernels are
+compiled before anything is timed.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -65,6 +69,7 @@ def main() -> None:
     parser.add_argument("--resolution", type=int, default=512)
     parser.add_argument("--light-resolution", type=int, default=256)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--assets", type=Path, nargs="*", default=sorted((ROOT / "assets").glob("*.glb")))
     args = parser.parse_args()
     sizes = ["--resolution", str(args.resolution), "--light-resolution", str(args.light_resolution)]
@@ -73,21 +78,26 @@ def main() -> None:
         tmp = Path(tmp)
         measured([*BAKE, assets[0], "--out", str(tmp / "warm.exr"), "--resolution", "32", "--light-resolution",
                   "32", "--no-mesh"])  # numba compiles (or loads) every kernel once
-        rows = []
-        for asset in assets:
-            seconds, peak = measured([*BAKE, asset, "--out", str(tmp / f"{Path(asset).stem}.exr"), *sizes])
-            rows.append((Path(asset).stem, seconds, peak))
+        batch = [*BAKE, *assets, "--out-dir", str(tmp / "batch"), *sizes, "--quiet"]
+        runs = {f"single {a}": [*BAKE, a, "--out", str(tmp / f"{Path(a).stem}.exr"), *sizes] for a in assets}
+        runs.update(one=[*batch, "--jobs", "1", "--force"], many=[*batch, "--jobs", str(args.jobs), "--force"],
+                    cached=[*batch, "--jobs", str(args.jobs), "--summary", str(tmp / "summary.json")])
+        best: dict[str, tuple[float, float]] = {}
+        checks = []
+        for _ in range(args.rounds):
+            for name, command in runs.items():
+                seconds, peak = measured(command)
+                best[name] = (min(seconds, best.get(name, (seconds,))[0]), max(peak, best.get(name, (0, peak))[1]))
+            entries = json.loads((tmp / "summary.json").read_text())["assets"]
+            assert all(e["status"] == "cached" for e in entries)
+            checks += [e["seconds"] for e in entries]
+        rows = [(Path(a).stem, *best[f"single {a}"]) for a in assets]
         single_sum = sum(r[1] for r in rows)
         single_peak = max(r[2] for r in rows)
-        batch = [*BAKE, *assets, "--out-dir", str(tmp / "batch"), *sizes, "--quiet"]
-        one = measured([*batch, "--jobs", "1", "--force"])
-        many = measured([*batch, "--jobs", str(args.jobs), "--force"])
-        cached = measured([*batch, "--jobs", str(args.jobs), "--summary", str(tmp / "summary.json")])
-        checks = [e["seconds"] for e in json.loads((tmp / "summary.json").read_text())["assets"]]
-        assert all(e["status"] == "cached" for e in json.loads((tmp / "summary.json").read_text())["assets"])
+        one, many, cached = best["one"], best["many"], best["cached"]
 
-    print(f"bundled assets at --resolution {args.resolution} --light-resolution {args.light_resolution}, "
-          f"{psutil.cpu_count()} cores\n")
+    print(f"--resolution {args.resolution} --light-resolution {args.light_resolution}, {psutil.cpu_count()} cores, "
+          f"best of {args.rounds} rounds (peak memory: the largest), load average {os.getloadavg()[0]:.1f}\n")
     print("| run | wall s | peak MiB |")
     print("|---|---:|---:|")
     for stem, seconds, peak in rows:
