@@ -102,12 +102,12 @@ def test_a_second_run_is_cached_and_a_changed_input_or_option_rebakes_only_that_
     scaled_asset(ASSETS / "cornell_box.glb", root / "in" / "cornell_box.glb", 1.0, 2.0)  # twice the light
     manifest = root / "bake.toml"
     manifest.write_text('out_dir = "out"\n[defaults]\nresolution = 64\nlight_resolution = 64\n'
-                        '[[asset]]\ninput = "in"\n[[asset]]\ninput = "in/spot_room.glb"\nresolution = 64\n'
-                        'light_resolution = 64\nfloat = true\n')
+                        '[[asset]]\ninput = "in"\n[[asset]]\ninput = "in/spot_room.glb"\nfloat = true\n'
+                        '[[asset]]\ninput = "in/doghouse.glb"\ntolerance = 0.02\n')
     proc = run_bake("--manifest", manifest, "--summary", root / "s.json")
     assert proc.returncode == 0, proc.stderr
     entries = summary_of(root / "s.json")
-    changed = {"cornell_box", "spot_room"}  # a new input; an output option
+    changed = {"cornell_box", "spot_room", "doghouse"}  # a new input; an output option; a bake option
     assert {stem for stem, e in entries.items() if e["status"] == "baked"} == changed
     assert {stem for stem, e in entries.items() if e["status"] == "cached"} == set(STEMS) - changed
     new, _ = read_exr(root / "out" / "cornell_box" / "lightmap.exr")
@@ -198,6 +198,8 @@ def test_what_a_kill_leaves_at_any_moment_is_never_taken_for_done(tmp_path):
     assert status == {"cornell_box": "baked", "doghouse": "cached", "spot_room": "baked"}
     assert leftovers(out) == []
     read_exr(out / "cornell_box" / "lightmap.exr")
+    assert run_bake(inputs, "--out-dir", out, *SMALL, "--summary", tmp_path / "s.json", "--force").returncode == 0
+    assert {e["status"] for e in summary_of(tmp_path / "s.json").values()} == {"baked"}
 
 
 def test_settings_come_from_the_manifest_the_command_line_and_each_asset(tmp_path):
