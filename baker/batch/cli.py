@@ -9,6 +9,7 @@ the summary says which and why); 2 bad usage, found before anything baked.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -86,13 +87,15 @@ def run(argv: list[str]) -> int:
     split = sum(job.split_texels > 1 for job in jobs)
     if split and not args.scheduler:
         say.line(f"warning: split_texels applies to cluster bakes (--scheduler): baking {split} asset(s) whole")
-    scheduler = args.scheduler
-    if scheduler is not None:
-        from .cluster import connect
-
-        scheduler = connect(scheduler)  # fails here, before anything bakes, if there is no cluster
     started = time.perf_counter()
-    summaries = run_batch(jobs, workers=args.jobs, scheduler=scheduler, force=args.force, progress=say.progress)
+    with contextlib.ExitStack() as cluster:
+        scheduler = None
+        if args.scheduler is not None:
+            from .cluster import connect
+
+            scheduler = connect(args.scheduler)  # fails here, before anything bakes, if there is no cluster
+            cluster.callback(scheduler.close)
+        summaries = run_batch(jobs, workers=args.jobs, scheduler=scheduler, force=args.force, progress=say.progress)
     code = exit_code(summaries)
     counts = {status: sum(s["status"] == status for s in summaries) for status in ("baked", "cached", "failed")}
     seconds = time.perf_counter() - started

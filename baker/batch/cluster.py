@@ -53,8 +53,16 @@ def run_on_cluster(todo: list[tuple], scheduler, on_start: Callable, on_finish: 
                    tick_seconds: float = 0.5) -> None:
     """Bake every (index, job, record) of `todo` on the cluster; on_start(index) as its tasks
     are sent, on_finish(index, summary) as each asset ends, on_tick() in between."""
-    distributed = _distributed()
     client = connect(scheduler)
+    try:
+        _run(client, todo, on_start, on_finish, on_tick, tick_seconds)
+    finally:
+        if client is not scheduler:  # made here: closed here
+            client.close()
+
+
+def _run(client, todo, on_start, on_finish, on_tick, tick_seconds) -> None:
+    distributed = _distributed()
     futures, jobs, started = {}, {}, {}
     for index, job, record in todo:
         tag = f"{job.stem}-{uuid.uuid4().hex[:8]}"
