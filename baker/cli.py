@@ -18,6 +18,7 @@ from .options import BakeOptions, OutputOptions
 from .pipeline import bake, check_output_paths, write_outputs
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+ONE_ASSET_OUTPUT_FLAGS = ("float", "mesh", "preview", "error_images")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -29,7 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="bake",
         description="Bake diffuse global illumination of a glTF asset into an HDR lightmap.",
-        epilog="exit codes: 0 success, 2 bad input or options, 1 internal error",
+        epilog="exit codes: 0 success, 2 bad input or options, 1 internal error. "
+        "Many assets: bake INPUT... --out-dir DIR, or bake --manifest bake.toml "
+        "(bake --out-dir DIR --help lists the batch options)",
     )
     parser.add_argument("asset", type=Path, help="the .glb or .gltf asset to bake")
     parser.add_argument("--out", type=Path, required=True, help="lightmap to write (.exr)")
@@ -42,8 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='JSON file of extra lights: {"lights": [KHR_lights_punctual light + '
                         '"translation", "direction" or "rotation"]}')
     parser.add_argument("--error-images", action="store_true",
-                        help="also write <out>.bound.exr (each texel's certified second-bounce error bound, "
-                        "relative) and <out>.approximated.png (texels the tree gather approximated)")
+                        help="also write <out>.bound.exr (each texel's certified bound of the tree's "
+                        "approximation, relative to its unoccluded second bounce), <out>.visibility.exr (the "
+                        "estimated visibility error, relative, where rays were cast) and <out>.approximated.png "
+                        "(texels the tree gather approximated)")
     parser.add_argument("--compare-reference", action="store_true",
                         help="also run the Monte Carlo reference (baker.reference, Embree) and put the "
                         "lightmap's relative RMSE and 95th-percentile error against it, with its noise, "
@@ -57,24 +62,50 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--float", action="store_true",
                         help="write 32-bit float instead of half float")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    for f in dataclasses.fields(BakeOptions) + dataclasses.fields(OutputOptions):
-        help_text = f.metadata.get("help")
-        if help_text is None:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(f.default, bool):
-            parser.add_argument(flag, dest=f.name, action="store_true", help=help_text)
-        else:
-            kind = {"float": float, "float | None": float, "str": str}.get(f.type, int)
-            default = "" if f.default is None else f" (default {f.default})"
-            parser.add_argument(flag, dest=f.name, type=kind, default=f.default, help=help_text + default,
-                                choices=f.metadata.get("choices"))
+    add_option_flags(parser)
+    # The outputs' switches that the one-asset form names by path or has flags of its own for
+    # (--no-mesh, --preview PATH, --float, --error-images) are the batch's alone.
+    add_option_flags(parser, OutputOptions, skip=ONE_ASSET_OUTPUT_FLAGS)
     return parser
 
 
+def add_option_flags(parser: argparse.ArgumentParser, options_class=BakeOptions, explicit_only: bool = False,
+                     skip: tuple[str, ...] = ()) -> None:
+    """A flag for every field of `options_class` (BakeOptions, OutputOptions) that has a help
+    text and is not in `skip`, named after the field: `--no-<name>` where its default is True.
+    With explicit_only a flag not given sets nothing (its help still shows the default), so a
+    caller can tell the options given from the defaults."""
+    for f in dataclasses.fields(options_class):
+        help_text = f.metadata.get("help")
+        if help_text is None or f.name in skip:
+            continue
+        name = f.name.replace("_", "-")
+        unset = {"default": argparse.SUPPRESS} if explicit_only else {}
+        if isinstance(f.default, bool):
+            parser.add_argument(f"--no-{name}" if f.default else f"--{name}", dest=f.name,
+                                action="store_false" if f.default else "store_true", help=help_text, **unset)
+        else:
+            kind = {"float": float, "float | None": float, "str": str}.get(f.type, int)
+            default = "" if f.default is None else f" (default {f.default})"
+            parser.add_argument(f"--{name}", dest=f.name, type=kind, help=help_text + default,
+                                choices=f.metadata.get("choices"), **(unset or {"default": f.default}))
+
+
 def main(argv: list[str] | None = None) -> int:
+    """`bake`: one asset (`bake asset.glb --out lightmap.exr`), or a batch where --out-dir or
+    --manifest is given (baker/batch/cli.py)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(arg.split("=")[0] in ("--out-dir", "--manifest") for arg in argv):
+        from .batch.cli import run as run_batch
+
+        return run_command(run_batch, argv)
+    return run_command(_run, argv)
+
+
+def run_command(run, argv: list[str]) -> int:
+    """run(argv) -> exit code, with every failure turned into one line on stderr and its code."""
     try:
-        return _run(argv)
+        return run(argv)
     except SystemExit as exc:  # --help
         return exc.code if isinstance(exc.code, int) else EXIT_OK
     except BakeError as exc:
@@ -92,11 +123,15 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(argv) -> int:
     parser = build_parser()
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv)
+    if args.asset.is_dir():
+        raise OptionsError(f"{args.asset} is a folder: bake the assets in it with --out-dir DIR")
     options = BakeOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(BakeOptions)
                              if hasattr(args, f.name)}).validated()
-    output = OutputOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(OutputOptions)}).validated(
-        options.lightmap_content)
+    output = OutputOptions(float=args.float, mesh=not args.no_mesh, preview=args.preview is not None,
+                           error_images=args.error_images,
+                           **{f.name: getattr(args, f.name) for f in dataclasses.fields(OutputOptions)
+                              if f.name not in ONE_ASSET_OUTPUT_FLAGS}).validated(options)
     if args.out.suffix.lower() != ".exr":
         raise OptionsError(f"--out must name an .exr file, got {args.out}")
     out_mesh = None if args.no_mesh else (args.out_mesh or args.out.with_suffix(".glb"))
@@ -111,8 +146,6 @@ def _run(argv) -> int:
         raise OptionsError(f"--reference-samples must be at least 2, got {args.reference_samples}")
     if args.reference_texels < 0:
         raise OptionsError(f"--reference-texels must not be negative, got {args.reference_texels}")
-    if args.error_images and options.bounces == 1:
-        raise OptionsError("--error-images needs the second bounce (--bounces 2)")
     if out_mesh is not None and out_mesh.resolve() == args.asset.resolve():
         raise OptionsError(f"--out-mesh {out_mesh} would overwrite the input asset")
 
@@ -132,7 +165,7 @@ def _run(argv) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BakeWarning)
         report = write_outputs(result, args.out, out_mesh=out_mesh, report=args.report, preview=args.preview,
-                               half=not args.float, error_images=args.error_images, output=output)
+                               output=output)
     _print_warnings(caught)
     if progress:
         lm = report["lightmap"]

@@ -214,15 +214,22 @@ class BakeOptions:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _require(condition: bool, message: str) -> None:
-    if not condition:
-        raise OptionsError(message)
-
-
 @dataclass(frozen=True)
 class OutputOptions:
-    """How the baked asset carries the light; they change no texel of the lightmap EXR."""
+    """What a bake writes besides the lightmap, and how the baked asset carries the light. They
+    change no texel of the lightmap EXR, but they change the files a bake leaves, so the batch
+    step's cache keys on them as on BakeOptions. A field whose default is True is turned off by
+    `--no-<name>`; the one-asset command names the first four by flags of its own (--float,
+    --no-mesh, --preview PATH, --error-images)."""
 
+    float: bool = field(default=False, metadata={"help": "write 32-bit float EXRs instead of half float"})
+    mesh: bool = field(default=True, metadata={"help": "do not write the baked asset <stem>.glb"})
+    preview: bool = field(default=False, metadata={"help": "also write preview.png, the lightmap tone-mapped"})
+    error_images: bool = field(
+        default=False,
+        metadata={"help": "also write lightmap.bound.exr, lightmap.visibility.exr and lightmap.approximated.png "
+                  "(see the one-asset form's --error-images)"},
+    )
     bake_into: str = field(
         default="lightmap",
         metadata={"help": "lightmap: the baked asset's materials keep their PBR look and read the "
@@ -244,12 +251,22 @@ class OutputOptions:
                   "(a viewer then lights those surfaces twice: in the lightmap and in real time)"},
     )
 
-    def validated(self, lightmap_content: str = "all") -> "OutputOptions":
-        """Return self when every option is in range and fits what the lightmap holds."""
+    def validated(self, options: BakeOptions) -> "OutputOptions":
+        """Return self when every option is in range and fits the bake `options`; raise
+        OptionsError naming the first that is not."""
+        _require(not self.error_images or options.bounces == 2, "--error-images needs the second bounce (--bounces 2)")
         _require(self.bake_into in BAKE_INTO, f"--bake-into must be lightmap or basecolor, got {self.bake_into!r}")
         if self.exposure is not None:
             _require(0 < self.exposure < float("inf"), f"--exposure must be a positive number, got {self.exposure}")
-        _require(self.bake_into != "basecolor" or lightmap_content == "all",
+        _require(self.bake_into != "basecolor" or options.lightmap_content == "all",
                  "--bake-into basecolor needs --lightmap-content all: an unlit material shows no "
                  "real-time light")
         return self
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise OptionsError(message)

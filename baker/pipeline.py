@@ -7,6 +7,7 @@ them in order, times them, reports progress through a callback, and gathers the 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import time
 import warnings
@@ -24,7 +25,7 @@ from .atomic import atomic_path
 from .errors import BakeError, BakeWarning, ExportError, OptionsError, UnwrapError
 from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
                      write_preview_png, write_report)
-from .gather import SecondBounce, indirect_light
+from .gather import IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light, plan_indirect
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
 from .gltf_export import CONTENTS, BakedLight, baked_gltf
@@ -88,12 +89,74 @@ class _Timer:
 
 
 def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
-         progress: Progress | None = None) -> BakeResult:
-    """Bake the asset at `path` into a lightmap of direct plus (bounces 2) indirect irradiance."""
+         progress: Progress | None = None, extra_lights=()) -> BakeResult:
+    """Bake the asset at `path` into a lightmap of direct plus (bounces 2) indirect irradiance.
+
+    Lights from `lights_file` (JSON, see lights.load_lights_file) and `extra_lights` (its
+    "lights" entries as plain data) are added to the asset's own."""
     options = options.validated()
     timer = _Timer(progress, skipped=("indirect",) if options.bounces == 1 else ())
+    prepared, occluder, occluder_missing = _up_to_second_bounce(path, options, lights_file, extra_lights, timer)
+    second = _no_second_bounce(prepared)
+    if options.bounces == 2:
+        with timer.stage("indirect") as stage_progress:
+            second = indirect_light(prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options,
+                                    prepared.scene.bounds, progress=stage_progress, occluder=occluder,
+                                    occluder_missing=occluder_missing)
+    return _finished(prepared, second, timer)
+
+
+@dataclass(frozen=True)
+class PreparedBake:
+    """A bake up to its second bounce, which `plan` describes (None with --bounces 1) but
+    nobody has evaluated: prepare_bake makes it, the plan's parts are evaluated wherever
+    (gather.evaluate_indirect), and finish_bake makes the BakeResult of them, identical to
+    bake()'s."""
+
+    path: str | Path  # as bake() was given it
+    options: BakeOptions
+    scene: Scene
+    atlas: Atlas
+    texels: TexelGBuffer
+    light_gbuffers: LightGBuffers
+    direct: np.ndarray  # (N, 3) float64 direct irradiance per covered texel
+    shadows: dict  # the report's direct_light entry
+    timings: dict  # seconds per stage so far
+    plan: IndirectPlan | None = None
+
+
+def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
+                 extra_lights=()) -> PreparedBake:
+    """bake() up to its second bounce, planned (gather.plan_indirect) and not evaluated."""
+    options = options.validated()
+    timer = _Timer(None)
+    prepared, occluder, occluder_missing = _up_to_second_bounce(path, options, lights_file, extra_lights, timer)
+    if options.bounces == 1:
+        return prepared
+    with timer.stage("indirect"):
+        plan = plan_indirect(prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options,
+                             prepared.scene.bounds, occluder, occluder_missing)
+    return dataclasses.replace(prepared, plan=plan, timings=dict(timer.timings))
+
+
+def finish_bake(prepared: PreparedBake, parts: list[IndirectPart], seconds: float = 0.0) -> BakeResult:
+    """The BakeResult of a prepared bake whose plan was evaluated in `parts` (all of them;
+    gather.indirect_parts), which took `seconds` (added to the indirect stage's time)."""
+    timer = _Timer(None)
+    timer.timings.update(prepared.timings)
+    second = _no_second_bounce(prepared)
+    if prepared.plan is not None:
+        second = assemble_indirect(prepared.plan, parts)
+        second.info["evaluated_in_parts"] = len(parts)
+        timer.timings["indirect"] = round(timer.timings["indirect"] + seconds, 4)
+    return _finished(prepared, second, timer)
+
+
+def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
+    """(PreparedBake without a plan, occluder or None, why there is none): the stages before
+    the second bounce."""
     with timer.stage("load"):
-        scene = load_scene(path, lights_file)
+        scene = load_scene(path, lights_file, extra_lights)
     with timer.stage("unwrap"):
         atlas = unwrap(scene, options)
         soup = build_soup(scene, atlas)
@@ -115,13 +178,22 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
-    nothing = np.zeros(texels.count)
-    second = SecondBounce(np.zeros_like(direct), nothing, nothing, nothing,
-                          {"skipped": "--bounces 1: no VPLs built, no gather"})
-    if second_bounce:
-        with timer.stage("indirect") as stage_progress:
-            second = indirect_light(texels, light_gbuffers, scene.lights, options, scene.bounds,
-                                    progress=stage_progress, occluder=occluder, occluder_missing=occluder_missing)
+    prepared = PreparedBake(path, options, scene, atlas, texels, light_gbuffers, direct, shadows,
+                            dict(timer.timings))
+    return prepared, occluder, occluder_missing
+
+
+def _no_second_bounce(prepared) -> SecondBounce:
+    """The second bounce of a bake with --bounces 1: nothing."""
+    count = prepared.texels.count
+    nothing = np.zeros(count)
+    return SecondBounce(np.zeros((count, 3)), nothing, nothing, nothing,
+                        {"skipped": "--bounces 1: no VPLs built, no gather"})
+
+
+def _finished(prepared, second: SecondBounce, timer) -> BakeResult:
+    """The stages after the second bounce, and the report."""
+    scene, texels, direct, options = prepared.scene, prepared.texels, prepared.direct, prepared.options
     indirect, gather_info = second.irradiance, second.info
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
@@ -129,14 +201,14 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     stored = indirect if options.lightmap_content == "indirect" else total
     with timer.stage("dilate"):
         lightmap, dilated = dilate(texels.to_image(stored), texels.covered)
-    if second_bounce:
+    if options.bounces == 2:
         gather_info["error"] = error_report(second)
-    report = _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
-                     dilated, timer.timings)
-    report["direct_light"] = shadows
+    report = _report(prepared.path, options, scene, prepared.atlas, texels, prepared.light_gbuffers, direct,
+                     indirect, gather_info, dilated, timer.timings)
+    report["direct_light"] = prepared.shadows
     report["lightmap"]["content"] = CONTENTS[options.lightmap_content]
-    return BakeResult(scene, atlas, texels, light_gbuffers, direct, indirect, second.bound, second.unoccluded,
-                      second.visibility_error, lightmap, report)
+    return BakeResult(scene, prepared.atlas, texels, prepared.light_gbuffers, direct, indirect, second.bound,
+                      second.unoccluded, second.visibility_error, lightmap, report)
 
 
 def _occluder(soup, scene, options, second_bounce):
@@ -157,15 +229,15 @@ def _occluder(soup, scene, options, second_bounce):
 
 def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | None = None,
                   report: str | Path | None = None, preview: str | Path | None = None,
-                  half: bool = True, error_images: bool = False, output: OutputOptions = OutputOptions()) -> dict:
+                  output: OutputOptions = OutputOptions()) -> dict:
     """Write the lightmap EXR and, where asked, the baked GLB, a preview PNG and the report.
 
-    output: how the baked GLB carries the light (`OutputOptions`: lightmap or basecolor form,
-    exposure, whether baked lights are kept).
-    error_images: also `<out>.bound.exr`, every texel's certified bound of the tree's
-    approximation relative to its unoccluded second bounce (one channel), where rays were cast
-    `<out>.visibility.exr`, the estimate of the visibility error relative to the second bounce,
-    and `<out>.approximated.png`, white where the tree gather approximated part of a texel's
+    output (`OutputOptions`): 32-bit float or half float, error images, and how the baked GLB
+    carries the light (lightmap or basecolor form, exposure, whether baked lights are kept).
+    Error images are `<out>.bound.exr`, every texel's certified bound of the tree's
+    approximation relative to its unoccluded second bounce (one channel), `<out>.visibility.exr`,
+    the estimate of the visibility rays' error relative to the second bounce (zero where no rays
+    were cast), and `<out>.approximated.png`, white where the tree gather approximated part of a texel's
     light.
 
     All or nothing: every file is written under a temporary name first, and only when all of
@@ -174,9 +246,9 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
     """
     out = Path(out)
     content = result.report["options"]["lightmap_content"]
-    output = output.validated(content)
+    output = output.validated(BakeOptions(**result.report["options"]))
     started = time.perf_counter()
-    pixel_format, why = choose_exr_format(result.lightmap, result.texels.covered, half)
+    pixel_format, why = choose_exr_format(result.lightmap, result.texels.covered, not output.float)
     attributes = dict(EXR_ATTRIBUTES, **{"baker:version": __version__, "baker:asset": result.scene.source.name,
                                          EXR_CONTENT: CONTENTS[content]})
     written = {"lightmap": str(out), "lightmap_format": pixel_format, "lightmap_format_reason": why}
@@ -197,7 +269,7 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
             tmp = outputs.enter_context(atomic_path(preview))
             written["preview"] = str(preview)
             written["preview_exposure"] = write_preview_png(tmp, result.lightmap, result.texels.covered)
-        if error_images:
+        if output.error_images:
             bound_path, visibility_path, mask_path = error_image_paths(out)
             bound = _relative(result.indirect_bound, result.indirect_unoccluded)
             write_exr(outputs.enter_context(atomic_path(bound_path)), result.texels.to_image(bound[:, None]),
@@ -205,14 +277,13 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
                                                   "second-bounce irradiance (channels added)"})
             mask = result.texels.to_image((result.indirect_bound > 0)[:, None].astype(np.float64))
             write_mask_png(outputs.enter_context(atomic_path(mask_path)), mask[:, :, 0] > 0)
-            written["error_images"] = [str(bound_path), str(mask_path)]
-            if "visibility_estimate" in result.report["second_bounce"].get("error", {}):
-                estimate = _relative(result.visibility_error, result.indirect.sum(axis=1))
-                write_exr(outputs.enter_context(atomic_path(visibility_path)),
-                          result.texels.to_image(estimate[:, None]), "float",
-                          {"baker:quantity": "estimated visibility error / second-bounce irradiance (channels "
-                                             "added; not certified)"})
-                written["error_images"].insert(1, str(visibility_path))
+            estimate = _relative(result.visibility_error, result.indirect.sum(axis=1))
+            rays = "visibility_estimate" in result.report["second_bounce"].get("error", {})
+            write_exr(outputs.enter_context(atomic_path(visibility_path)), result.texels.to_image(estimate[:, None]),
+                      "float", {"baker:quantity": "estimated visibility error / second-bounce irradiance (channels "
+                                                  "added; not certified)" if rays else
+                                                  "no visibility rays were cast: no visibility error (zero)"})
+            written["error_images"] = [str(bound_path), str(visibility_path), str(mask_path)]
         full["timings_s"] = dict(full["timings_s"], write=round(time.perf_counter() - started, 4))
         if report is not None:
             write_report(outputs.enter_context(atomic_path(report)), full)

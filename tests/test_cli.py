@@ -129,7 +129,7 @@ def test_exr_rows_are_the_texel_rows_of_the_gltf_uv_convention(tmp_path):
     path = write_scene(tmp_path / "plane.glb", [part("ground", quad((-4, 0, 4), (8, 0, 0), (0, 0, -8)))],
                        [point_light((1, 1, -1), intensity=2.0)])
     result = baker.bake(path, baker.BakeOptions(resolution=64, light_resolution=64))
-    baker.write_outputs(result, tmp_path / "lm.exr", half=False)
+    baker.write_outputs(result, tmp_path / "lm.exr", output=baker.OutputOptions(float=True))
     pixels, _ = read_exr(tmp_path / "lm.exr")
     rows, cols = result.texels.texel_index.T
     d = np.linalg.norm(result.texels.position - [1, 1, -1], axis=1)

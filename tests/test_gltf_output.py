@@ -184,7 +184,8 @@ def test_lights_in_the_lightmap_are_dropped_unless_kept(tmp_path):
 def test_indirect_content_is_the_second_bounce_and_keeps_every_light(tmp_path, sun_file):
     asset = ASSETS / "cube_lights.glb"
     result = baker.bake(asset, baker.BakeOptions(**FAST, lightmap_content="indirect"), lights_file=sun_file)
-    report = baker.write_outputs(result, tmp_path / "lm.exr", out_mesh=tmp_path / "lm.glb", half=False)
+    report = baker.write_outputs(result, tmp_path / "lm.exr", out_mesh=tmp_path / "lm.glb",
+                                 output=baker.OutputOptions(float=True))
     pixels, header = read_exr(tmp_path / "lm.exr")
     rows, cols = result.texels.texel_index.T
     np.testing.assert_allclose(pixels[rows, cols], result.indirect, rtol=1e-6, atol=1e-30)
@@ -195,7 +196,8 @@ def test_indirect_content_is_the_second_bounce_and_keeps_every_light(tmp_path, s
     assert gltf["extras"]["baker"]["content"] == "indirect" and gltf["extras"]["baker"]["lights_dropped"] == []
     # All: direct + indirect, and the lights file's sun is not added (it is in the lightmap).
     everything = baker.bake(asset, baker.BakeOptions(**FAST), lights_file=sun_file)
-    baker.write_outputs(everything, tmp_path / "all.exr", out_mesh=tmp_path / "all.glb", half=False)
+    baker.write_outputs(everything, tmp_path / "all.exr", out_mesh=tmp_path / "all.glb",
+                        output=baker.OutputOptions(float=True))
     pixels, header = read_exr(tmp_path / "all.exr")
     np.testing.assert_allclose(pixels[rows, cols], everything.direct + everything.indirect, rtol=1e-6)
     assert "direct + indirect" in header["baker:content"]
