@@ -10,10 +10,12 @@ Seed mode (the report's equation 1.2): E_p = Σ_l nc_l Σ_pc I_pc cos θp cos θ
 (|Pc_l| the pixels of light l's images that become VPLs: not the guard band, not back
 faces, not pixels without flux) unless --nc gives it.
 
-Methods: `exact` (default) sums precomputed VPL arrays, culled of VPLs that reflect nothing,
-in a blocked float32 kernel; `naive` is the report's straightforward double loop over every
-pixel of every light image in float64, kept as the reference. No visibility between texel and
-VPL: indirect light passes through walls, as in the report (Embree visibility is issue 5).
+Methods: `exact` sums precomputed VPL arrays, culled of VPLs that reflect nothing, in a blocked
+float32 kernel; `naive` is the report's straightforward double loop over every pixel of every
+light image in float64, kept as the reference; `intensity`, `distance` and `tree` traverse the
+light trees (light_tree.py, traversal.py), `tree` within a certified error bound, and only they
+can cast Embree visibility rays along their cut; `auto` picks tree or exact. Without rays
+indirect light passes through walls, as in the report.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 from .gbuffer import TexelGBuffer
 from .kernels.falloff import SEED
 from .kernels.gather import BLOCK, gather_naive, gather_physical, gather_seed
+from .kernels.tree_build import VplArrays
 from .light_gbuffer import LightGBuffers
 from .light_tree import (LEAF_PIXELS, LEAF_PIXELS_WITH_RAYS, TILE_TEXELS, TILE_TEXELS_WITH_RAYS, build_light_tree,
                          build_texel_tiles)
@@ -74,7 +77,7 @@ class IndirectPlan:
     frame: "_Frame"
     texels: TexelGBuffer
     info: dict  # the report's second_bounce entry so far
-    vpls: tuple = ()  # exact: (position, normal, weight, area) of the VPLs that reflect light
+    vpls: VplArrays | None = None  # exact: the VPLs that reflect light
     tree: object = None  # tree methods: light_tree.LightTree, its texel tiles, the texels in the frame
     tiles: object = None
     texel_position: np.ndarray | None = None
@@ -156,7 +159,8 @@ def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, o
         return IndirectPlan(method, options, frame, texels, info, naive=(light_gbuffers, all_weight))
     if method == "exact":
         info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
-        return IndirectPlan(method, options, frame, texels, info, vpls=(position, normal, weight, used(vpls.area)))
+        return IndirectPlan(method, options, frame, texels, info,
+                            vpls=VplArrays(position, normal, weight, used(vpls.area)))
     return IndirectPlan(method, options, frame, texels, info, tree=tree, tiles=tiles, texel_position=texel_position,
                         occluder=occluder if use_rays else None,
                         vpl_triangle=vpl_triangle[tree.order] if use_rays else None)
@@ -232,6 +236,8 @@ def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart]) -> SecondBo
                 info[key] = _added(key, info.get(key), value)
     if calibrations:
         info["visibility"]["estimate_calibration"] = calibrations[0] if len(calibrations) == 1 else calibrations
+    if plan.tree is not None:
+        info["approximation_measured"] = _measured_approximation(plan, unoccluded)
     if "ray_seconds" in info.get("visibility", {}):
         info["visibility"]["ray_seconds"] = round(info["visibility"]["ray_seconds"], 4)
     if not np.all(np.isfinite(out)):
@@ -239,8 +245,32 @@ def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart]) -> SecondBo
     return SecondBounce(out, error_bound, unoccluded, visibility_error, info)
 
 
+# Texels on which a tree gather's approximation is measured against the exact sum.
+MEASURED_TEXELS = 256
+
+
+def _measured_approximation(plan: IndirectPlan, unoccluded: np.ndarray) -> dict:
+    """The tree gather's unoccluded sum against the exact sum over every VPL, on
+    MEASURED_TEXELS random texels with light (relative errors), what its certified bound is a
+    worst case of."""
+    rows = np.flatnonzero(unoccluded > 0)
+    rows = np.sort(np.random.default_rng(0).choice(rows, min(MEASURED_TEXELS, len(rows)), replace=False))
+    if len(rows) == 0:
+        return {"texels": 0}
+    source = plan.tree.source
+    exact = np.zeros((len(rows), 3))
+    _exact(plan.texels.position[rows], plan.texels.normal[rows], source.position, source.normal, source.weight,
+           source.area, plan.options, plan.frame, exact)
+    value = exact.sum(axis=1)
+    lit = value > 0
+    relative = np.abs(unoccluded[rows][lit] - value[lit]) / value[lit]
+    return {"texels": int(lit.sum()), "against": "the exact sum over every VPL, without visibility",
+            "rmse_relative": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
+            "max_relative": float(relative.max()) if lit.any() else 0.0}
+
+
 # What traverse() reports that is a setting, the same in every part, not a count.
-_SAME_IN_EVERY_PART = ("probes_per_tile", "rays_per_texel_where_mixed")
+_SAME_IN_EVERY_PART = ("probes_per_tile", "rays_per_texel_where_mixed", "tolerance_floor_irradiance")
 
 
 def _added(name, total, value):

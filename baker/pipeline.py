@@ -333,30 +333,46 @@ def check_output_paths(*paths: str | Path | None) -> None:
 
 def error_report(second: SecondBounce) -> dict:
     """What is known of the second bounce's error, per texel: certified, the tree's
-    approximation relative to the unoccluded sum it bounds; estimated, visibility's, relative
-    to the (visible) second bounce. Texels without light are left out of both."""
-    unoccluded = second.unoccluded
-    lit = unoccluded > 0
-    certified = second.bound[lit] / unoccluded[lit]
-    report = {"certified": {
-        "covers": "the tree gather's approximation of the unoccluded second bounce (no visibility), in exact "
-                  "arithmetic: the float32 evaluation adds its rounding (measured under 1e-5 of a texel's value)",
+    approximation relative to the unoccluded sum it bounds (and that approximation's error
+    measured on a sample of texels); estimated, visibility's, relative to the (visible) second
+    bounce. Texels without light are left out of both; texels darker
+    than the tree's tolerance floor, which it holds to the floor absolutely, are counted apart."""
+    unoccluded, bound = second.unoccluded, second.bound
+    floor = second.info.get("tolerance_floor_irradiance", 0.0)
+    above = unoccluded > max(floor, 0.0)
+    relative = bound[above] / unoccluded[above]
+    below = (unoccluded > 0) & ~above
+    certified = {
+        "covers": "the tree gather's approximation of the unoccluded second bounce (no visibility): the sum of "
+                  "the intervals of every node it approximated, in exact arithmetic (the float32 evaluation adds "
+                  "its rounding, measured under 1e-5 of a texel's value); a worst case: "
+                  "approximation_measured is the error itself on a sample of texels",
         "relative_to": "each texel's unoccluded second bounce",
-        "max_relative": float(certified.max()) if certified.size else 0.0,
-        "mean_relative": float(certified.mean()) if certified.size else 0.0,
-        "texels_with_approximation": int((second.bound > 0).sum())}}
+        "mean_relative": float(relative.mean()) if relative.size else 0.0,
+        "p95_relative": float(np.quantile(relative, 0.95)) if relative.size else 0.0,
+        "max_relative": float(relative.max()) if relative.size else 0.0,
+        "texels_with_approximation": int((bound > 0).sum()),
+    }
+    if below.any():
+        certified["texels_below_floor"] = int(below.sum())
+        certified["max_below_floor_relative_to_floor"] = float(bound[below].max() / floor)
+    report = {"certified": certified}
+    if "approximation_measured" in second.info:
+        report["approximation_measured"] = second.info["approximation_measured"]
     visible = second.irradiance.sum(axis=1)
     seen = visible > 0
     if second.info.get("visibility", {}).get("mode") == "embree":
         relative = second.visibility_error[seen] / visible[seen]
         report["visibility_estimate"] = {
             "covers": "the visibility rays' error, estimated (not certified): where a tile's probe rays agree "
-                      "on a node, the share of its light they may misjudge, from how often the tile's probes "
-                      "disagree; where they disagree, the binomial spread of each texel's share of rays",
+                      "on a node, the share of its light they may misjudge, from how many of the tile's nodes its "
+                      "texels see in different shares; where they disagree, the expected squared error of each "
+                      "texel's share of rays; both scaled to what a traced sample of the bake measured",
             "relative_to": "each texel's second bounce (with visibility)",
             "mean_relative": float(relative.mean()) if relative.size else 0.0,
             "p95_relative": float(np.quantile(relative, 0.95)) if relative.size else 0.0,
-            "texels_fully_blocked": int((lit & ~seen).sum())}
+            "texels_fully_blocked": int(((unoccluded > 0) & ~seen).sum()),
+            "calibration": second.info["visibility"].get("estimate_calibration")}
     return report
 
 

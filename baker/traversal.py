@@ -119,6 +119,8 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
         "pairs_evaluated": int(stats[:, 4].sum()),
         "texels_approximated": int(np.repeat(stats[:, 2] > 0, np.diff(tile_start)).sum()),
         "texels": texel_count,
+        # Texels darker than this are held to --tolerance of it, absolutely (the bake's units).
+        "tolerance_floor_irradiance": params.floor * scale if method == "tree" else 0.0,
         # Work in units of one pair of the exact kernel (~0.5 ns on two cores): a pair in the
         # tree's batched loop (leaf VPL or representative) costs about the same, a node bounded
         # for a tile (with its heap work) ~600 (tools/error_vs_time.py timings, Cornell 512²).

@@ -67,7 +67,8 @@ def test_a_folder_with_a_corrupt_file_bakes_every_good_asset_and_exits_1(baked):
     for stem, entry in entries.items():
         assert entry["status"] == "baked" and entry["error"] is None and entry["seconds"] > 0, entry
         assert entry["methods"]["second_bounce"] in ("tree", "exact") and entry["methods"]["uv_source"]
-        assert 0 <= entry["error_bound"]["mean_relative"] <= entry["error_bound"]["max_relative"]
+        certified = entry["second_bounce_error"]["certified"]
+        assert 0 <= certified["mean_relative"] <= certified["max_relative"]
         folder = baked.out / stem
         assert sorted(p.name for p in folder.iterdir()) == sorted(["lightmap.exr", f"{stem}.glb", "report.json"])
         assert entry["outputs"]["lightmap"] == str(folder / "lightmap.exr")

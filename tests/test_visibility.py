@@ -166,3 +166,97 @@ def test_a_node_partly_behind_a_box_counts_for_the_share_of_rays_that_reach_it()
         errors[samples] = np.sqrt(np.mean(((result.indirect[rows].sum(1) - exact)[lit] / total[lit]) ** 2))
     assert errors[4] < errors[1]
     assert errors[4] < 0.015, errors
+
+
+def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
+    """Slow reference for the visibility estimate: one texel of each of `tiles` random texel
+    tiles, and for each its bake's own cut (the same nodes, exact or approximated) with every
+    VPL of every node traced by its own ray: an exact node adds what its VPLs that arrive give,
+    an approximated one its representative's light times the share of its light that arrives.
+    The bake's value differs from this by its visibility's error alone. Returns (texel rows,
+    that value, the unoccluded sum over every VPL), in the bake's units."""
+    import math
+
+    from baker.gather import plan_indirect
+    from baker.geometry import build_soup
+    from baker.kernels.tree_gather import TileArrays, TraversalParams, tree_cut
+    from baker.traversal import _chunks, _floor, _tree_arrays
+    from baker.visibility import Occluder
+
+    texels, scene = result.texels, result.scene
+    occluder = Occluder.build(build_soup(scene, result.atlas).positions, 0.5 * (scene.bounds[0] + scene.bounds[1]),
+                              scene.extent)
+    plan = plan_indirect(texels, result.light_gbuffers, scene.lights, options, scene.bounds, occluder)
+    tree, cells, size = plan.tree, plan.tiles, plan.frame.size
+    rng = np.random.default_rng(seed)
+    group = np.sort(rng.choice(len(cells.radius), min(tiles, len(cells.radius)), replace=False)).astype(np.int64)
+    capacity = 1 << 16
+    nodes, exact = np.empty((len(group), capacity), np.int32), np.empty((len(group), capacity), np.uint8)
+    count = np.zeros(len(group), np.int64)
+    tree_cut(TileArrays(plan.texel_position, texels.normal, cells.texel_order, cells.tile_start, cells.centre,
+                        cells.radius, cells.cone_axis, cells.cone_angle, cells.thickness), _tree_arrays(tree),
+             TraversalParams(np.int64(0), options.tolerance, _floor(tree, options), 0.0), group, _chunks(len(group)),
+             nodes, exact, count, np.zeros(len(group)), np.zeros((len(cells.radius), 5), np.int64))
+    assert count.max() <= capacity
+    light = tree.weight.sum(1)
+
+    def term(p, n, q, m, disk):  # the gather's G, tree units
+        d = q - p
+        d2 = (d * d).sum(1)
+        d1 = np.sqrt(d2)
+        return np.clip(d @ n / d1, 0, None) * np.clip(-(d * m).sum(1) / d1, 0, None) / (math.pi * (d2 + disk))
+
+    rows, traced, unoccluded = [], [], []
+    everything = np.arange(len(light))
+    for g, t in enumerate(group):
+        members = cells.texel_order[cells.tile_start[t]:cells.tile_start[t + 1]]
+        i = members[rng.integers(0, len(members))]
+        p, n = plan.texel_position[i], texels.normal[i]
+        unoccluded.append((light * term(p, n, tree.position, tree.normal, tree.disk)).sum() / size**2)
+        cut, is_exact = nodes[g, :count[g]], exact[g, :count[g]].astype(bool)
+        rows.append(i)
+        if len(cut) == 0:
+            traced.append(0.0)
+            continue
+        sizes = tree.vpl_stop[cut] - tree.vpl_start[cut]
+        vpl = np.concatenate([everything[a:b] for a, b in zip(tree.vpl_start[cut], tree.vpl_stop[cut])])
+        lit = light[vpl] * term(p, n, tree.position[vpl], tree.normal[vpl], tree.disk[vpl])
+        carry = np.flatnonzero(lit > 0)
+        arrives = np.zeros(len(vpl))
+        arrives[carry[~occluder.blocked(
+            np.repeat(texels.position[i][None], len(carry), 0), np.repeat(texels.geometric_normal[i][None], len(carry), 0),
+            tree.world_position[vpl[carry]], tree.normal[vpl[carry]], np.full(len(carry), texels.texel_triangle[i]),
+            plan.vpl_triangle[vpl[carry]])]] = 1.0
+        starts = np.r_[0, np.cumsum(sizes)[:-1]]
+        seen, total = np.add.reduceat(lit * arrives, starts), np.add.reduceat(lit, starts)
+        representative = tree.weight_sum[cut].sum(1) * term(p, n, tree.rep_position[cut], tree.cone_axis[cut],
+                                                            tree.rep_disk[cut])
+        share = np.divide(seen, total, out=np.zeros_like(total), where=total > 0)
+        traced.append(np.where(is_exact, seen, representative * share).sum() / size**2)
+    return np.array(rows), np.array(traced), np.array(unoccluded)
+
+
+@pytest.mark.parametrize("asset", sorted(p.name for p in ASSETS.glob("*.glb")))
+def test_the_visibility_estimate_holds_against_one_ray_per_vpl(asset):
+    # One texel of each of 300 tiles of every bundled asset, against its own cut traced VPL by
+    # VPL: the estimate is at least the visibility's error at 90% of them and, on average, at
+    # most 4x that error (or, where visibility errs by nothing, below 0.1% of the light).
+    # Differences of 1e-5 of a texel are the float32 evaluation's rounding, in neither. The
+    # certified bound holds against the unoccluded sum over every VPL.
+    options = dataclasses.replace(SMALL, gather="tree", indirect_visibility="embree")
+    result = baker.bake(ASSETS / asset, options)
+    rows, traced, unoccluded = _one_ray_per_vpl_of_the_cut(result, options, 300)
+    value = result.indirect[rows].sum(1)
+    estimate, error = result.visibility_error[rows], np.abs(value - traced)
+    lit = (value > 0) | (traced > 0)
+    assert lit.sum() > 80
+    value, estimate, error = value[lit], estimate[lit], error[lit]
+    assert np.mean(estimate + 1e-5 * value >= error) >= 0.9
+    assert estimate.mean() <= 4 * error.mean() + 1e-3 * value.mean()
+    bake_unoccluded = result.indirect_unoccluded[rows]
+    assert np.all(np.abs(bake_unoccluded - unoccluded) <= result.indirect_bound[rows] * (1 + 1e-9) + 1e-5 * unoccluded)
+    info = result.report["second_bounce"]["error"]
+    assert set(info) == {"certified", "approximation_measured", "visibility_estimate"}
+    assert info["approximation_measured"]["rmse_relative"] <= info["certified"]["mean_relative"]
+    assert info["approximation_measured"]["rmse_relative"] < 0.01  # --tolerance 0.01
+    assert info["visibility_estimate"]["mean_relative"] < 0.05

@@ -71,7 +71,7 @@ def asset_summary(job: AssetJob, status: str, seconds: float, report: dict) -> d
             "uv_source": report.get("lightmap", {}).get("uv_source"),
             "lightmap_format": report.get("outputs", {}).get("lightmap_format"),
         },
-        "error_bound": second.get("error_bound"),
+        "second_bounce_error": second.get("error"),  # certified bound and visibility estimate
         "error": None,
         "warnings": report.get("warnings", []),
         "lightmap": {k: report.get("lightmap", {}).get(k) for k in ("width", "height", "texels_covered")},
@@ -87,7 +87,7 @@ def failed_summary(job: AssetJob, error: BaseException | str, seconds: float) ->
     else:
         message = error
     entry = {"input": str(job.input), "status": "failed", "seconds": round(seconds, 4), "outputs": {},
-             "methods": {}, "error_bound": None, "error": " ".join(message.split()), "warnings": []}
+             "methods": {}, "second_bounce_error": None, "error": " ".join(message.split()), "warnings": []}
     if isinstance(error, BaseException) and not isinstance(error, BakeError) and os.environ.get("BAKER_DEBUG"):
         entry["traceback"] = "".join(traceback.format_exception(error))
     return entry
