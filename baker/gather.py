@@ -30,8 +30,7 @@ from .kernels.falloff import SEED
 from .kernels.gather import BLOCK, gather_naive, gather_physical, gather_seed
 from .kernels.tree_build import VplArrays
 from .light_gbuffer import LightGBuffers
-from .light_tree import (LEAF_PIXELS, LEAF_PIXELS_WITH_RAYS, TILE_TEXELS, TILE_TEXELS_WITH_RAYS, build_light_tree,
-                         build_texel_tiles)
+from .light_tree import LEAF_PIXELS, TILE_TEXELS, build_light_tree, build_texel_tiles
 from .options import BakeOptions
 from .traversal import choose_method, traverse
 from .visibility import decide_indirect_visibility
@@ -61,7 +60,8 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     says why there is none.
     """
     plan = plan_indirect(texels, light_gbuffers, lights, options, bounds, occluder, occluder_missing)
-    return assemble_indirect(plan, [evaluate_indirect(plan, occluder=occluder, progress=progress)])
+    second = assemble_indirect(plan, [evaluate_indirect(plan, occluder=occluder, progress=progress)])
+    return with_measured_approximation(plan, second)
 
 
 @dataclass(frozen=True)
@@ -141,10 +141,10 @@ def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, o
     tree = tiles = texel_position = None
     if method in ("intensity", "distance", "tree", "auto"):
         texel_position = frame.to_local(texels.position)
-        leaf_pixels = options.leaf_pixels or (LEAF_PIXELS_WITH_RAYS if use_rays else LEAF_PIXELS)
+        leaf_pixels = options.leaf_pixels or LEAF_PIXELS
         tree = build_light_tree(position, normal, weight, used(vpls.area), used(vpls.view), used(vpls.pixel), frame,
                                 leaf_pixels, ray_targets=use_rays)
-        tile_texels = options.tile_texels or (TILE_TEXELS_WITH_RAYS if use_rays else TILE_TEXELS)
+        tile_texels = options.tile_texels or TILE_TEXELS
         tiles = build_texel_tiles(texel_position, texels.normal, texels.instance, tile_texels)
         info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1,
                         "leaf_pixels": leaf_pixels, "tiles": int(len(tiles.radius)), "tile_texels": tile_texels}
@@ -236,8 +236,6 @@ def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart]) -> SecondBo
                 info[key] = _added(key, info.get(key), value)
     if calibrations:
         info["visibility"]["estimate_calibration"] = calibrations[0] if len(calibrations) == 1 else calibrations
-    if plan.tree is not None:
-        info["approximation_measured"] = _measured_approximation(plan, unoccluded)
     if "ray_seconds" in info.get("visibility", {}):
         info["visibility"]["ray_seconds"] = round(info["visibility"]["ray_seconds"], 4)
     if not np.all(np.isfinite(out)):
@@ -249,24 +247,29 @@ def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart]) -> SecondBo
 MEASURED_TEXELS = 256
 
 
-def _measured_approximation(plan: IndirectPlan, unoccluded: np.ndarray) -> dict:
-    """The tree gather's unoccluded sum against the exact sum over every VPL, on
-    MEASURED_TEXELS random texels with light (relative errors), what its certified bound is a
-    worst case of."""
+def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> SecondBounce:
+    """`second` with its report's approximation_measured, for tree methods: the tree gather's
+    unoccluded sum against the exact sum over every VPL, on MEASURED_TEXELS random texels with
+    light, relative errors: what its certified bound is a worst case of."""
+    if plan.tree is None:
+        return second
+    unoccluded = second.unoccluded
     rows = np.flatnonzero(unoccluded > 0)
     rows = np.sort(np.random.default_rng(0).choice(rows, min(MEASURED_TEXELS, len(rows)), replace=False))
-    if len(rows) == 0:
-        return {"texels": 0}
-    source = plan.tree.source
-    exact = np.zeros((len(rows), 3))
-    _exact(plan.texels.position[rows], plan.texels.normal[rows], source.position, source.normal, source.weight,
-           source.area, plan.options, plan.frame, exact)
-    value = exact.sum(axis=1)
-    lit = value > 0
-    relative = np.abs(unoccluded[rows][lit] - value[lit]) / value[lit]
-    return {"texels": int(lit.sum()), "against": "the exact sum over every VPL, without visibility",
-            "rmse_relative": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
-            "max_relative": float(relative.max()) if lit.any() else 0.0}
+    measured = {"texels": 0}
+    if len(rows):
+        source = plan.tree.source
+        exact = np.zeros((len(rows), 3))
+        _exact(plan.texels.position[rows], plan.texels.normal[rows], source.position, source.normal, source.weight,
+               source.area, plan.options, plan.frame, exact)
+        value = exact.sum(axis=1)
+        lit = value > 0
+        relative = np.abs(unoccluded[rows][lit] - value[lit]) / value[lit]
+        measured = {"texels": int(lit.sum()), "against": "the exact sum over every VPL, without visibility",
+                    "rmse_relative": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
+                    "max_relative": float(relative.max()) if lit.any() else 0.0}
+    second.info["approximation_measured"] = measured
+    return second
 
 
 # What traverse() reports that is a setting, the same in every part, not a count.

@@ -14,7 +14,7 @@ and the error bounds need, computed from its children (kernels/tree_build.py):
 VPLs are ordered by view and Morton code of their leaf, so every node's VPLs are one
 contiguous range of that order; the tree keeps the order, not a copy of the VPLs in it.
 
-Texel tiles group up to TILE_TEXELS (TILE_TEXELS_WITH_RAYS) texels that are close in space
+Texel tiles group up to TILE_TEXELS texels that are close in space
 and in normal, with a bounding sphere and a normal cone, so that one traversal serves a
 whole tile.
 Coordinates are the gather's: centred on the scene and divided by its size.
@@ -40,11 +40,11 @@ from .kernels.tree_build import (
 
 # Measured on the Cornell box at 512² texels and 6 x 256² VPLs, tree at 1%: leaves of 4 x 4
 # pixels and tiles of 128 texels took 0.59 s against 1.36 s for 2 x 2 and 32, at the same
-# error (0.5% RMSE). With visibility a tile is also the unit whose probe rays stand for all of its
-# texels, and a leaf the unit whose share of rays stands for all of its VPLs: there 2 x 2
-# and 32 (against one ray per texel and VPL, 128²: 1.0% RMSE with 4 x 4 and 128, 0.6% so).
-LEAF_PIXELS, LEAF_PIXELS_WITH_RAYS = 4, 2
-TILE_TEXELS, TILE_TEXELS_WITH_RAYS = 128, 32
+# error (0.5% RMSE). With visibility too (tools/error_vs_time.py; Cornell box 256², 6 x 128²,
+# against one ray per texel and VPL): 1.07% RMSE at 103 rays per texel with 4 x 4 and 128,
+# 1.27% at 243 with 2 x 2 and 32.
+LEAF_PIXELS = 4
+TILE_TEXELS = 128
 CELL_SPACINGS = 8  # octree cells that bound a tile's extent, in texel spacings
 # arccos near 1 resolves angles only to ~1.5e-8 rad: cones are widened by this much to stay
 # conservative.
@@ -99,6 +99,24 @@ class LightTree:
     @cached_property
     def weight(self) -> np.ndarray:
         return self.source.weight[self.order]
+
+    def quantile_vpls(self, samples: int, offset: float = 0.5) -> np.ndarray:
+        """(M, samples) int64: each node's VPLs at the weight quantiles (s + offset) / samples
+        of its own range (a node's VPLs are contiguous in tree order). Kept once made: the
+        visibility rays of every level of receivers aim at the same ones."""
+        key = (samples, offset)
+        if key not in self._quantiles:
+            cumulative = np.cumsum(self.weight.sum(axis=1))
+            low = np.where(self.vpl_start > 0, cumulative[np.maximum(self.vpl_start - 1, 0)], 0.0)
+            span = cumulative[self.vpl_stop - 1] - low
+            goal = low[:, None] + span[:, None] * (np.arange(samples) + offset)[None, :] / samples
+            index = np.searchsorted(cumulative, goal)  # the first VPL whose running sum reaches the goal
+            self._quantiles[key] = np.clip(index, self.vpl_start[:, None], self.vpl_stop[:, None] - 1).astype(np.int64)
+        return self._quantiles[key]
+
+    @cached_property
+    def _quantiles(self) -> dict:
+        return {}
 
     @cached_property
     def disk(self) -> np.ndarray:

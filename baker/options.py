@@ -88,14 +88,12 @@ class BakeOptions:
     leaf_pixels: int = field(
         default=0,
         metadata={"help": "intensity / distance / tree: a light-tree leaf holds the VPLs of this many "
-                  "pixels squared of a light image; 0 picks 4, or 2 when rays are cast (a leaf's share "
-                  "of rays stands for all of its VPLs)"},
+                  "pixels squared of a light image; 0 picks 4"},
     )
     tile_texels: int = field(
         default=0,
         metadata={"help": "intensity / distance / tree: texels per tile, the receivers that share one "
-                  "traversal of the light trees (and, with embree, one set of probe rays); 0 picks "
-                  "128, or 32 when rays are cast (their shadows are resolved per tile)"},
+                  "traversal of the light trees (and, with embree, one set of probe rays); 0 picks 128"},
     )
     discard_threshold: float = field(
         default=1e-7,
@@ -113,6 +111,19 @@ class BakeOptions:
         metadata={"help": "second bounce with embree: where a tile's probe rays disagree about a cut "
                   "node, rays per texel to the node's VPLs at its weight quantiles; the share that "
                   "arrives scales the node's light, so a node half behind a wall counts half"},
+    )
+    visibility_angle: float = field(
+        default=0.4,
+        metadata={"help": "second bounce with embree: a tile's probes ask first of each cut node's highest "
+                  "ancestor it sees under at most this angular radius (radians), once for all the cut nodes "
+                  "under it, and of the nodes themselves only where their answers disagree; 0 probes every "
+                  "cut node"},
+    )
+    texel_rays_share: float = field(
+        default=0.001,
+        metadata={"help": "second bounce with embree: a node its tile's probes disagree on gets "
+                  "--visibility-samples rays per texel where it carries at least this share of the tile's "
+                  "light; a lighter one one ray per texel (0: --visibility-samples always)"},
     )
     direct_shadows: str = field(
         default="auto",
@@ -190,6 +201,8 @@ class BakeOptions:
                  f"--leaf-pixels must be an integer from 0 (automatic) to 1024, got {self.leaf_pixels!r}")
         _require(isinstance(self.tile_texels, int) and 0 <= self.tile_texels <= 65536,
                  f"--tile-texels must be an integer from 0 (automatic) to 65536, got {self.tile_texels!r}")
+        _require(0 <= self.visibility_angle < 1.5, f"--visibility-angle must be 0 to 1.5 radians, got {self.visibility_angle}")
+        _require(0 <= self.texel_rays_share <= 1, f"--texel-rays-share must be 0 to 1, got {self.texel_rays_share}")
         _require(isinstance(self.visibility_samples, int) and 1 <= self.visibility_samples <= 64,
                  f"--visibility-samples must be an integer from 1 to 64, got {self.visibility_samples!r}")
         _require(self.indirect_visibility != "embree" or self.gather in ("tree", "auto"),

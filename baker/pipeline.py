@@ -25,7 +25,8 @@ from .atomic import atomic_path
 from .errors import BakeError, BakeWarning, ExportError, OptionsError, UnwrapError
 from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
                      write_preview_png, write_report)
-from .gather import IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light, plan_indirect
+from .gather import (IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light, plan_indirect,
+                     with_measured_approximation)
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
 from .gltf_export import CONTENTS, BakedLight, baked_gltf
@@ -146,7 +147,7 @@ def finish_bake(prepared: PreparedBake, parts: list[IndirectPart], seconds: floa
     timer.timings.update(prepared.timings)
     second = _no_second_bounce(prepared)
     if prepared.plan is not None:
-        second = assemble_indirect(prepared.plan, parts)
+        second = with_measured_approximation(prepared.plan, assemble_indirect(prepared.plan, parts))
         second.info["evaluated_in_parts"] = len(parts)
         timer.timings["indirect"] = round(timer.timings["indirect"] + seconds, 4)
     return _finished(prepared, second, timer)

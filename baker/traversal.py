@@ -2,15 +2,21 @@
 traversal with or without Embree visibility, and the cost model `auto` uses.
 
 Visibility runs the traversal in two passes over groups of tiles: the cut of every tile
-(nodes to evaluate exactly, nodes to approximate) is recorded; from each of the tile's nine
-probe texels one ray goes to every cut node, each probe's to its own weight quantile of the
-node (see kernels/rays.py); where all arrive (or none) the tile sees the whole node (or none
-of it), and where they differ every texel casts --visibility-samples rays to the node's
-quantiles and the share of the node's light that arrives (each ray weighed by its geometric
-term) scales the node's light. Rays are therefore bounded by the cut, not by texels x VPLs;
-visibility is resolved per tile and node except at its borders. Nine probes resolve what five
-did not (one ray to one chosen VPL from five probes erred by 48% beside the Cornell box's
-blocks).
+(nodes to evaluate exactly, nodes to approximate) is recorded; then rays decide what share of
+each cut node each texel sees:
+- probes: from each of the tile's nine probe texels one ray to the node, each probe's to its
+  own weight quantile of it (see kernels/rays.py); where all nine arrive (or none), the tile
+  sees the whole node (or none of it). They ask first of the node's highest ancestor that the
+  tile sees under --visibility-angle (parents of the illumination cut, as Lightcuts'
+  clusters): once for all the cut nodes under it, which take its answer where all nine agree
+  and one of its rays went to one of their own VPLs; the others are probed themselves;
+- where the probes disagree (a mixed node), every texel of the tile casts --visibility-samples
+  rays to the node's quantiles and takes the share of the node's light that arrives, each ray
+  weighed by its geometric term; a node carrying less than --texel-rays-share of the tile's
+  light, one ray per texel, to its median VPL.
+Rays are therefore bounded by the coarse cut and the mixed nodes, not by texels x VPLs. Nine
+probes resolve what five did not (one ray to one chosen VPL from five probes erred by 48%
+beside the Cornell box's blocks).
 
 The visibility error is estimated, not certified, per texel from two parts:
 - nodes whose probes agree: the share of each one's light the probes misjudge, expected from
@@ -29,7 +35,7 @@ import math
 import numba
 import numpy as np
 
-from .kernels.cut_pairs import mixed_pairs, probe_pairs, probe_texels, probe_verdicts
+from .kernels.cut_pairs import mixed_pairs, probe_texels, probe_verdicts, share_models, visibility_ancestors
 from .kernels.tree_gather import (
     MODE_DISTANCE,
     MODE_INTENSITY,
@@ -64,7 +70,9 @@ VISIBILITY_Z = 2.0
 # each, and the rays that trace each sampled pair again.
 _CHECKS_PER_GROUP = 256
 CHECK_RAYS = 16
-_GROUP_TILES = 512  # tiles whose cuts are held (and rays cast) at once, with visibility
+_CHECK_OFFSET = 0.25  # quantiles (s + 0.25) / 16: none of them the probes' or the texels' own
+_GROUP_TILES = 512  # tiles whose cuts are held (and rays cast) at once, with visibility, at most
+_GROUP_PAIRS = 1 << 18  # and about as many cut nodes of theirs as this
 _CUT_CAPACITY = 4096  # cut nodes a tile's row holds at first; longer cuts run again
 
 
@@ -91,7 +99,8 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
     stats = np.zeros((len(radius), 5), dtype=np.int64)
     local_out = np.zeros_like(out)
     local_bound = np.zeros_like(error_bound)
-    local_estimates = np.zeros((len(out), 3))  # unoccluded, agreed error, mixed variance (with an occluder)
+    # unoccluded, agreed error, mixed nodes' variance with rays of their own per texel, with one
+    local_estimates = np.zeros((len(out), 4))
     tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
     tree_arrays = _tree_arrays(tree)
     params = TraversalParams(np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
@@ -109,8 +118,8 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
         unoccluded += local_estimates[:, 0] * scale
     if visibility_error is not None and occluder is not None:
         factors = info["visibility"]["estimate_calibration"]
-        visibility_error += (factors["agreed_factor"] * local_estimates[:, 1]
-                             + VISIBILITY_Z * np.sqrt(factors["mixed_factor"] * local_estimates[:, 2])) * scale
+        variance = factors["mixed_factor"] * local_estimates[:, 2] + factors["single_ray_factor"] * local_estimates[:, 3]
+        visibility_error += (factors["agreed_factor"] * local_estimates[:, 1] + VISIBILITY_Z * np.sqrt(variance)) * scale
     texel_count = int(np.diff(tile_start).sum())
     return {
         "nodes_bounded": int(stats[:, 0].sum()),
@@ -149,7 +158,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     position, order, tile_start = tile_arrays.texel_position, tile_arrays.texel_order, tile_arrays.tile_start
     n_tiles = len(tile_start) - 1
     probes = probe_texels(position, order, tile_start, tile_arrays.centre, tile_arrays.axis)  # (T, 9)
-    probe_quantiles = _quantile_vpls(tree, probes.shape[1])  # each probe aims at its own part of the node
+    probe_quantiles = tree.quantile_vpls(probes.shape[1])  # each probe aims at its own part of the node
     # Each node's ray targets, real surface points: its brightest VPL, the VPL nearest its mean,
     # and its six VPLs farthest along the axes (the texel's side of a node that straddles it):
     # the first that carries light to the texel (a path that carries none says nothing about
@@ -163,13 +172,18 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
                          representatives=np.stack([tree.rep_vpl, tree.central_vpl], axis=1),
                          extremes=tree.extreme_vpl)
     samples = options.visibility_samples
-    texel_quantiles = _quantile_vpls(tree, samples)
+    texel_quantiles = tree.quantile_vpls(samples)
+    median_vpls = tree.quantile_vpls(1)
     longest = int(np.diff(tile_start).max())
-    counts = {"cut_nodes": 0, "blocked": 0, "mixed": 0}
+    counts = {"cut_nodes": 0, "probed_coarse": 0, "probed_fine": 0, "blocked": 0, "mixed": 0,
+              "mixed_with_texel_rays": 0}
+    parent = _parents(tree)
     capacity = _CUT_CAPACITY
     calibration = _Calibration()
-    for first in range(0, n_tiles, _GROUP_TILES):
-        group = np.arange(first, min(first + _GROUP_TILES, n_tiles), dtype=np.int64)
+    first, group_tiles = 0, _GROUP_TILES
+    while first < n_tiles:
+        group = np.arange(first, min(first + group_tiles, n_tiles), dtype=np.int64)
+        first += len(group)
         while True:  # the row length that held the last group's cuts, longer where one did not fit
             cut_nodes = np.empty((len(group), capacity), dtype=np.int32)  # tree_cut fills each row's cut
             cut_exact = np.empty((len(group), capacity), dtype=np.uint8)
@@ -182,24 +196,34 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             capacity = int(cut_count.max())
         # One ray from each probe texel of the tile (its centre and its extremes), each to a
         # VPL at its own weight quantile of the node: where all arrive, or none, the whole tile
-        # sees all of the node, or none of it.
-        texel, node, column = probe_pairs(cut_nodes, cut_count, group, probes)
-        share = occluder.visible_share(texel, node, texels, targets, probe_quantiles, column)
-        # Where they differ (-1, mixed), every texel of the tile finds its own share with
-        # --visibility-samples rays.
+        # sees all of the node, or none of it. Asked of the nodes' coarse ancestors first.
+        pair_row = np.repeat(np.arange(len(group)), cut_count)
+        pair_node = cut_nodes[pair_row, np.arange(len(pair_row)) - np.repeat(np.cumsum(cut_count) - cut_count,
+                                                                             cut_count)].astype(np.int64)
+        share = _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent, options, occluder,
+                              texels, targets, probe_quantiles, counts)
         visible = np.empty((len(group), capacity), dtype=np.float32)
-        mixed, mixed_row, mixed_start, blocked = probe_verdicts(share.reshape(-1, probes.shape[1]), cut_count,
-                                                                visible)
+        mixed, mixed_row, mixed_start, blocked = probe_verdicts(share, cut_count, visible)
+        # Where they differ (-1, mixed), every texel of the tile finds its own share with
+        # --visibility-samples rays where the node carries --texel-rays-share of the tile's
+        # light or more; with one ray, to the node's median VPL, where it carries less.
+        heavy = _carries_share(group, mixed_row, pair_node[mixed], pair_row, pair_node, tile_arrays, tree,
+                               options.texel_rays_share)
         texel_masks, texel_square_error, mixed_pairs_of_group = _texel_masks(
-            texels, order, tile_start, group, mixed_row, node[mixed * probes.shape[1]], targets, texel_quantiles,
-            occluder, longest)
+            texels, order, tile_start, group, mixed_row, pair_node[mixed], targets, texel_quantiles, median_vpls,
+            occluder, longest, heavy)
+        kind = np.where(heavy, 0, 1).astype(np.uint8)  # the estimate's column: rays of its own, or one
         agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), cut_count)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
-                     visible, mixed_start, texel_masks, texel_square_error, agreed_share, tile_error, out, bound,
+                     visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
                      estimates)
         calibration.add_mixed(*mixed_pairs_of_group)
+        counts["mixed_with_texel_rays"] += int(heavy.sum())
         calibration.add_agreed(group, cut_nodes, cut_count, visible, agreed_share, order, tile_start)
         counts["cut_nodes"] += int(cut_count.sum())
+        # The next group holds about _GROUP_PAIRS cut nodes, as this one's tiles had them: a
+        # group's arrays (its rays, its mixed texels) grow with its cut nodes, not its tiles.
+        group_tiles = int(np.clip(_GROUP_PAIRS * len(group) / max(cut_count.sum(), 1), 8, _GROUP_TILES))
         counts["blocked"] += int(blocked)
         counts["mixed"] += len(mixed)
     factors = calibration.factors(occluder, texels, targets, tree)
@@ -207,48 +231,109 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             "estimate_calibration": factors}
 
 
-def _texel_masks(texels, order, tile_start, group, mixed_row, nodes, targets, quantiles, occluder, longest):
+def _parents(tree) -> np.ndarray:
+    """(M,) int64 each node's parent, -1 for a root."""
+    parent = np.full(len(tree.vpl_start), -1, dtype=np.int64)
+    nodes = np.flatnonzero(tree.child_count > 0)
+    children = np.concatenate([np.arange(tree.child_start[m], tree.child_start[m] + tree.child_count[m])
+                               for m in nodes]) if len(nodes) else np.zeros(0, np.int64)
+    parent[children] = np.repeat(nodes, tree.child_count[nodes])
+    return parent
+
+
+def _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent, options, occluder, texels, targets,
+                  probe_quantiles, counts) -> np.ndarray:
+    """(P, 9) float32: the answers of each cut node's probes (one ray from each probe texel of
+    its tile). Each node's coarse ancestor (kernels.cut_pairs.visibility_ancestors, within
+    --visibility-angle of the tile) is probed first, once per tile; where all nine agree, the
+    node takes the ancestor's answers; where they differ, the node is probed itself."""
+    tile = group[pair_row]
+    ancestor = np.empty(len(pair_node), dtype=np.int64)
+    visibility_ancestors(tile, pair_node, tile_arrays.centre, tile_arrays.radius, parent, tree.sphere_centre,
+                         tree.sphere_radius, math.tan(options.visibility_angle), ancestor)
+    key = tile * len(parent) + ancestor
+    coarse, member = np.unique(key, return_inverse=True)
+    coarse_node = coarse % len(parent)
+    answers = _probe(coarse // len(parent), coarse_node, probes, occluder, texels, targets, probe_quantiles)
+    share = answers[member]
+    # A node takes its ancestor's answers where all nine agree and one of the nine rays went
+    # to one of its own VPLs: a node none of them sampled may be the part they all missed.
+    sampled = np.zeros(len(pair_node), dtype=bool)
+    aimed = probe_quantiles[ancestor]  # (P, 9) the VPLs the ancestor's probes aimed at
+    for column in range(aimed.shape[1]):
+        sampled |= (aimed[:, column] >= tree.vpl_start[pair_node]) & (aimed[:, column] < tree.vpl_stop[pair_node])
+    again = (~np.all(answers == answers[:, :1], axis=1)[member] | ~sampled) & (ancestor != pair_node)
+    if again.any():
+        share[again] = _probe(tile[again], pair_node[again], probes, occluder, texels, targets, probe_quantiles)
+    counts["probed_coarse"] += len(coarse)
+    counts["probed_fine"] += int(again.sum())
+    return share
+
+
+def _probe(tiles, nodes, probes, occluder, texels, targets, probe_quantiles) -> np.ndarray:
+    """(n, 9) float32: one ray from each probe texel of tile tiles[i] to node nodes[i]."""
+    n_probes = probes.shape[1]
+    texel = probes[tiles].reshape(-1)
+    node = np.repeat(nodes, n_probes)
+    column = np.tile(np.arange(n_probes, dtype=np.int64), len(nodes))
+    return occluder.visible_share(texel, node, texels, targets, probe_quantiles, column).reshape(-1, n_probes)
+
+
+def _carries_share(group, mixed_row, mixed_node, pair_row, pair_node, tile_arrays, tree, least) -> np.ndarray:
+    """(n,) bool: does mixed node mixed_node[i] carry at least `least` of its tile's light (tile
+    group[mixed_row[i]])? A node's light is its weight times the gather's term from the tile's
+    centre and axis to its representative; the tile's, all of its cut's."""
+    if len(mixed_node) == 0 or least <= 0.0:
+        return np.ones(len(mixed_node), dtype=bool)
+
+    def light(tiles, nodes):
+        d = tree.rep_position[nodes] - tile_arrays.centre[tiles]
+        d2 = np.einsum("nc,nc->n", d, d)
+        length = np.sqrt(np.maximum(d2, 1e-300))
+        cos_p = np.clip(np.einsum("nc,nc->n", tile_arrays.axis[tiles], d) / length, 0.0, None)
+        cos_c = np.clip(-np.einsum("nc,nc->n", tree.cone_axis[nodes], d) / length, 0.0, None)
+        return tree.weight_sum[nodes].sum(axis=1) * cos_p * cos_c / (math.pi * (d2 + tree.rep_disk[nodes]))
+
+    total = np.bincount(pair_row, weights=light(group[pair_row], pair_node), minlength=len(group))
+    return light(group[mixed_row], mixed_node) >= least * total[mixed_row]
+
+
+def _texel_masks(texels, order, tile_start, group, mixed_row, nodes, targets, quantiles, median, occluder, longest,
+                 heavy):
     """For each mixed (tile, node) pair (tile group[mixed_row], node `nodes`): (longest,)
     float32 the share of the node each texel of the tile sees, and (alike, float64) the
-    model's expected squared error of that share (see the module): where its rays disagree,
-    k of n arriving, f ~ Beta(k + 1, n - k + 1); where they agree, the chance that the node is
-    partly blocked all the same times the squared error it then has
-    (`_agreeing_rays_square_error`), under a prior from how many of the tile's pairs have rays
-    that disagree. Also the pairs themselves, for the estimate's calibration: (texel, node,
-    share, model squared error) per texel and node."""
+    model's expected squared error of that share (see the module). A heavy pair's texels cast
+    S rays each, to the node's S quantile VPLs: where they disagree, k of n arriving,
+    f ~ Beta(k + 1, n - k + 1), p = (k + 1) / (n + 2): (k / n - p)² + p (1 - p) / (n + 3);
+    where they agree, the chance that the node is partly blocked all the same, under a prior
+    that a share `partial` of the pairs (from how many of the tile's have rays that disagree)
+    have f spread evenly over (0, 1) and the rest at 0 or 1 alike,
+    (partial / (n + 1)) / ((1 - partial) / 2 + partial / (n + 1)), times the squared error it
+    then has, 2 / ((n + 2) (n + 3)) (f ~ Beta(n + 1, 1)). A light pair's texels cast
+    one ray each, to the node's median VPL (`median` (M, 1); one VPL for all, so that
+    neighbouring texels agree where they see alike): its answer misses the texel's share f by
+    p (1 - p) squared in expectation, p the share of the tile's texels whose ray arrives. Also
+    the pairs themselves, for the estimate's calibration: (texel, node, share, model squared
+    error, kind: 0 heavy, 2 light) per texel and node."""
     masks = np.zeros((len(mixed_row), longest), dtype=np.float32)
     square_error = np.zeros((len(mixed_row), longest))
     if len(mixed_row) == 0:
-        return masks, square_error, (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+        empty = np.zeros(0, np.int64)
+        return masks, square_error, (empty, empty, np.zeros(0), np.zeros(0), empty)
     texel, node, entry, slot = mixed_pairs(group[mixed_row], nodes, order, tile_start)
-    rays = np.empty(len(texel), dtype=np.int64)
-    share = occluder.visible_share(texel, node, texels, targets, quantiles, rays=rays)
-    masks[entry, slot] = share
-    agree = (share == 0.0) | (share == 1.0)
-    tile_of_pair = mixed_row[entry]
-    pairs = np.bincount(tile_of_pair, minlength=len(group))
-    disagreeing = np.bincount(tile_of_pair, weights=~agree, minlength=len(group))
-    # A pair whose node is partly blocked has rays that disagree but 2 / (S + 1) of the time
-    # (never, for one ray: then every pair may be partly blocked).
-    samples = quantiles.shape[1]
-    partial = (np.minimum(1.0, disagreeing / np.maximum(pairs, 1) / (1.0 - 2.0 / (samples + 1))) if samples > 1
-               else np.ones(len(group)))
-    n = rays.astype(np.float64)
-    p = (share * n + 1) / (n + 2)
-    posterior = (share - p) ** 2 + p * (1 - p) / (n + 3)
-    model = np.where(agree, _agreeing_rays_square_error(partial[tile_of_pair], rays), posterior)
-    square_error[entry, slot] = model
-    return masks, square_error, (texel, node, share.astype(np.float64), model)
-
-
-def _agreeing_rays_square_error(partial, rays):
-    """E[(share - f)²] where all of n rays agree, f the texel's true share: with a share
-    `partial` of pairs spread evenly over (0, 1) and the rest at 0 or 1 alike, f is partial
-    with chance (partial / (n + 1)) / ((1 - partial) / 2 + partial / (n + 1)), and then off
-    by 2 / ((n + 2) (n + 3)) squared in expectation (f ~ Beta(n + 1, 1))."""
-    n = rays.astype(np.float64)
-    chance = (partial / (n + 1)) / ((1 - partial) / 2 + partial / (n + 1))
-    return chance * 2 / ((n + 2) * (n + 3))
+    light = ~heavy
+    rays = np.ones(len(texel), dtype=np.int64)
+    share = np.empty(len(texel), dtype=np.float32)
+    many = np.flatnonzero(heavy[entry])
+    counted = np.empty(len(many), dtype=np.int64)
+    share[many] = occluder.visible_share(texel[many], node[many], texels, targets, quantiles, rays=counted)
+    rays[many] = counted
+    one = np.flatnonzero(light[entry])
+    share[one] = occluder.visible_share(texel[one], node[one], texels, targets, median,
+                                        column=np.zeros(len(one), dtype=np.int64))
+    model = share_models(entry, slot, share, rays, light, mixed_row, len(group), quantiles.shape[1], masks,
+                         square_error)
+    return masks, square_error, (texel, node, share.astype(np.float64), model, np.where(light[entry], 2, 0))
 
 
 class _Calibration:
@@ -263,13 +348,15 @@ class _Calibration:
         self.texel, self.node, self.share, self.model, self.kind = [], [], [], [], []
 
     def _keep(self, texel, node, share, model, kind):
-        pick = self.rng.permutation(len(texel))[:_CHECKS_PER_GROUP]
+        pick = self.rng.choice(len(texel), min(len(texel), _CHECKS_PER_GROUP), replace=False)
         for store, values in zip((self.texel, self.node, self.share, self.model), (texel, node, share, model)):
             store.append(np.asarray(values)[pick])
         self.kind.append(np.full(len(pick), kind))
 
-    def add_mixed(self, texel, node, share, square_error):
-        self._keep(texel, node, share, square_error, 0)
+    def add_mixed(self, texel, node, share, square_error, kind):
+        for which in (0, 2):  # a sample of each kind: rays of their own, one ray
+            rows = np.flatnonzero(kind == which)
+            self._keep(texel[rows], node[rows], share[rows], square_error[rows], which)
 
     def add_agreed(self, group, cut_nodes, cut_count, visible, agreed_share, order, tile_start):
         rows = np.repeat(np.arange(len(group)), cut_count)
@@ -288,13 +375,16 @@ class _Calibration:
         truth = np.zeros(len(texel))
         if len(texel):
             truth = occluder.visible_share(texel.astype(np.int64), node.astype(np.int64), texels, targets,
-                                           _quantile_vpls(tree, CHECK_RAYS, offset=self.rng.random()))
-        mixed, agreed = kind == 0, kind == 1
-        measured_square = float(((share - truth) ** 2)[mixed].sum())
-        measured_misjudged = float(np.abs(share - truth)[agreed].sum())
+                                           tree.quantile_vpls(CHECK_RAYS, offset=_CHECK_OFFSET))
+        mixed, agreed, single = kind == 0, kind == 1, kind == 2
+
+        def factor(measured, which):
+            return float(measured[which].sum() / model[which].sum()) if model[which].sum() > 0 else 1.0
+
         return {"pairs_checked": int(len(texel)), "rays_per_pair": CHECK_RAYS,
-                "mixed_factor": measured_square / float(model[mixed].sum()) if model[mixed].sum() > 0 else 1.0,
-                "agreed_factor": measured_misjudged / float(model[agreed].sum()) if model[agreed].sum() > 0 else 1.0}
+                "mixed_factor": factor((share - truth) ** 2, mixed),
+                "single_ray_factor": factor((share - truth) ** 2, single),
+                "agreed_factor": factor(np.abs(share - truth), agreed)}
 
 
 def _varied_nodes(masks, mixed_start, group, tile_start) -> np.ndarray:
@@ -314,17 +404,6 @@ def agreed_error_share(mixed: np.ndarray, cut_nodes: np.ndarray) -> np.ndarray:
     mixed_fraction = mixed / np.maximum(cut_nodes, 1)
     partial = np.minimum(1.0, mixed_fraction / _MIXED_GIVEN_PARTIAL)
     return partial * _MINORITY_GIVEN_AGREED / ((1.0 - partial) + partial * _AGREED_GIVEN_PARTIAL)
-
-
-def _quantile_vpls(tree, samples, offset=0.5) -> np.ndarray:
-    """(M, samples) int64: each node's VPLs at the weight quantiles (s + offset) / samples of its
-    own range (the tree's VPLs are sorted so that every node's are contiguous)."""
-    cumulative = np.cumsum(tree.weight.sum(axis=1))
-    low = np.where(tree.vpl_start > 0, cumulative[np.maximum(tree.vpl_start - 1, 0)], 0.0)
-    span = cumulative[tree.vpl_stop - 1] - low
-    goal = low[:, None] + span[:, None] * (np.arange(samples) + offset)[None, :] / samples
-    index = np.searchsorted(cumulative, goal)  # the first VPL whose running sum reaches the goal
-    return np.clip(index, tree.vpl_start[:, None], tree.vpl_stop[:, None] - 1).astype(np.int64)
 
 
 def _floor(tree, options) -> float:

@@ -67,16 +67,15 @@ def test_no_green_bleeds_onto_the_ground_outside_the_doghouse():
 def test_visibility_changes_nothing_where_nothing_occludes(tmp_path, scale):
     # One convex object (a box) standing on a plane, lit from above; at every scale the rays'
     # offsets keep surfaces from shadowing themselves. Both bakes use the same leaves and tiles
-    # (the automatic sizes are smaller with rays), so the same traversal is compared.
+    # (the automatic sizes, with rays or without), so the same traversal is compared.
     s = scale
     scene = [part("ground", quad((-3 * s, 0, 3 * s), (6 * s, 0, 0), (0, 0, -6 * s))),
              part("block", box((-0.5 * s, 0.0, -0.5 * s), (0.5 * s, 1.0 * s, 0.5 * s)), color=(0.9, 0.2, 0.2))]
     path = write_scene(tmp_path / "open.glb", scene, [point_light((1.5 * s, 3 * s, 1 * s), intensity=20.0 * s * s)])
-    plain = baker.bake(path, dataclasses.replace(SMALL, indirect_visibility="none", leaf_pixels=2,
-                                                  tile_texels=32))
+    plain = baker.bake(path, dataclasses.replace(SMALL, indirect_visibility="none"))
     traced = baker.bake(path, dataclasses.replace(SMALL, indirect_visibility="embree"))
-    assert traced.report["second_bounce"]["tree"]["tile_texels"] == 32
-    assert traced.report["second_bounce"]["tree"]["leaf_pixels"] == 2
+    assert traced.report["second_bounce"]["tree"]["tile_texels"] == plain.report["second_bounce"]["tree"]["tile_texels"]
+    assert traced.report["second_bounce"]["tree"]["leaf_pixels"] == plain.report["second_bounce"]["tree"]["leaf_pixels"]
     np.testing.assert_allclose(traced.indirect, plain.indirect, rtol=1e-5, atol=1e-12 * plain.indirect.max())
     auto = baker.bake(path, dataclasses.replace(SMALL, gather="auto"))
     assert auto.report["second_bounce"]["visibility"]["mode"] == "none"
@@ -169,7 +168,7 @@ def test_a_node_partly_behind_a_box_counts_for_the_share_of_rays_that_reach_it()
 
 
 def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
-    """Slow reference for the visibility estimate: one texel of each of `tiles` random texel
+    """Slow reference for the visibility estimate: a texel of each of `tiles` random texel
     tiles, and for each its bake's own cut (the same nodes, exact or approximated) with every
     VPL of every node traced by its own ray: an exact node adds what its VPLs that arrive give,
     an approximated one its representative's light times the share of its light that arrives.
@@ -189,7 +188,9 @@ def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     plan = plan_indirect(texels, result.light_gbuffers, scene.lights, options, scene.bounds, occluder)
     tree, cells, size = plan.tree, plan.tiles, plan.frame.size
     rng = np.random.default_rng(seed)
-    group = np.sort(rng.choice(len(cells.radius), min(tiles, len(cells.radius)), replace=False)).astype(np.int64)
+    # `tiles` tiles, drawn at random (with repeats where the lightmap has fewer, each draw a
+    # texel of its own)
+    group = np.sort(rng.choice(len(cells.radius), tiles, replace=len(cells.radius) < tiles)).astype(np.int64)
     capacity = 1 << 16
     nodes, exact = np.empty((len(group), capacity), np.int32), np.empty((len(group), capacity), np.uint8)
     count = np.zeros(len(group), np.int64)
@@ -200,11 +201,12 @@ def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     assert count.max() <= capacity
     light = tree.weight.sum(1)
 
-    def term(p, n, q, m, disk):  # the gather's G, tree units
+    def term(p, n, q, m, disk):  # the gather's G, tree units (0 where the two points coincide, as there)
         d = q - p
         d2 = (d * d).sum(1)
-        d1 = np.sqrt(d2)
-        return np.clip(d @ n / d1, 0, None) * np.clip(-(d * m).sum(1) / d1, 0, None) / (math.pi * (d2 + disk))
+        d1 = np.where(d2 > 0, np.sqrt(d2), 1.0)
+        g = np.clip(d @ n / d1, 0, None) * np.clip(-(d * m).sum(1) / d1, 0, None) / (math.pi * (d2 + disk))
+        return np.where(d2 > 0, g, 0.0)
 
     rows, traced, unoccluded = [], [], []
     everything = np.arange(len(light))

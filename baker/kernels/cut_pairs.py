@@ -115,3 +115,94 @@ def probe_texels(position, order, tile_start, centre, axis):
                 if j == tile_start[t] or value >= best[2 + 2 * d]:
                     best[2 + 2 * d], out[t, 2 + 2 * d] = value, i
     return out
+
+
+@njit(parallel=True, cache=True)
+def visibility_ancestors(pair_tile, pair_node, tile_centre, tile_radius, parent, sphere_centre, sphere_radius,
+                         tan_angle, out):
+    """out[i]: the highest ancestor of node pair_node[i] (itself, if none qualifies) that tile
+    pair_tile[i] (its bounding sphere) sees under an angular radius of at most atan(tan_angle):
+    probes resolve visibility on these coarser nodes first (parents of the illumination cut,
+    as Lightcuts' clusters), the cut's own nodes only where they disagree."""
+    for i in prange(pair_node.shape[0]):
+        t, m = pair_tile[i], pair_node[i]
+        while parent[m] >= 0:
+            p = parent[m]
+            dx = sphere_centre[p, 0] - tile_centre[t, 0]
+            dy = sphere_centre[p, 1] - tile_centre[t, 1]
+            dz = sphere_centre[p, 2] - tile_centre[t, 2]
+            gap = np.sqrt(dx * dx + dy * dy + dz * dz) - tile_radius[t] - sphere_radius[p]
+            if gap <= 0.0 or sphere_radius[p] > tan_angle * gap:
+                break
+            m = p
+        out[i] = m
+
+
+@njit(parallel=True, cache=True)
+def nearest_probes(position, order, tile_start, probes, tiles, longest):
+    """(len(tiles), longest) int64: for texel j of tile tiles[e] (in tile order), which of its
+    probe texels (columns of probes) lies nearest it."""
+    out = np.zeros((tiles.shape[0], longest), np.int64)
+    n_probes = probes.shape[1]
+    for e in prange(tiles.shape[0]):
+        t = tiles[e]
+        for j in range(tile_start[t + 1] - tile_start[t]):
+            i = order[tile_start[t] + j]
+            best, best_d2 = 0, np.inf
+            for p in range(n_probes):
+                q = probes[t, p]
+                dx, dy, dz = position[i, 0] - position[q, 0], position[i, 1] - position[q, 1], position[i, 2] - position[q, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 < best_d2:
+                    best, best_d2 = p, d2
+            out[e, j] = best
+    return out
+
+
+@njit(cache=True)
+def share_models(entry, slot, share, rays, light, pair_tile, n_tiles, samples, masks, square_error):
+    """Fill masks[entry, slot] with the shares of the mixed pairs' texels and square_error
+    alike with the model's expected squared error of each (traversal._texel_masks says which
+    model); pair_tile[e] is pair e's tile (0..n_tiles-1), light[e] whether it cast one ray per
+    texel, rays[i] how many rays texel i's share is of. Returns (n,) the model of each texel."""
+    n = entry.shape[0]
+    pairs = np.zeros(n_tiles)
+    disagreeing = np.zeros(n_tiles)
+    rows = masks.shape[0]
+    arriving = np.zeros(rows)
+    texels = np.zeros(rows)
+    for i in range(n):
+        e = entry[i]
+        masks[e, slot[i]] = share[i]
+        if light[e]:
+            arriving[e] += share[i]
+            texels[e] += 1.0
+        else:
+            pairs[pair_tile[e]] += 1.0
+            if share[i] != 0.0 and share[i] != 1.0:
+                disagreeing[pair_tile[e]] += 1.0
+    # A pair whose node is partly blocked has rays that disagree but 2 / (S + 1) of the time
+    # (never, for one ray: then every pair may be partly blocked).
+    partial = np.ones(n_tiles)
+    if samples > 1:
+        for t in range(n_tiles):
+            partial[t] = min(1.0, disagreeing[t] / max(pairs[t], 1.0) / (1.0 - 2.0 / (samples + 1)))
+    model = np.empty(n)
+    for i in range(n):
+        e = entry[i]
+        s = share[i]
+        if light[e]:
+            p = arriving[e] / max(texels[e], 1.0)
+            value = p * (1.0 - p)
+        elif s == 0.0 or s == 1.0:
+            r = float(rays[i])
+            q = partial[pair_tile[e]]
+            chance = (q / (r + 1.0)) / ((1.0 - q) / 2.0 + q / (r + 1.0))
+            value = chance * 2.0 / ((r + 2.0) * (r + 3.0))
+        else:
+            r = float(rays[i])
+            p = (s * r + 1.0) / (r + 2.0)
+            value = (s - p) * (s - p) + p * (1.0 - p) / (r + 3.0)
+        square_error[e, slot[i]] = value
+        model[i] = value
+    return model

@@ -276,9 +276,9 @@ def _heap_pop(keys, items, lows, highs, size):
 BATCH = 16 * BLOCK  # cut entries (representatives or single VPLs) evaluated together
 # With visibility's estimates a batch entry also carries its unoccluded and error weights
 # (rows 10, 11), and a texel's accumulator the unoccluded sum, the agreed nodes' expected
-# error and the mixed nodes' variance (columns 3, 4, 5).
+# error and the mixed nodes' variance, of S texel rays and of one (columns 3 to 6).
 ESTIMATE_ROWS = 12
-ESTIMATE_COLUMNS = 6
+ESTIMATE_COLUMNS = 7
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
@@ -477,16 +477,17 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_cou
 
 @njit(parallel=True, cache=True)
 def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, visible, mixed_start,
-                 texel_masks, texel_square_error, agreed_share, tile_error, out, bound, estimates):
+                 texel_masks, texel_square_error, mixed_kind, agreed_share, tile_error, out, bound, estimates):
     """Evaluate the cuts tree_cut found for `group`: node k of tile g counts times visible[g, k]
     (the share of it the tile sees) for every texel, or, where that is -1, times each texel j's
     own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k),
-    whose squared error is texel_square_error[row, j] in expectation.
+    whose squared error is texel_square_error[row, j] in expectation (mixed_kind[row] 0: the
+    texel's own rays to S quantiles of the node; 1: one ray).
 
-    estimates (N, 3) gets per texel, channels added: the unoccluded sum of the cut; the
+    estimates (N, 4) gets per texel, channels added: the unoccluded sum of the cut; the
     expected visibility error of the nodes whose probes agreed, agreed_share[g] of each one's
     unoccluded light (tile g's); and the mixed nodes' expected squared error, each one's light
-    squared times that of its share."""
+    squared times that of its share, of each kind."""
     tile_start = tiles.tile_start
     n = group.shape[0]
     max_count = _max_tile(tile_start)
@@ -502,8 +503,8 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
                 m = cut_nodes[g, k]
                 share = visible[g, k]
                 if share < 0.0:
-                    _add_masked(m, cut_exact[g, k], texel_masks[row], texel_square_error[row], tiles, tree, params, t,
-                                acc)
+                    _add_masked(m, cut_exact[g, k], texel_masks[row], texel_square_error[row], 5 + mixed_kind[row],
+                                tiles, tree, params, t, acc)
                     row += 1
                 elif cut_exact[g, k]:  # blocked nodes too: their light is in the unoccluded sum
                     n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, agreed_share[g])
@@ -514,13 +515,15 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
             first = tile_start[t]
             for j in range(tile_start[t + 1] - first):
                 i = tiles.texel_order[first + j]
-                estimates[i, 0], estimates[i, 1], estimates[i, 2] = acc[j, 3], acc[j, 4], acc[j, 5]
+                estimates[i, 0], estimates[i, 1], estimates[i, 2], estimates[i, 3] = (acc[j, 3], acc[j, 4], acc[j, 5],
+                                                                      acc[j, 6])
 
 
 @njit(cache=True, error_model="numpy")
-def _add_masked(m, exact, mask, square_error, tiles, tree, params, t, acc):
+def _add_masked(m, exact, mask, square_error, column, tiles, tree, params, t, acc):
     """Node m (its VPLs, or its representative) for the texels of tile t, times each one's
-    share of it in `mask`, with the estimates (see evaluate_cut)."""
+    share of it in `mask`, with the estimates (see evaluate_cut; the squared error goes to
+    acc's `column`)."""
     texel_position, texel_normal, texel_order, tile_start = (tiles.texel_position, tiles.texel_normal,
                                                              tiles.texel_order, tiles.tile_start)
     weight_sum, cone_axis, rep_position, rep_disk = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_disk
@@ -547,7 +550,7 @@ def _add_masked(m, exact, mask, square_error, tiles, tree, params, t, acc):
         acc[j, 2] += mask[j] * c2
         light = c0 + c1 + c2
         acc[j, 3] += light
-        acc[j, 5] += light * light * square_error[j]
+        acc[j, column] += light * light * square_error[j]
 
 
 @njit(cache=True)
