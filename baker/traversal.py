@@ -72,7 +72,8 @@ _CHECKS_PER_GROUP = 256
 CHECK_RAYS = 16
 _CHECK_OFFSET = 0.25  # quantiles (s + 0.25) / 16: none of them the probes' or the texels' own
 _GROUP_TILES = 512  # tiles whose cuts are held (and rays cast) at once, with visibility, at most
-_GROUP_PAIRS = 1 << 18  # and about as many cut nodes of theirs as this
+_GROUP_PAIRS = 1 << 16  # and about as many cut nodes of theirs as this
+_FIRST_GROUP_TILES = 16  # before a group has told how long the cuts are
 _CUT_CAPACITY = 4096  # cut nodes a tile's row holds at first; longer cuts run again
 
 
@@ -180,7 +181,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     parent = _parents(tree)
     capacity = _CUT_CAPACITY
     calibration = _Calibration()
-    first, group_tiles = 0, _GROUP_TILES
+    first, group_tiles = 0, _FIRST_GROUP_TILES
     while first < n_tiles:
         group = np.arange(first, min(first + group_tiles, n_tiles), dtype=np.int64)
         first += len(group)
