@@ -11,7 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import Material, Scene
+from .kernels.opacity import MODE_BLEND, MODE_MASK, MODE_OPAQUE, OpacityArrays, opacity_points
+from .materials import BLEND, MASK, Material, TextureRef
+from .scene import MeshInstance, Scene
 from .unwrap import Atlas
 
 _WRAP_CLAMP, _WRAP_MIRROR = 33071, 33648
@@ -22,17 +24,31 @@ class TriangleSoup:
     positions: np.ndarray  # (T, 3, 3) float64 world corners, counter-clockwise seen from the front
     normals: np.ndarray  # (T, 3, 3) float64 unit corner normals (geometric where the asset's fail)
     geometric_normals: np.ndarray  # (T, 3) float64 unit
-    texcoords: np.ndarray  # (T, 3, 2) float64 albedo texture uv of each corner (zeros if none)
+    texcoords: np.ndarray  # (T, 3, 2) float64 baseColor texture uv of each corner, transformed (zeros if none)
     lightmap_uv: np.ndarray  # (T, 3, 2) float64 TEXCOORD_1 of each corner
     material: np.ndarray  # (T,) int32 index into Scene.materials
     instance: np.ndarray  # (T,) int32 index into Scene.instances
     materials: tuple[Material, ...]
     fallback_normal_corners: int  # corners whose asset normal was missing, zero or flipped
+    color: np.ndarray | None = None  # (T, 3, 4) float64 COLOR_0 RGBA of each corner; None: no instance has one
+    opacity: OpacityArrays | None = None  # None where every material is opaque (kernels/opacity.py)
+
+    @property
+    def see_through(self) -> np.ndarray:
+        """(T,) bool: triangles whose material lets light through somewhere."""
+        flags = np.array([m.see_through for m in self.materials], dtype=bool)
+        return flags[self.material] if len(flags) else np.zeros(len(self.material), bool)
+
+    @property
+    def double_sided(self) -> np.ndarray:
+        """(T,) bool: triangles whose material reflects from its back face too."""
+        flags = np.array([m.double_sided for m in self.materials], dtype=bool)
+        return flags[self.material] if len(flags) else np.zeros(len(self.material), bool)
 
 
 def build_soup(scene: Scene, atlas: Atlas) -> TriangleSoup:
     """Flatten every charted instance of `scene` into world-space triangles."""
-    parts = {k: [] for k in ("pos", "nrm", "geo", "tex", "lm", "mat", "inst")}
+    parts = {k: [] for k in ("pos", "nrm", "geo", "tex", "trans", "color", "lm", "mat", "inst")}
     fallback = 0
     for index, (inst, chart) in enumerate(zip(scene.instances, atlas.instances)):
         src = chart.vertex_source[chart.triangles]  # (F, 3) instance vertex of each corner
@@ -50,26 +66,87 @@ def build_soup(scene: Scene, atlas: Atlas) -> TriangleSoup:
             fallback += int(bad.sum())
             nrm = np.where(bad[..., None], geo[:, None, :], nrm)
         material = scene.materials[inst.material]
-        uv_tex = inst.uv1 if material.texcoord == 1 else inst.uv0
-        tex = uv_tex[src] if uv_tex is not None else np.zeros(src.shape + (2,))
         parts["pos"].append(pos)
         parts["nrm"].append(nrm)
         parts["geo"].append(geo)
-        parts["tex"].append(tex)
+        parts["tex"].append(_texture_uv(inst, material.base_color_texture, src))
+        parts["trans"].append(_texture_uv(inst, material.transmission_texture, src))
+        parts["color"].append(inst.color[src] if inst.color is not None else np.ones(src.shape + (4,)))
         parts["lm"].append(chart.uv[chart.triangles])
         parts["mat"].append(np.full(len(src), inst.material, dtype=np.int32))
         parts["inst"].append(np.full(len(src), index, dtype=np.int32))
+    material = np.concatenate(parts["mat"])
+    color = np.concatenate(parts["color"]) if any(inst.color is not None for inst in scene.instances) else None
+    transmission_uv = np.concatenate(parts["trans"])
     return TriangleSoup(
         positions=np.concatenate(parts["pos"]),
         normals=np.concatenate(parts["nrm"]),
         geometric_normals=np.concatenate(parts["geo"]),
         texcoords=np.concatenate(parts["tex"]),
         lightmap_uv=np.concatenate(parts["lm"]),
-        material=np.concatenate(parts["mat"]),
+        material=material,
         instance=np.concatenate(parts["inst"]),
         materials=scene.materials,
         fallback_normal_corners=fallback,
+        color=color,
+        opacity=_opacity_arrays(scene.materials, material, np.concatenate(parts["tex"]), transmission_uv, color),
     )
+
+
+def _texture_uv(inst: MeshInstance, texture: TextureRef | None, src: np.ndarray) -> np.ndarray:
+    """(F, 3, 2) the uv at which `texture` is sampled at each corner (zeros without it)."""
+    uv = inst.texcoord(texture.texcoord) if texture is not None else None
+    if uv is None:
+        return np.zeros(src.shape + (2,))
+    return texture.transformed(uv[src])
+
+
+def _opacity_arrays(materials, material, alpha_uv, transmission_uv, color) -> OpacityArrays | None:
+    """The OpacityArrays of the soup, or None where every material is opaque."""
+    if not any(m.see_through for m in materials):
+        return None
+    channels, starts, sizes, wraps = [], [], [], []
+
+    def add(texture: TextureRef | None, channel: int) -> int:
+        if texture is None:
+            return -1
+        image = texture.image[:, :, channel].astype(np.float64) / 255.0
+        starts.append(sum(c.size for c in channels))
+        sizes.append((image.shape[1], image.shape[0]))
+        wraps.append(texture.wrap)
+        channels.append(image.reshape(-1))
+        return len(channels) - 1
+
+    modes = {MASK: MODE_MASK, BLEND: MODE_BLEND}
+    alpha_texture = [add(m.base_color_texture, 3) if m.alpha_mode != "OPAQUE" else -1 for m in materials]
+    transmission_texture = [add(m.transmission_texture, 0) for m in materials]
+    return OpacityArrays(
+        mode=np.array([modes.get(m.alpha_mode, MODE_OPAQUE) for m in materials], dtype=np.int64),
+        alpha=np.array([m.base_color_factor[3] for m in materials], dtype=np.float64),
+        cutoff=np.array([m.alpha_cutoff for m in materials], dtype=np.float64),
+        transmission=np.array([m.transmission_factor for m in materials], dtype=np.float64),
+        alpha_texture=np.array(alpha_texture, dtype=np.int64),
+        transmission_texture=np.array(transmission_texture, dtype=np.int64),
+        triangle_material=material.astype(np.int64),
+        alpha_uv=np.ascontiguousarray(alpha_uv),
+        transmission_uv=np.ascontiguousarray(transmission_uv),
+        color_alpha=np.ascontiguousarray(color[:, :, 3]) if color is not None else np.ones((len(material), 3)),
+        texels=np.concatenate(channels) if channels else np.zeros(1),
+        texture_start=np.array(starts, dtype=np.int64).reshape(-1),
+        texture_size=np.array(sizes, dtype=np.int64).reshape(-1, 2),
+        texture_wrap=np.array(wraps, dtype=np.int64).reshape(-1, 2),
+    )
+
+
+def opacity_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """(N,) float64 opacity (the share of light the surface stops) at points given by triangle
+    (N,) and barycentrics (N, 2) of corners 1, 2: 1 everywhere in a scene of opaque materials."""
+    out = np.ones(len(triangle))
+    if soup.opacity is None or len(triangle) == 0:
+        return out
+    opacity_points(np.asarray(triangle, dtype=np.int64), np.ascontiguousarray(bary, dtype=np.float64),
+                   *soup.opacity, out)
+    return out
 
 
 @dataclass(frozen=True)
@@ -96,15 +173,19 @@ def surface_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> Su
 
 
 def albedo_at(soup: TriangleSoup, triangle: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Linear albedo (N, 3) at points given by triangle (N,) and all three barycentrics (N, 3)."""
+    """Linear albedo (N, 3) at points given by triangle (N,) and all three barycentrics (N, 3):
+    baseColorFactor x baseColorTexture (sRGB-decoded, through its KHR_texture_transform) x COLOR_0."""
     materials = soup.material[triangle]
     albedo = np.array([m.base_color_factor[:3] for m in soup.materials], dtype=np.float64).reshape(-1, 3)[materials]
     for index, material in enumerate(soup.materials):
-        if material.base_color_texture is None:
+        texture = material.base_color_texture
+        if texture is None:
             continue
         rows = np.flatnonzero(materials == index)
         texcoord = np.einsum("nk,nkc->nc", b[rows], soup.texcoords[triangle[rows]])
-        albedo[rows] *= sample_srgb_texture(material.base_color_texture, texcoord, material.wrap)
+        albedo[rows] *= sample_srgb_texture(texture.image[:, :, :3], texcoord, texture.wrap)
+    if soup.color is not None:  # COLOR_0 multiplies baseColor (linear, interpolated)
+        albedo *= np.einsum("nk,nkc->nc", b, soup.color[triangle][:, :, :3])
     return albedo
 
 

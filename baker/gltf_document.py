@@ -10,7 +10,7 @@ from __future__ import annotations
 import base64
 import json
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import unquote
 
@@ -31,11 +31,10 @@ _COMPONENT_DTYPES = {
     5126: np.float32,
 }
 _TYPE_WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-# Extensions whose data this reader cannot decode; an asset that requires one is refused.
-_UNDECODABLE = {
-    "EXT_meshopt_compression": "meshopt-compressed buffers",
-    "KHR_mesh_quantization": None,  # plain integer attributes: decoded as normalized/int below
-}
+# KHR_mesh_quantization needs nothing of its own: its integer attributes are decoded as
+# normalized or plain integers like any accessor. EXT_meshopt_compression's buffer views are
+# decoded by meshoptimizer's own decoder (the `meshopt` package) when first read.
+_MESHOPT = "EXT_meshopt_compression"
 
 
 @dataclass(frozen=True)
@@ -45,6 +44,7 @@ class GltfDocument:
     path: Path
     gltf: dict
     buffers: tuple[bytes, ...]
+    _decoded_views: dict = field(default_factory=dict, repr=False, compare=False)  # meshopt views, decoded
 
     def get(self, key: str) -> list:
         return self.gltf.get(key, [])
@@ -74,26 +74,53 @@ class GltfDocument:
             values = _normalize(values)
         return values[:, 0] if width == 1 else values
 
-    def view_bytes(self, view_index: int) -> bytes:
+    def view_bytes(self, view_index: int) -> memoryview:
+        """The bytes of buffer view `view_index` (decoded where EXT_meshopt_compression holds them)."""
         views = self.get("bufferViews")
         if not 0 <= view_index < len(views):
             raise SceneError(f"{self.path.name}: bufferView {view_index} does not exist")
         view = views[view_index]
-        data = self._buffer(view.get("buffer", 0))
-        start = view.get("byteOffset", 0)
-        end = start + view["byteLength"]
+        meshopt = view.get("extensions", {}).get(_MESHOPT)
+        if meshopt is not None:
+            if view_index not in self._decoded_views:
+                self._decoded_views[view_index] = self._decode_meshopt(view_index, meshopt)
+            return memoryview(self._decoded_views[view_index])
+        return self._slice(view.get("buffer", 0), view.get("byteOffset", 0), view["byteLength"],
+                           f"bufferView {view_index}")
+
+    def _slice(self, buffer: int, start: int, length: int, what: str) -> memoryview:
+        data = self._buffer(buffer)
+        end = start + length
         if end > len(data):
             raise SceneError(
-                f"{self.path.name}: bufferView {view_index} runs past the end of its buffer "
+                f"{self.path.name}: {what} runs past the end of its buffer "
                 f"({end} > {len(data)} bytes): the file is truncated"
             )
-        return data[start:end]
+        return memoryview(data)[start:end]
+
+    def _decode_meshopt(self, view_index: int, ext: dict) -> bytes:
+        """The plain bytes of an EXT_meshopt_compression buffer view."""
+        what = f"bufferView {view_index} (EXT_meshopt_compression)"
+        try:
+            import meshopt
+        except ImportError:
+            raise SceneError(f"{self.path.name}: {what} needs the meshopt package (pip install meshopt)") from None
+        try:
+            count, stride = int(ext["count"]), int(ext["byteStride"])
+            compressed = self._slice(ext.get("buffer", 0), ext.get("byteOffset", 0), ext["byteLength"], what)
+            decoded = meshopt.decode_gltf_buffer(bytes(compressed), count, stride, ext.get("mode", "ATTRIBUTES"),
+                                                 ext.get("filter", "NONE"))
+        except KeyError as exc:
+            raise SceneError(f"{self.path.name}: {what} has no {exc}") from None
+        except (ValueError, RuntimeError) as exc:  # the decoder's checks and corrupt data
+            raise SceneError(f"{self.path.name}: {what} does not decode ({exc})") from None
+        return np.ascontiguousarray(decoded).tobytes()
 
     def image_bytes(self, image_index: int) -> bytes:
         """The encoded bytes (PNG, JPEG, ...) of image `image_index`."""
         image = self.get("images")[image_index]
         if "bufferView" in image:
-            return self.view_bytes(image["bufferView"])
+            return bytes(self.view_bytes(image["bufferView"]))
         if "uri" in image:
             return _read_uri(image["uri"], self.path.parent, f"image {image_index}")
         raise SceneError(f"{self.path.name}: image {image_index} has neither uri nor bufferView")
@@ -108,18 +135,16 @@ class GltfDocument:
         if not 0 <= view_index < len(views):
             raise SceneError(f"{self.path.name}: accessor {acc_index} names missing bufferView {view_index}")
         view = views[view_index]
-        data = self._buffer(view.get("buffer", 0))
+        data = self.view_bytes(view_index)
         elem = dtype.itemsize * width
         stride = view.get("byteStride", 0) or elem
-        start = view.get("byteOffset", 0) + offset
-        needed = start + (stride * (count - 1) + elem if count else 0)
-        view_end = view.get("byteOffset", 0) + view["byteLength"]
-        if needed > min(len(data), view_end):
+        needed = offset + (stride * (count - 1) + elem if count else 0)
+        if needed > len(data):
             raise SceneError(
-                f"{self.path.name}: accessor {acc_index} needs {needed} bytes but its data ends at "
-                f"{min(len(data), view_end)}: the file is truncated or malformed"
+                f"{self.path.name}: accessor {acc_index} needs {needed} bytes of bufferView {view_index} but it "
+                f"holds {len(data)}: the file is truncated or malformed"
             )
-        raw = np.frombuffer(data, dtype=np.uint8, count=needed - start if count else 0, offset=start)
+        raw = np.frombuffer(data, dtype=np.uint8, count=needed - offset if count else 0, offset=offset)
         if stride == elem:
             return raw.view(dtype).reshape(count, width).copy()
         rows = np.lib.stride_tricks.as_strided(raw, shape=(count, elem), strides=(stride, 1))
@@ -151,14 +176,11 @@ def read_gltf(path: str | Path) -> GltfDocument:
     version = str(gltf["asset"].get("version", ""))
     if not version.startswith("2"):
         raise SceneError(f"{path}: glTF version {version or '?'} is not supported (2.0 is)")
-    for ext in gltf.get("extensionsRequired", []):
-        if ext in _UNDECODABLE and _UNDECODABLE[ext]:
-            raise SceneError(
-                f"{path}: requires {ext} ({_UNDECODABLE[ext]}), which baker cannot decode; "
-                "decompress the asset first (for example with gltf-transform)"
-            )
     buffers = []
     for i, buf in enumerate(gltf.get("buffers", [])):
+        if "uri" not in buf and buf.get("extensions", {}).get(_MESHOPT, {}).get("fallback"):
+            buffers.append(b"")  # room for decoded views that no reader needs: they are decoded from another
+            continue
         if "uri" in buf:
             blob = _read_uri(buf["uri"], path.parent, f"buffer {i}")
         elif i == 0 and bin_chunk is not None:

@@ -39,6 +39,7 @@ _NEAREST, _LINEAR, _CLAMP_TO_EDGE = 9728, 9729, 33071
 _LIGHTS = "KHR_lights_punctual"
 _UNLIT = "KHR_materials_unlit"
 _LIGHTMAP = "MOZ_lightmap"
+_MESHOPT = "EXT_meshopt_compression"
 # Declared for the whole file rather than in an "extensions" object; kept where the input had it.
 _DECLARATION_ONLY = ("KHR_mesh_quantization",)
 
@@ -88,13 +89,23 @@ def baked_gltf(scene: Scene, atlas: Atlas, light: BakedLight) -> tuple[GlbBuilde
 
 
 def _copy_buffers(doc, gltf: dict, builder: GlbBuilder) -> None:
-    """Put every input buffer into the one GLB buffer and re-point the bufferViews."""
+    """Put every input buffer into the one GLB buffer and re-point the bufferViews; a
+    meshopt-compressed view becomes a plain one of its decoded bytes."""
     starts = []
     for blob in doc.buffers:
         builder.data.extend(b"\0" * (-len(builder.data) % 8))
         starts.append(len(builder.data))
         builder.data.extend(blob)
-    for view in gltf.get("bufferViews", []):
+    for index, view in enumerate(gltf.get("bufferViews", [])):
+        if _MESHOPT in view.get("extensions", {}):
+            decoded = bytes(doc.view_bytes(index))
+            builder.data.extend(b"\0" * (-len(builder.data) % 8))
+            view["extensions"].pop(_MESHOPT)
+            if not view["extensions"]:
+                del view["extensions"]
+            view.update(buffer=0, byteOffset=len(builder.data), byteLength=len(decoded))
+            builder.data.extend(decoded)
+            continue
         view["byteOffset"] = starts[view.get("buffer", 0)] + view.get("byteOffset", 0)
         view["buffer"] = 0
     gltf.pop("buffers", None)

@@ -77,8 +77,8 @@ class GlbBuilder:
     def glb_bytes(self) -> bytes:
         """The whole document as GLB 2.0: header, JSON chunk, BIN chunk."""
         gltf = dict(self.gltf)
-        if self.data:
-            gltf["buffers"] = [{"byteLength": len(self.data)}]
+        if self.data:  # the GLB's own buffer first; any others (such as meshopt's fallback) after it
+            gltf["buffers"] = [{"byteLength": len(self.data)}] + list(gltf.get("buffers", []))[1:]
         else:
             gltf.pop("buffers", None)
             gltf.pop("bufferViews", None)

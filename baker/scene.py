@@ -7,7 +7,6 @@ differently and get lightmap charts of their own.
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,30 +15,10 @@ import numpy as np
 from .errors import SceneError
 from .gltf_document import GltfDocument, read_gltf
 from .lights import Light, light_from_khr, lights_from_entries, load_lights_file
+from .materials import DEFAULT_MATERIAL, Material, read_material
 from .transforms import node_local_matrix, trs_matrix
 
 _TRIANGLES, _STRIP, _FAN = 4, 5, 6
-_WRAP_REPEAT = 10497
-
-
-@dataclass(frozen=True)
-class Material:
-    name: str
-    base_color_factor: np.ndarray  # (4,) float64, linear RGBA
-    base_color_texture: np.ndarray | None  # (H, W, 3) uint8, sRGB-encoded
-    texcoord: int  # which TEXCOORD_n the texture reads
-    wrap: tuple[int, int]  # glTF sampler wrapS, wrapT
-    double_sided: bool
-
-
-DEFAULT_MATERIAL = Material(
-    name="default",
-    base_color_factor=np.ones(4),
-    base_color_texture=None,
-    texcoord=0,
-    wrap=(_WRAP_REPEAT, _WRAP_REPEAT),
-    double_sided=False,
-)
 
 
 @dataclass(frozen=True)
@@ -58,6 +37,12 @@ class MeshInstance:
     uv1: np.ndarray | None  # (V, 2) float64, TEXCOORD_1 (the asset's own lightmap UVs)
     triangles: np.ndarray  # (F, 3) int64, counter-clockwise in world space, degenerates removed
     material: int  # index into Scene.materials (DEFAULT_MATERIAL's, after the asset's, where it names none)
+    texcoords: tuple = ()  # every TEXCOORD_n, n from 0: (V, 2) float64 each, None where the primitive has none
+    color: np.ndarray | None = None  # (V, 4) float64 linear RGBA, COLOR_0 (alpha 1 where it is RGB); None: none
+
+    def texcoord(self, n: int) -> np.ndarray | None:
+        """TEXCOORD_n (V, 2), or None where the primitive has none."""
+        return self.texcoords[n] if n < len(self.texcoords) else None
 
     @property
     def mirrored(self) -> bool:
@@ -93,10 +78,11 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None, extra_li
     stats = {
         "triangles_read": 0,
         "degenerate_triangles_skipped": 0,
+        "non_finite_triangles_skipped": 0,
         "primitives_skipped": {},
         "mesh_instances": 0,
     }
-    materials = tuple(_read_material(doc, i) for i in range(len(doc.get("materials"))))
+    materials = tuple(read_material(doc, i) for i in range(len(doc.get("materials"))))
     instances: list[MeshInstance] = []
     lights: list[Light] = []
     khr_lights = doc.gltf.get("extensions", {}).get("KHR_lights_punctual", {}).get("lights", [])
@@ -124,6 +110,9 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None, extra_li
         added += tuple(lights_from_entries(extra_lights, f"{doc.path.name}: lights given inline"))
     lights.extend(added)
     if not instances:
+        if stats["non_finite_triangles_skipped"]:
+            raise SceneError(f"{doc.path.name}: every one of its {stats['non_finite_triangles_skipped']} triangles "
+                             "touches a vertex whose position is NaN or infinite: nothing finite is left to bake")
         raise SceneError(f"{doc.path.name}: the asset has no triangles to bake")
     if not lights:
         raise SceneError(
@@ -216,8 +205,6 @@ def _read_mesh(doc, node_index, mesh_index, world, gpu_index, stats, material_co
         if local is None:
             raise SceneError(f"{where}: no POSITION attribute")
         local = np.asarray(local, dtype=np.float64)
-        if not np.all(np.isfinite(local)):
-            raise SceneError(f"{where}: POSITION holds NaN or Inf")
         if "indices" in attributes:
             flat = np.asarray(attributes["indices"], dtype=np.int64).reshape(-1)
         else:
@@ -226,9 +213,15 @@ def _read_mesh(doc, node_index, mesh_index, world, gpu_index, stats, material_co
             raise SceneError(f"{where}: indices point past the {len(local)} vertices")
         triangles = _unroll(flat, mode)
         stats["triangles_read"] += len(triangles)
-        positions = local @ linear.T + world[:3, 3]
-        if not np.all(np.isfinite(positions)):
-            raise SceneError(f"{where}: world positions overflow to Inf")
+        with np.errstate(over="ignore", invalid="ignore"):  # a huge position may overflow: dropped below
+            positions = local @ linear.T + world[:3, 3]
+        # A triangle touching a vertex at NaN or Inf (in the file, or overflowing in the world)
+        # has no place: it is dropped and counted, the rest of the primitive bakes.
+        finite = np.all(np.isfinite(positions), axis=1)
+        touches = ~np.all(finite[triangles], axis=1) if len(triangles) else np.zeros(0, bool)
+        stats["non_finite_triangles_skipped"] += int(touches.sum())
+        triangles = triangles[~touches]
+        positions = np.where(finite[:, None], positions, 0.0)
         if det < 0:
             triangles = triangles[:, [0, 2, 1]]
         keep = _non_degenerate(positions, triangles)
@@ -242,6 +235,9 @@ def _read_mesh(doc, node_index, mesh_index, world, gpu_index, stats, material_co
             length = np.linalg.norm(n, axis=1, keepdims=True)
             ok = np.isfinite(length) & (length > 1e-12)
             normals = np.where(ok, n / np.where(ok, length, 1.0), 0.0)  # zero rows: use geometric
+        sets = sorted(int(k.split("_")[1]) for k in attributes if k.startswith("TEXCOORD_") and k[9:].isdigit())
+        texcoords = tuple(_as_uv(attributes.get(f"TEXCOORD_{n}"), len(local), where)
+                          for n in range(sets[-1] + 1 if sets else 0))
         if "material" not in prim:
             material = material_count  # glTF's default (white), which load_scene puts after the asset's own
         else:
@@ -257,10 +253,12 @@ def _read_mesh(doc, node_index, mesh_index, world, gpu_index, stats, material_co
             world_from_mesh=world,
             positions=positions,
             normals=normals,
-            uv0=_as_uv(attributes.get("TEXCOORD_0"), len(local), where),
-            uv1=_as_uv(attributes.get("TEXCOORD_1"), len(local), where),
+            uv0=texcoords[0] if texcoords else None,
+            uv1=texcoords[1] if len(texcoords) > 1 else None,
             triangles=triangles,
             material=material,
+            texcoords=texcoords,
+            color=_as_color(attributes.get("COLOR_0"), len(local), where),
         )
 
 
@@ -281,7 +279,7 @@ def _decode_draco(doc, draco, where) -> dict[str, np.ndarray]:
     except ImportError:
         raise SceneError(f"{where}: Draco-compressed, and DracoPy is not installed (pip install DracoPy)") from None
     try:
-        mesh = DracoPy.decode(doc.view_bytes(draco["bufferView"]))
+        mesh = DracoPy.decode(bytes(doc.view_bytes(draco["bufferView"])))
     except Exception as exc:  # DracoPy raises its own types for corrupt data
         raise SceneError(f"{where}: Draco data does not decode ({exc})") from None
     by_id = {a["unique_id"]: a["data"] for a in mesh.attributes}
@@ -320,6 +318,18 @@ def _non_degenerate(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return np.isfinite(cross) & (cross > 1e-7 * longest2) & (longest2 > 0)
 
 
+def _as_color(values, count: int, where: str):
+    """COLOR_0 (V, 3 or 4), float or normalized integers (already in [0, 1]), as (V, 4) RGBA."""
+    if values is None:
+        return None
+    color = np.asarray(values, dtype=np.float64)
+    if color.ndim != 2 or color.shape[1] not in (3, 4) or len(color) != count:
+        raise SceneError(f"{where}: COLOR_0 has the wrong shape {color.shape} (RGB or RGBA per vertex)")
+    if color.shape[1] == 3:
+        color = np.concatenate([color, np.ones((count, 1))], axis=1)
+    return np.clip(np.nan_to_num(color, nan=1.0), 0.0, 1.0)
+
+
 def _as_uv(values, count: int, where: str):
     if values is None:
         return None
@@ -329,73 +339,3 @@ def _as_uv(values, count: int, where: str):
     if not np.all(np.isfinite(uv)):
         raise SceneError(f"{where}: a TEXCOORD attribute holds NaN or Inf")
     return uv
-
-
-def _read_material(doc: GltfDocument, index: int) -> Material:
-    spec = doc.get("materials")[index]
-    pbr = spec.get("pbrMetallicRoughness", {})
-    factor = np.asarray(pbr.get("baseColorFactor", [1, 1, 1, 1]), dtype=np.float64)
-    if factor.shape != (4,) or not np.all(np.isfinite(factor)):
-        raise SceneError(f"{doc.path.name}: material {index} has a bad baseColorFactor")
-    texture, texcoord, wrap = None, 0, (_WRAP_REPEAT, _WRAP_REPEAT)
-    info = pbr.get("baseColorTexture")
-    if info is not None:
-        texcoord = int(info.get("texCoord", 0))
-        texture, wrap = _read_texture(doc, info.get("index"), f"{doc.path.name}: material {index}")
-    return Material(
-        name=spec.get("name") or f"material{index}",
-        base_color_factor=np.clip(factor, 0.0, 1.0),
-        base_color_texture=texture,
-        texcoord=texcoord,
-        wrap=wrap,
-        double_sided=bool(spec.get("doubleSided", False)),
-    )
-
-
-# Texture extensions whose image baker decodes (Pillow), by the Pillow feature each needs.
-# Any other (KHR_texture_basisu: KTX2) is passed over for the texture's plain `source`.
-_DECODABLE_TEXTURE_EXTENSIONS = {"EXT_texture_webp": "webp", "EXT_texture_avif": "avif"}
-
-
-def _read_texture(doc: GltfDocument, tex_index, where: str):
-    from PIL import Image, UnidentifiedImageError
-
-    textures = doc.get("textures")
-    if not isinstance(tex_index, int) or not 0 <= tex_index < len(textures):
-        raise SceneError(f"{where}: names missing texture {tex_index}")
-    tex = textures[tex_index]
-    source = _texture_source(doc, tex, f"{where}: texture {tex_index}")
-    try:
-        image = Image.open(io.BytesIO(doc.image_bytes(source)))
-        pixels = np.asarray(image.convert("RGB"), dtype=np.uint8)
-    except (UnidentifiedImageError, OSError) as exc:
-        raise SceneError(f"{where}: image {source} does not decode ({exc})") from None
-    sampler = {}
-    if "sampler" in tex and 0 <= tex["sampler"] < len(doc.get("samplers")):
-        sampler = doc.get("samplers")[tex["sampler"]]
-    wrap = (int(sampler.get("wrapS", _WRAP_REPEAT)), int(sampler.get("wrapT", _WRAP_REPEAT)))
-    return pixels, wrap
-
-
-def _texture_source(doc: GltfDocument, tex: dict, where: str) -> int:
-    """The image a texture reads: the first extension's source that baker decodes, else the
-    plain `source` (the fallback the extensions' specifications ask assets to carry)."""
-    from PIL import features
-
-    images = len(doc.get("images"))
-    undecodable = []
-    for name, ext in tex.get("extensions", {}).items():
-        if not isinstance(ext, dict) or "source" not in ext:
-            continue
-        feature = _DECODABLE_TEXTURE_EXTENSIONS.get(name)
-        if feature is not None and features.check(feature) and isinstance(ext["source"], int) \
-                and 0 <= ext["source"] < images:
-            return ext["source"]
-        undecodable.append(name)
-    source = tex.get("source")
-    if isinstance(source, int) and 0 <= source < images:
-        return source
-    if undecodable:
-        raise SceneError(f"{where}: its image is only given through {', '.join(undecodable)}, which baker "
-                         "cannot decode, and it has no plain source to fall back to")
-    raise SceneError(f"{where}: has no image")

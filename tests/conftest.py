@@ -121,8 +121,7 @@ def scaled_asset(source: Path, target: Path, scale: float, intensity_factor: flo
 
 # Every bundled asset, and every shared real asset but the two that cannot bake, baked once for
 # the tests of the baked glTF (tests/test_gltf_output.py, tests/test_viewer.py) in both forms.
-NOT_BAKING = {"assimp_BadBoxes/BoxWithInfinites.glb": "infinite positions",
-              "meshopt_BoxMeshopt/BoxMeshopt.glb": "EXT_meshopt_compression"}
+NOT_BAKING = {"assimp_BadBoxes/BoxWithInfinites.glb": "every vertex at x = +-inf: nothing finite to bake"}
 # Assets whose charts need more room than the 128² the others bake at.
 LARGER = {"khronos_SimpleInstancing/SimpleInstancing.gltf": 256, "quaternius_modular_scifi/Props_Crate.glb": 256}
 FORMS = ("lightmap", "basecolor")

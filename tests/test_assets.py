@@ -54,6 +54,7 @@ REAL = [
     ("assimp_BadBoxes/BoxBadNormals.glb", False),
     ("kenney_city_builder/building-small-a.glb", False),
     ("quaternius_modular_scifi/Staircase.glb", False),
+    ("meshopt_BoxMeshopt/BoxMeshopt.glb", False),
 ]
 
 
@@ -77,7 +78,7 @@ def test_real_asset_bakes(tmp_path, sun_file, relative, has_lights):
     assert baked.atlas.source == "TEXCOORD_1"
 
 
-@pytest.mark.parametrize("relative", ["assimp_BadBoxes/BoxWithInfinites.glb", "meshopt_BoxMeshopt/BoxMeshopt.glb"])
+@pytest.mark.parametrize("relative", ["assimp_BadBoxes/BoxWithInfinites.glb"])
 def test_real_asset_that_cannot_bake_fails_cleanly(tmp_path, sun_file, relative, capsys):
     path = REAL_ASSETS / relative
     if not path.exists():

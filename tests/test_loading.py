@@ -154,10 +154,97 @@ def test_real_assets_that_break_naive_loaders(sun_file):
     assert spaces.triangle_count == 12  # percent-encoded external URIs
     lamp = load_scene(real_asset("LightsPunctualLamp/LightsPunctualLamp.gltf"))
     assert len(lamp.lights) == 5 and all(light.kind == "point" for light in lamp.lights)
-    with pytest.raises(SceneError, match="NaN or Inf"):
+    # Every vertex of this box has x = +-inf, so every triangle touches one: nothing finite is left.
+    with pytest.raises(SceneError, match="every one of its 12 triangles touches a vertex .* NaN or infinite"):
         load_scene(real_asset("assimp_BadBoxes/BoxWithInfinites.glb"), sun_file)
-    with pytest.raises(SceneError, match="EXT_meshopt_compression"):
-        load_scene(real_asset("meshopt_BoxMeshopt/BoxMeshopt.glb"), sun_file)
+    meshopt = load_scene(real_asset("meshopt_BoxMeshopt/BoxMeshopt.glb"), sun_file)  # + KHR_mesh_quantization
+    assert meshopt.triangle_count == 12
+    np.testing.assert_allclose(meshopt.bounds, [[-0.5] * 3, [0.5] * 3], atol=1e-6)
+    normals = meshopt.instances[0].normals
+    assert normals is not None and np.allclose(np.abs(normals).max(axis=1), 1.0, atol=1e-2)
+
+
+def _meshopt_pair(tmp_path):
+    """The same two quads written plainly and through EXT_meshopt_compression (positions
+    quantized to uint16 under KHR_mesh_quantization, indices as a TRIANGLES stream)."""
+    import meshopt
+
+    positions = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [2, 1, 0]], np.float32)
+    indices = np.array([0, 1, 2, 0, 2, 3, 1, 4, 5, 1, 5, 2], np.uint32)
+    plain = _write(tmp_path, [{"mesh": 0}], [0], positions=positions, indices=indices)
+    quantized = np.zeros((6, 4), np.uint16)
+    quantized[:, :3] = positions * 1000  # KHR_mesh_quantization: integers, scaled back by the node
+    gltf = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0, 1]}],
+            "extensionsUsed": ["EXT_meshopt_compression", "KHR_mesh_quantization", "KHR_lights_punctual"],
+            "extensionsRequired": ["EXT_meshopt_compression", "KHR_mesh_quantization"],
+            "nodes": [{"mesh": 0, "scale": [1e-3] * 3},
+                      {"translation": [1, 0.5, 1], "extensions": {"KHR_lights_punctual": {"light": 0}}}],
+            "extensions": {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 1}]}}}
+    builder = GlbBuilder(gltf)
+    fallback_views = []
+    for blob, count, stride, mode, target in (
+            (meshopt.encode_gltf_buffer(quantized, "ATTRIBUTES"), 6, 8, "ATTRIBUTES", 34962),
+            (meshopt.encode_gltf_buffer(indices, "TRIANGLES"), 12, 4, "TRIANGLES", ELEMENT_ARRAY_BUFFER)):
+        view = builder.gltf["bufferViews"][builder.add_view(blob)]
+        compressed = dict(view, byteStride=stride, mode=mode, count=count)
+        fallback_views.append({"buffer": 1, "byteOffset": sum(v["byteLength"] for v in fallback_views),
+                               "byteLength": count * stride, "target": target,
+                               "extensions": {"EXT_meshopt_compression": compressed}})
+    fallback_views[0]["byteStride"] = 8
+    gltf["bufferViews"] += fallback_views
+    gltf["buffers"] = [{}, {"byteLength": 72, "extensions": {"EXT_meshopt_compression": {"fallback": True}}}]
+    gltf["accessors"] = [{"bufferView": 2, "componentType": 5123, "count": 6, "type": "VEC3",
+                          "min": [0, 0, 0], "max": [2000, 1000, 0]},
+                         {"bufferView": 3, "componentType": 5125, "count": 12, "type": "SCALAR"}]
+    gltf["meshes"] = [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}]
+    compressed = tmp_path / "meshopt.glb"
+    builder.write(compressed)
+    return plain, compressed
+
+
+def test_meshopt_compressed_and_quantized_meshes_load_as_their_plain_originals(tmp_path):
+    plain, compressed = (load_scene(path) for path in _meshopt_pair(tmp_path))
+    a, b = plain.instances[0], compressed.instances[0]
+
+    def corners(inst):  # each triangle from its smallest index on (the codec may rotate triangles)
+        t = inst.triangles
+        t = np.array([np.roll(row, -int(np.argmin(row))) for row in t])
+        return inst.positions[t[np.lexsort(t.T[::-1])]]
+
+    np.testing.assert_allclose(corners(a), corners(b), atol=1e-12)
+
+
+def test_meshopt_asset_bakes_and_its_baked_glb_is_plain(tmp_path):
+    import baker
+
+    _, compressed = _meshopt_pair(tmp_path)
+    result = baker.bake(compressed, baker.BakeOptions(resolution=32, light_resolution=32))
+    assert np.all(np.isfinite(result.lightmap)) and result.lightmap.max() > 0
+    baker.write_outputs(result, tmp_path / "lm.exr", out_mesh=tmp_path / "lm.glb")
+    from baker.gltf_document import read_gltf
+
+    baked = read_gltf(tmp_path / "lm.glb").gltf
+    assert "EXT_meshopt_compression" not in baked.get("extensionsUsed", []) + baked.get("extensionsRequired", [])
+    lamp = [{"type": "point", "intensity": 1, "translation": [1, 0.5, 1]}]  # the baked GLB dropped its light
+    assert load_scene(tmp_path / "lm.glb", extra_lights=lamp).triangle_count == 4
+
+
+def test_triangles_touching_a_non_finite_vertex_are_dropped_and_counted(tmp_path):
+    positions = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [np.inf, 0, 0]], np.float32)
+    # Two triangles of a quad, and two that touch the infinite vertex 4.
+    path = _write(tmp_path, [{"mesh": 0}], [0], positions=positions, indices=(0, 1, 2, 0, 2, 3, 1, 4, 2, 4, 0, 3))
+    scene = load_scene(path)
+    assert scene.triangle_count == 2 and scene.stats["non_finite_triangles_skipped"] == 2
+    np.testing.assert_allclose(scene.bounds, [[0, 0, 0], [1, 1, 0]])
+    nan = positions.copy()
+    nan[:, 0] = np.nan
+    with pytest.raises(SceneError, match="nothing finite is left"):
+        load_scene(_write(tmp_path, [{"mesh": 0}], [0], positions=nan, indices=(0, 1, 2, 0, 2, 3)))
+    # A finite vertex that a node's scale carries past float64's range is dropped too.
+    far = _write(tmp_path, [{"mesh": 0, "scale": [1e300] * 3}], [0], positions=positions * 1e10,
+                 indices=(0, 1, 2))
+    with pytest.raises(SceneError, match="nothing finite is left"):
+        load_scene(far)
 
 
 def test_textured_albedo_is_decoded_from_srgb():
