@@ -41,13 +41,13 @@ def _ray_traced(texels, lights, light_gbuffers, options, scene_extent, occluder)
         lit = _shadow_mapped(texels, [light], unshadowed, options, scene_extent)
         rows = np.flatnonzero(lit.max(axis=1) > 0)
         if light.kind == "directional":
-            blocked = occluder.blocked_towards(texels.position[rows], texels.geometric_normal[rows],
-                                               np.broadcast_to(-light.direction, (len(rows), 3)), triangle[rows])
+            passed = occluder.transmittance_towards(texels.position[rows], texels.geometric_normal[rows],
+                                                    np.broadcast_to(-light.direction, (len(rows), 3)), triangle[rows])
         else:
-            blocked = occluder.blocked(texels.position[rows], texels.geometric_normal[rows],
-                                       np.broadcast_to(light.position, (len(rows), 3)), np.zeros((len(rows), 3)),
-                                       triangle[rows])
-        lit[rows[blocked]] = 0.0
+            passed = occluder.transmittance(texels.position[rows], texels.geometric_normal[rows],
+                                            np.broadcast_to(light.position, (len(rows), 3)), np.zeros((len(rows), 3)),
+                                            triangle[rows])
+        lit[rows] *= passed[:, None]
         out += lit
     return out
 
@@ -57,6 +57,8 @@ def _shadow_mapped(texels, lights, light_gbuffers, options, scene_extent) -> np.
     light_views = np.full((n_lights, 6), -1, dtype=np.int64)
     view_count = np.zeros(n_lights, dtype=np.int64)
     for vi, view in enumerate(light_gbuffers.views):
+        if view.layer:  # the surfaces behind see-through ones: reached through next_layer
+            continue
         if view.face in _CUBE_ORDER:
             light_views[view.light, _CUBE_ORDER.index(view.face)] = vi
             view_count[view.light] = 6
@@ -92,6 +94,15 @@ def _shadow_mapped(texels, lights, light_gbuffers, options, scene_extent) -> np.
         # 1e-9 of the scene so the value stays finite (it is inside one texel of the light).
         (1e-9 * scene_extent) ** 2,
         float(options.exp) if options.falloff == "seed" else 0.0,
+        *_layers(light_gbuffers),
         out,
     )
     return out
+
+
+def _layers(light_gbuffers: LightGBuffers) -> tuple[np.ndarray, np.ndarray]:
+    """(opacity (V, R, R), next_layer (V,)) of the light G-buffers, as the kernel takes them."""
+    if light_gbuffers.opacity is None:  # every surface opaque, one layer
+        count, res = max(len(light_gbuffers.distance), 1), light_gbuffers.resolution
+        return np.ones((count, res, res)), np.full(count, -1, dtype=np.int64)
+    return light_gbuffers.opacity, light_gbuffers.next_layer

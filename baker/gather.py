@@ -316,6 +316,8 @@ def vpl_weights(light_gbuffers: LightGBuffers, lights, options: BakeOptions) -> 
         pc = int(rows.sum())  # |Pc|: this light's pixels that are VPLs
         nc = options.nc if options.nc is not None else SEED_NC_PIXELS / pc
         intensity = seed_direct(light, vpls.position[rows], vpls.normal[rows], options.exp)
+        if vpls.transmitted is not None:  # through the see-through surfaces in front of it
+            intensity *= vpls.transmitted[rows, None]
         weight[rows] = intensity * vpls.albedo[rows] * nc
     return weight
 

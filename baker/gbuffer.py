@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import TriangleSoup, surface_at
+from .geometry import TriangleSoup, coverage_at, surface_at
 from .kernels.texel_raster import rasterize_texels
 
 
@@ -30,6 +30,7 @@ class TexelGBuffer:
     instance: np.ndarray  # (N,) int32 the mesh instance each texel lies on
     centre_covered: int  # texels whose centre lies inside their triangle
     degenerate_uv_triangles: int  # triangles with zero area in the lightmap, not rasterized
+    cut_out: int = 0  # texels whose sample falls where alpha cuts the surface away: no receivers
 
     @property
     def count(self) -> int:
@@ -54,6 +55,11 @@ def build_texel_gbuffer(soup: TriangleSoup, width: int, height: int) -> TexelGBu
     bary = np.zeros((height, width, 2))
     dist2 = np.full((height, width), np.inf)
     degenerate = rasterize_texels(uv_px, triangle, bary, dist2)
+    # Where alpha (MASK below its cutoff, BLEND at 0) cuts the surface away there is nothing to
+    # receive light: such texels are left uncovered, and dilation fills them from their neighbours.
+    rows, cols = np.nonzero((triangle >= 0) & soup.see_through[np.maximum(triangle, 0)])
+    cut = coverage_at(soup, triangle[rows, cols], bary[rows, cols]) <= 0.0
+    triangle[rows[cut], cols[cut]] = -1
     covered = triangle >= 0
     rows, cols = np.nonzero(covered)
     surface = surface_at(soup, triangle[rows, cols], bary[rows, cols])
@@ -70,4 +76,5 @@ def build_texel_gbuffer(soup: TriangleSoup, width: int, height: int) -> TexelGBu
         instance=soup.instance[triangle[rows, cols]],
         centre_covered=int((dist2[rows, cols] == 0.0).sum()),
         degenerate_uv_triangles=int(degenerate),
+        cut_out=int(cut.sum()),
     )

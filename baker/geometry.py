@@ -7,6 +7,7 @@ what a surface is.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,6 +139,23 @@ def _opacity_arrays(materials, material, alpha_uv, transmission_uv, color) -> Op
     )
 
 
+def coverage_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """(N,) float64 alpha coverage at points (opacity_at's arguments): the opacity without
+    transmission, 0 where alpha cuts the surface away."""
+    if soup.opacity is None:
+        return np.ones(len(triangle))
+    without = soup.opacity._replace(transmission=np.zeros_like(soup.opacity.transmission))
+    return opacity_at(dataclasses.replace(soup, opacity=without), triangle, bary)
+
+
+def no_opacity() -> OpacityArrays:
+    """OpacityArrays for a scene of opaque materials (kernels take them, never read them)."""
+    one = np.zeros(1, dtype=np.int64)
+    return OpacityArrays(one, np.ones(1), np.zeros(1), np.zeros(1), one - 1, one - 1, one, np.zeros((1, 3, 2)),
+                         np.zeros((1, 3, 2)), np.ones((1, 3)), np.zeros(1), one, np.ones((1, 2), np.int64),
+                         np.zeros((1, 2), np.int64))
+
+
 def opacity_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> np.ndarray:
     """(N,) float64 opacity (the share of light the surface stops) at points given by triangle
     (N,) and barycentrics (N, 2) of corners 1, 2: 1 everywhere in a scene of opaque materials."""
@@ -145,7 +163,7 @@ def opacity_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> np
     if soup.opacity is None or len(triangle) == 0:
         return out
     opacity_points(np.asarray(triangle, dtype=np.int64), np.ascontiguousarray(bary, dtype=np.float64),
-                   *soup.opacity, out)
+                   soup.opacity, out)
     return out
 
 

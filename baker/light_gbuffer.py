@@ -16,13 +16,14 @@ The patch area is `Ak = Ωk dk² / cos θk` (or `a⊥ / cos θk`), cos θk clamp
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
-from .geometry import TriangleSoup, surface_at
+from .geometry import TriangleSoup, no_opacity, opacity_at, surface_at
 from .kernels.light_raster import ORTHOGRAPHIC, PERSPECTIVE, rasterize_views
 from .kernels.falloff import PER_STERADIAN
 from .lights import Light
@@ -55,6 +56,7 @@ class LightView:
     half: float  # tan of the half field of view, or half width in world units (guard included)
     domain: float  # |u|, |v| at most this (plane units) for a pixel to count as a VPL
     near: float  # perspective near plane, world units
+    layer: int = 0  # 0: the nearest surfaces; k: the surfaces behind layer k - 1 where that lets light through
 
 
 @dataclass(frozen=True)
@@ -65,9 +67,11 @@ class VPLs:
     pixel: np.ndarray  # (K, 2) int32 (row, col)
     position: np.ndarray  # (K, 3) float64 world
     normal: np.ndarray  # (K, 3) float64 unit shading normal
-    albedo: np.ndarray  # (K, 3) float64
-    flux: np.ndarray  # (K, 3) float64 W reaching the patch (not yet reflected)
+    albedo: np.ndarray  # (K, 3) float64 albedo x opacity: the share of the flux it reflects
+    flux: np.ndarray  # (K, 3) float64 W reaching the patch (not yet reflected), through what lies in front
     area: np.ndarray  # (K,) float64 patch area, world units²
+    transmitted: np.ndarray | None = None  # (K,) float64 share of the light's flux the surfaces in front let
+    #                                        through (1 on the nearest layer); None: 1 everywhere
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,8 @@ class LightGBuffers:
     planes: np.ndarray  # (T, 4) float64 per soup triangle: unit geometric normal g, dot(g, corner)
     vpls: VPLs | None  # None where the bake needs no second bounce
     per_light: tuple[dict, ...]  # per light: views made, skipped and why, VPL counts
+    opacity: np.ndarray | None = None  # (V, R, R) float64 opacity of the surface each pixel sees (1: none)
+    next_layer: np.ndarray | None = None  # (V,) int64 the view of the surfaces behind each view's, -1: none
 
     def view_arrays(self) -> tuple[np.ndarray, ...]:
         """The views as kernels take them: projection (V,) int64, origin, right, up,
@@ -120,50 +126,44 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
                 views.append(view)
                 info["views"].append(view.face)
 
-    count = len(views)
-    distance = np.full((count, res, res), np.inf)
-    triangle = np.full((count, res, res), -1, dtype=np.int32)
-    bary = np.zeros((count, res, res, 2))
-    if count:
-        rasterize_views(
-            np.ascontiguousarray(soup.positions),
-            np.array([v.projection for v in views], dtype=np.int64),
-            np.array([v.origin for v in views]),
-            np.array([v.right for v in views]),
-            np.array([v.up for v in views]),
-            np.array([v.forward for v in views]),
-            np.array([v.half for v in views]),
-            np.array([v.near for v in views]),
-            distance,
-            triangle,
-            bary,
-        )
+    views, distance, triangle, bary, opacity, next_layer = _rasterize_layers(views, soup, res)
     # A view that sees no triangle holds no VPL and no occluder, and no receiver can lie in
     # its frustum: drop it (a shadow lookup into a missing view finds the receiver unshadowed).
-    seen = (triangle >= 0).reshape(count, res * res).any(axis=1)
+    seen = (triangle >= 0).reshape(len(views), res * res).any(axis=1)
     for view, was_seen in zip(views, seen):
-        if not was_seen:
+        if not was_seen and view.layer == 0:
             info = per_light[view.light]
             info["views"].remove(view.face)
             info["skipped_views"][view.face] = "sees no geometry"
-    views = [view for view, was_seen in zip(views, seen) if was_seen]
-    distance, triangle, bary = distance[seen], triangle[seen], bary[seen]
+        elif was_seen and view.layer > 0:
+            per_light[view.light]["views"].append(f"{view.face} layer {view.layer}")
+    kept = np.flatnonzero(seen)
+    renumber = np.full(len(views) + 1, -1, dtype=np.int64)
+    renumber[kept] = np.arange(len(kept))
+    next_layer = renumber[next_layer[kept]]  # -1 (none) maps to renumber[-1] = -1
+    views = [views[i] for i in kept]
+    distance, triangle, bary, opacity = distance[seen], triangle[seen], bary[seen], opacity[seen]
+    transmitted = _transmitted(opacity, next_layer)
 
     for vi, view in enumerate(views):
         per_light[view.light]["pixels_hit"] += int((triangle[vi] >= 0).sum())
     vpls = None
     if with_vpls:
-        parts = [_view_vpls(vi, view, lights[view.light], res, distance[vi], triangle[vi], bary[vi], soup)
-                 for vi, view in enumerate(views)]
+        parts = [_view_vpls(vi, view, lights[view.light], res, distance[vi], triangle[vi], bary[vi], soup,
+                            transmitted[vi], opacity[vi]) for vi, view in enumerate(views)]
         for view, (not_vpls, _) in zip(views, parts):
             skipped = per_light[view.light]["pixels_not_vpls"]
             for reason, n in not_vpls.items():
                 skipped[reason] = skipped.get(reason, 0) + n
         columns = [arrays for _, arrays in parts] or [_NO_VPLS]
-        view_ids, pixels, tris, barys, flux, area = (np.concatenate(col) for col in zip(*columns))
+        view_ids, pixels, tris, barys, flux, area, back, through, stops = (np.concatenate(col) for col in zip(*columns))
         surface = surface_at(soup, tris, barys)
-        vpls = VPLs(view=view_ids, pixel=pixels, position=surface.position, normal=surface.normal,
-                    albedo=surface.albedo, flux=flux, area=area)
+        # A double-sided surface the light sees from behind reflects from its back face; a
+        # see-through one reflects the share it stops (opacity x albedo).
+        normal = np.where(back[:, None], -surface.normal, surface.normal)
+        vpls = VPLs(view=view_ids, pixel=pixels, position=surface.position, normal=normal,
+                    albedo=surface.albedo * stops[:, None], flux=flux, area=area,
+                    transmitted=through if soup.opacity is not None else None)
         for vi, view in enumerate(views):
             per_light[view.light]["vpls"] += int((view_ids == vi).sum())
     return LightGBuffers(
@@ -174,6 +174,8 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
         planes=triangle_planes(soup),
         vpls=vpls,
         per_light=tuple(per_light),
+        opacity=opacity,
+        next_layer=next_layer,
     )
 
 
@@ -227,7 +229,7 @@ def _plane_coords(view: LightView, res: int):
 
 
 _NO_VPLS = (np.zeros(0, np.int32), np.zeros((0, 2), np.int32), np.zeros(0, np.int32),
-            np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0))
+            np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool), np.zeros(0), np.zeros(0))
 
 
 @lru_cache(maxsize=4)
@@ -248,11 +250,13 @@ def _morton_pixels(res: int) -> tuple[np.ndarray, np.ndarray]:
     return rows, cols
 
 
-def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary, soup: TriangleSoup):
+def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary, soup: TriangleSoup,
+               transmitted, opacity):
     """The VPLs of one view: ({why: count} of hit pixels that are no VPL, ((K,) view ids,
-    (K, 2) pixels, triangles, barycentrics, (K, 3) flux reaching each patch, (K,) patch areas))
-    for the K hit pixels that are VPLs: inside the view's own domain, facing the light, with
-    non-zero flux."""
+    (K, 2) pixels, triangles, barycentrics, (K, 3) flux reaching each patch, (K,) patch areas,
+    (K,) bool seen from behind, (K,) share transmitted to it, (K,) its opacity)) for the K hit
+    pixels that are VPLs: inside the view's own domain, facing the light (or double-sided),
+    with non-zero flux. transmitted and opacity (R, R): the view's."""
     rows, cols = _morton_pixels(res)
     hit = triangle[rows, cols] >= 0
     rows, cols = rows[hit], cols[hit]
@@ -276,15 +280,92 @@ def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary,
         cos_patch = -np.einsum("nc,nc->n", geo, to_patch)
         omega_d2 = omega * d * d
         base = weight[:, None] * light.radiant[None, :]
-    facing = cos_patch > 0.0  # a back face casts shadow but reflects nothing forward
+    back = (cos_patch < 0.0) & soup.double_sided[tri]  # seen from behind, reflecting from its back face
+    cos_patch = np.where(back, -cos_patch, cos_patch)
+    facing = cos_patch > 0.0  # a one-sided back face casts shadow but reflects nothing forward
+    through = transmitted[rows, cols]
+    weight = weight * through
     ok = inside & facing & (weight > 0)
     not_vpls = {
         "guard band (another view's directions)": int((~inside).sum()),
         "back face seen by the light": int((inside & ~facing).sum()),
-        "no flux (outside the spot cone or range)": int((inside & facing & ~(weight > 0)).sum()),
+        "no flux (outside the spot cone or range, or behind what stops it)": int((inside & facing & ~(weight > 0)).sum()),
     }
-    flux = np.broadcast_to(base, (len(rows), 3))[ok]
+    flux = (np.broadcast_to(base, (len(rows), 3)) * through[:, None])[ok]
     area = omega_d2[ok] / np.maximum(cos_patch[ok], _MIN_COS_VPL)
     pixels = np.stack([rows[ok], cols[ok]], axis=1).astype(np.int32)
     return not_vpls, (np.full(int(ok.sum()), vi, dtype=np.int32), pixels, tri[ok],
-                       bary[rows[ok], cols[ok]], np.ascontiguousarray(flux), area)
+                       bary[rows[ok], cols[ok]], np.ascontiguousarray(flux), area, back[ok], through[ok],
+                       opacity[rows[ok], cols[ok]])
+
+
+# At most this many surfaces are seen one behind the other through see-through ones, and a
+# surface behind others that let through less than MIN_TRANSMITTED of the light is left out.
+MAX_LAYERS = 4
+MIN_TRANSMITTED = 1e-3
+
+
+def _rasterize_layers(views, soup: TriangleSoup, res: int):
+    """Rasterize `views`, then, where a pixel's surface lets light through (opacity < 1), the
+    surfaces behind it, as views of their own (LightView.layer): (views, distance, triangle,
+    bary, opacity (V, R, R), next_layer (V,)). Cut-out texels (opacity 0) are passed
+    through by the raster itself."""
+    see_through = soup.see_through
+    arrays = soup.opacity if soup.opacity is not None else no_opacity()
+    positions = np.ascontiguousarray(soup.positions)
+    all_views, images, next_layer = [], [], []
+    layer_views, beyond = list(views), np.full((len(views), res, res), -np.inf)
+    for layer in range(MAX_LAYERS):
+        if not layer_views:
+            break
+        count = len(layer_views)
+        distance = np.full((count, res, res), np.inf)
+        triangle = np.full((count, res, res), -1, dtype=np.int32)
+        bary = np.zeros((count, res, res, 2))
+        rasterize_views(positions, *_view_fields(layer_views), beyond, see_through, arrays, distance, triangle, bary)
+        opacity = np.ones((count, res, res))
+        hit = triangle >= 0
+        if see_through.any():
+            partial_hit = hit & see_through[np.maximum(triangle, 0)]
+            opacity[partial_hit] = opacity_at(soup, triangle[partial_hit], bary[partial_hit])
+        first = len(all_views)
+        all_views += layer_views
+        images.append((distance, triangle, bary, opacity))
+        next_layer += [-1] * count
+        if layer == 0:
+            shown = np.ones((count, res, res))
+        # What the surfaces of this layer let through, for the next one behind them.
+        shown = shown * np.where(hit, 1.0 - opacity, 0.0)
+        behind = shown >= MIN_TRANSMITTED
+        deeper = [i for i in range(count) if behind[i].any()]
+        for i in deeper:
+            next_layer[first + i] = len(all_views) + deeper.index(i)
+        layer_views = [dataclasses.replace(layer_views[i], layer=layer + 1) for i in deeper]
+        d = distance[deeper]
+        beyond = np.where(behind[deeper], d + 1e-7 * np.abs(d), np.inf)
+        shown = shown[deeper]
+    distance, triangle, bary, opacity = (np.concatenate(parts) for parts in zip(*images)) if images else (
+        np.zeros((0, res, res)), np.zeros((0, res, res), np.int32), np.zeros((0, res, res, 2)), np.zeros((0, res, res)))
+    return all_views, distance, triangle, bary, opacity, np.array(next_layer, dtype=np.int64)
+
+
+def _view_fields(views):
+    """The views' projection, origin, right, up, forward, half and near as rasterize_views takes them."""
+    return (np.array([v.projection for v in views], dtype=np.int64),
+            np.array([v.origin for v in views], dtype=np.float64).reshape(-1, 3),
+            np.array([v.right for v in views], dtype=np.float64).reshape(-1, 3),
+            np.array([v.up for v in views], dtype=np.float64).reshape(-1, 3),
+            np.array([v.forward for v in views], dtype=np.float64).reshape(-1, 3),
+            np.array([v.half for v in views], dtype=np.float64),
+            np.array([v.near for v in views], dtype=np.float64))
+
+
+def _transmitted(opacity: np.ndarray, next_layer: np.ndarray) -> np.ndarray:
+    """(V, R, R) share of the light that reaches each view's surfaces through the layers in
+    front of them (1 on the nearest layer)."""
+    out = np.ones_like(opacity)
+    for v in range(len(next_layer)):  # a layer's view comes after the one in front of it
+        u = next_layer[v]
+        if u >= 0:
+            out[u] = out[v] * (1.0 - opacity[v])
+    return out

@@ -219,8 +219,9 @@ def _occluder(soup, scene, options, second_bounce):
         return None, "no stage casts rays"
     missing = embree_missing()
     if missing is None:
-        return Occluder.build(soup.positions, 0.5 * (scene.bounds[0] + scene.bounds[1]),
-                              max(scene.extent, 1e-300)), None
+        see_through = soup.see_through if soup.opacity is not None else None
+        return Occluder.build(soup.positions, 0.5 * (scene.bounds[0] + scene.bounds[1]), max(scene.extent, 1e-300),
+                              see_through, soup.opacity), None
     if options.direct_shadows == "embree" or options.indirect_visibility == "embree":
         raise OptionsError(f"embree was asked for but {missing}")
     warnings.warn(f"{missing}: baking with shadow maps and without indirect visibility", BakeWarning, stacklevel=2)
@@ -410,6 +411,7 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
             "triangles": scene.triangle_count,
             "triangles_read": scene.stats["triangles_read"],
             "degenerate_triangles_skipped": scene.stats["degenerate_triangles_skipped"],
+            "non_finite_triangles_skipped": scene.stats["non_finite_triangles_skipped"],
             "primitives_skipped": scene.stats["primitives_skipped"],
             "mesh_instances": len(scene.instances),
             "materials": len(scene.materials),
@@ -428,6 +430,7 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
             "texels_dilated": dilated,
             "texels_unlit": int((~lit).sum()),
             "degenerate_uv_triangles": texels.degenerate_uv_triangles,
+            "texels_cut_out": texels.cut_out,
         },
         "lights": [dict(info) for info in light_gbuffers.per_light],
         "light_resolution": light_gbuffers.resolution,

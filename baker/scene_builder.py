@@ -25,6 +25,8 @@ class Part:
     normals: np.ndarray | None = None  # (V, 3)
     color: tuple = (0.8, 0.8, 0.8)  # linear baseColorFactor RGB
     node: dict = field(default_factory=dict)  # extra node fields: translation, rotation, scale, matrix
+    material: dict | None = None  # a glTF material instead of the plain colour (textureInfo {"image": name})
+    attributes: dict = field(default_factory=dict)  # more vertex attributes: name -> array, or (array, normalized)
 
 
 def quad(corner, edge_u, edge_v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -90,9 +92,14 @@ def merge(pieces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.concatenate(positions), np.concatenate(triangles), np.concatenate(normals)
 
 
-def part(name, geometry, color=(0.8, 0.8, 0.8), **node) -> Part:
+def part(name, geometry, color=(0.8, 0.8, 0.8), material: dict | None = None, attributes: dict | None = None,
+         **node) -> Part:
+    """A Part of (positions, triangles, normals). `material`, where given, is the glTF material
+    (its textureInfos name an image of scene_gltf's `images` by "image", and may give a
+    "sampler"); `attributes` adds vertex attributes (TEXCOORD_n, COLOR_0, ...), each an array
+    stored in its own dtype, or (array, True) for normalized integers."""
     positions, triangles, normals = geometry
-    return Part(name, positions, triangles, normals, tuple(color), node)
+    return Part(name, positions, triangles, normals, tuple(color), node, material, dict(attributes or {}))
 
 
 def point_light(position, color=(1, 1, 1), intensity=1.0, **extra) -> dict:
@@ -108,8 +115,9 @@ def directional_light(direction, color=(1, 1, 1), intensity=1.0, **extra) -> dic
     return {"type": "directional", "color": list(color), "intensity": intensity, "direction": list(direction), **extra}
 
 
-def scene_gltf(parts: list[Part], lights: list[dict] = ()) -> GlbBuilder:
-    """A GLB document of `parts` (one node, mesh and material each) and KHR lights.
+def scene_gltf(parts: list[Part], lights: list[dict] = (), images: dict | None = None) -> GlbBuilder:
+    """A GLB document of `parts` (one node, mesh and material each) and KHR lights; `images`
+    maps names to PNG bytes for the parts' materials.
 
     A light dict is a KHR_lights_punctual light plus `translation` and, for spot and
     directional lights, `direction` (world), which becomes the node's rotation.
@@ -117,13 +125,20 @@ def scene_gltf(parts: list[Part], lights: list[dict] = ()) -> GlbBuilder:
     gltf: dict = {"asset": {"version": "2.0", "generator": "baker scene_builder"},
                   "scene": 0, "scenes": [{"nodes": []}], "nodes": [], "meshes": [], "materials": []}
     builder = GlbBuilder(gltf)
+    textures = _Textures(gltf, builder, images or {})
     for p in parts:
         attributes = {"POSITION": builder.add_accessor(np.asarray(p.positions, np.float32), with_bounds=True)}
         if p.normals is not None:
             attributes["NORMAL"] = builder.add_accessor(np.asarray(p.normals, np.float32))
+        for name, values in p.attributes.items():
+            values, normalized = values if isinstance(values, tuple) else (values, False)
+            values = np.asarray(values)
+            attributes[name] = builder.add_accessor(values.astype(np.float32) if values.dtype == np.float64 else values,
+                                                    normalized=normalized)
         indices = builder.add_accessor(np.asarray(p.triangles, np.uint32).reshape(-1), target=ELEMENT_ARRAY_BUFFER)
-        gltf["materials"].append({"name": p.name, "pbrMetallicRoughness": {
-            "baseColorFactor": [*map(float, p.color), 1.0], "metallicFactor": 0.0}})
+        material = p.material if p.material is not None else {"pbrMetallicRoughness": {
+            "baseColorFactor": [*map(float, p.color), 1.0], "metallicFactor": 0.0}}
+        gltf["materials"].append({"name": p.name, **textures.linked(material)})
         gltf["meshes"].append({"name": p.name, "primitives": [
             {"attributes": attributes, "indices": indices, "material": len(gltf["materials"]) - 1}]})
         gltf["nodes"].append({"name": p.name, "mesh": len(gltf["meshes"]) - 1, **p.node})
@@ -144,6 +159,45 @@ def scene_gltf(parts: list[Part], lights: list[dict] = ()) -> GlbBuilder:
     return builder
 
 
-def write_scene(path: str | Path, parts: list[Part], lights: list[dict] = ()) -> Path:
-    scene_gltf(parts, lights).write(path)
+class _Textures:
+    """The textures, images and samplers a document's materials name by image."""
+
+    def __init__(self, gltf: dict, builder: GlbBuilder, images: dict):
+        self.gltf, self.builder, self.images, self.made = gltf, builder, images, {}
+
+    def linked(self, value):
+        """`value` (a material, or part of one) with every {"image": name, "sampler"?: {...}}
+        textureInfo pointing at a texture of that image instead."""
+        if isinstance(value, list):
+            return [self.linked(v) for v in value]
+        if not isinstance(value, dict):
+            return value
+        if isinstance(value.get("image"), str):
+            info = {k: self.linked(v) for k, v in value.items() if k not in ("image", "sampler")}
+            return {"index": self._texture(value["image"], value.get("sampler")), **info}
+        return {k: self.linked(v) for k, v in value.items()}
+
+    def _texture(self, image: str, sampler: dict | None) -> int:
+        key = (image, repr(sorted((sampler or {}).items())))
+        if key not in self.made:
+            images = self.gltf.setdefault("images", [])
+            images.append({"name": image, "mimeType": "image/png", "bufferView": self.builder.add_view(self.images[image])})
+            texture = {"source": len(images) - 1}
+            if sampler:
+                samplers = self.gltf.setdefault("samplers", [])
+                samplers.append(dict(sampler))
+                texture["sampler"] = len(samplers) - 1
+            self.gltf.setdefault("textures", []).append(texture)
+            self.made[key] = len(self.gltf["textures"]) - 1
+        return self.made[key]
+
+
+def write_scene(path: str | Path, parts: list[Part], lights: list[dict] = (), images: dict | None = None,
+                extensions_used: tuple[str, ...] = ()) -> Path:
+    """Write the scene as GLB; extensions_used are declared beside the lights'."""
+    builder = scene_gltf(parts, lights, images)
+    if extensions_used:
+        used = builder.gltf.setdefault("extensionsUsed", [])
+        used.extend(e for e in extensions_used if e not in used)
+    builder.write(path)
     return Path(path)

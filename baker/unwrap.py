@@ -71,6 +71,8 @@ def _own_uv1_problem(scene: Scene, resolution: int) -> str | None:
         uv = inst.uv1[np.unique(inst.triangles)]
         if uv.min() < -1e-6 or uv.max() > 1 + 1e-6:
             return f"TEXCOORD_1 of {inst.name} leaves the unit square"
+        if _area(inst.uv1, inst.triangles) <= 1e-12:
+            return f"TEXCOORD_1 of {inst.name} has no area"
     count = np.zeros((resolution, resolution), dtype=np.int32)
     for inst in scene.instances:
         count_centre_coverage(np.ascontiguousarray(inst.uv1[inst.triangles] * resolution), count)

@@ -19,6 +19,7 @@ import numpy as np
 
 from .kernels.rays import carries as carries_light
 from .kernels.rays import lift_points, node_ray_masks, node_rays, probe_rays, ray_shares, segments
+from .see_through import SeeThrough
 
 RAY_OFFSET = 1e-5  # of the scene's size, along the surface normal at both ends of a ray
 _BATCH_RAYS = 1 << 18
@@ -66,24 +67,44 @@ class Occluder:
     _triangles: np.ndarray = field(repr=False)  # (T, 3, 3) world, as built from
     rays: int = 0
     seconds: float = 0.0
+    _see_through: SeeThrough | None = field(default=None, repr=False)  # triangles rays pass at 1 - opacity
+    _see_through_data: tuple = field(default=(), repr=False)  # (see_through, opacity), as built from
 
     def __reduce__(self):
-        return Occluder.build, (self._triangles, self.centre, self.size)
+        return Occluder.build, (self._triangles, self.centre, self.size, *self._see_through_data)
 
     @staticmethod
-    def build(triangles: np.ndarray, centre: np.ndarray, size: float) -> Occluder:
-        """triangles (T, 3, 3) world positions."""
+    def build(triangles: np.ndarray, centre: np.ndarray, size: float, see_through: np.ndarray | None = None,
+              opacity=None) -> Occluder:
+        """triangles (T, 3, 3) world positions; see_through (T,) bool, where given, the triangles
+        whose opacity (kernels.opacity.OpacityArrays) rays read: they are left out of the
+        occlusion scene and crossed by see_through.SeeThrough."""
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
 
         scene = rtcore_scene.EmbreeScene()
         local = (triangles - centre) / size
-        TriangleMesh(scene, np.ascontiguousarray(local, dtype=np.float32))
-        return Occluder(np.asarray(centre, dtype=np.float64), float(size), scene, local.mean(axis=1), triangles)
+        solid = local if see_through is None else local[~see_through]
+        if len(solid):
+            TriangleMesh(scene, np.ascontiguousarray(solid, dtype=np.float32))
+        crossed = None
+        if see_through is not None and see_through.any():
+            crossed = SeeThrough(local[see_through], np.flatnonzero(see_through), opacity)
+        return Occluder(np.asarray(centre, dtype=np.float64), float(size), scene, local.mean(axis=1), triangles,
+                        _see_through=crossed, _see_through_data=() if crossed is None else (see_through, opacity))
 
     def blocked(self, origin, origin_normal, target, target_normal, origin_triangle=None,
                 target_triangle=None) -> np.ndarray:
-        """(n,) bool: is the segment between two surface points blocked? World positions and
+        """(n,) bool: does anything on the segment between two surface points stop some of its
+        light? (transmittance's arguments.)"""
+        return self.transmittance(origin, origin_normal, target, target_normal, origin_triangle,
+                                  target_triangle) < 1.0
+
+    def transmittance(self, origin, origin_normal, target, target_normal, origin_triangle=None,
+                      target_triangle=None) -> np.ndarray:
+        """(n,) float32: the share of light the segment between two surface points carries, 0
+        where an opaque triangle blocks it, else what the see-through surfaces it crosses let
+        through. World positions and
         unit normals (n, 3) (a zero normal for a point light), soup triangles (n,) where known.
         Each end is lifted RAY_OFFSET along its normal and pulled as far towards its triangle's
         centroid: a point on an edge or in a corner (conservative rasterization puts texels
@@ -97,7 +118,7 @@ class Occluder:
                  *(np.ascontiguousarray(a, dtype=np.float64) for a in (target, target_normal)),
                  none if target_triangle is None else np.asarray(target_triangle, dtype=np.int64),
                  self._centroids, self.centre, self.size, RAY_OFFSET, start, unit, length)
-        return self._cast(start, unit, length)
+        return self._passes(start, unit, length)
 
     def visible_share(self, texel, node, texels, targets, quantile_vpl, column=None, rays=None) -> np.ndarray:
         """(n,) float32: the share of light-tree node node[i]'s light texel[i] sees, estimated by
@@ -116,7 +137,7 @@ class Occluder:
             if column is not None:
                 start, unit, length = _rays(len(t))
                 probe_rays(t, m, column[pair], quantile_vpl, *ends, start, unit, length)
-                share[pair] = ~self._cast(start, unit, length)
+                share[pair] = self._passes(start, unit, length)
                 if rays is not None:
                     rays[pair] = 1
                 continue
@@ -128,7 +149,7 @@ class Occluder:
             start, unit, length = _rays(int(first_ray[-1]))
             weight = np.empty(len(length))
             node_rays(t, m, mask, first_ray, quantile_vpl, *ends, targets.vpl_area, start, unit, length, weight)
-            ray_shares(first_ray, self._cast(start, unit, length), weight, share[pair])
+            ray_shares(first_ray, self._passes(start, unit, length), weight, share[pair])
             if rays is not None:
                 rays[pair] = count
         return share
@@ -143,8 +164,25 @@ class Occluder:
     def blocked_towards(self, origin, origin_normal, direction, origin_triangle=None) -> np.ndarray:
         """(n,) bool: does anything lie along the unit `direction` (n, 3) from each point?
         (A segment twice the scene's size long: beyond every triangle.)"""
+        return self.transmittance_towards(origin, origin_normal, direction, origin_triangle) < 1.0
+
+    def transmittance_towards(self, origin, origin_normal, direction, origin_triangle=None) -> np.ndarray:
+        """(n,) float32: the share of light that comes from the unit `direction` (n, 3) to each point."""
         far = np.asarray(origin, dtype=np.float64) + 2.0 * self.size * np.asarray(direction, dtype=np.float64)
-        return self.blocked(origin, origin_normal, far, np.zeros_like(far), origin_triangle)
+        return self.transmittance(origin, origin_normal, far, np.zeros_like(far), origin_triangle)
+
+    def _passes(self, start, unit, length) -> np.ndarray:
+        """(n,) float32 share of light each segment carries: 0 where an opaque triangle blocks
+        it, else (through see_through.SeeThrough) what the see-through ones let pass."""
+        passed = (~self._cast(start, unit, length)).astype(np.float32)
+        if self._see_through is not None:
+            clear = np.flatnonzero(passed > 0)
+            began = time.perf_counter()
+            rays_before = self._see_through.rays
+            passed[clear] = self._see_through.transmittance(start[clear], unit[clear], length[clear])
+            self.rays += self._see_through.rays - rays_before
+            self.seconds += time.perf_counter() - began
+        return passed
 
     def _cast(self, start, unit, length) -> np.ndarray:
         began = time.perf_counter()

@@ -37,9 +37,23 @@ def _tap_weight(k, taps, frac):
 
 
 @njit(cache=True)
+def _tap_depth(u, rr, cc, triangle, distance, planes, dx, dy, dz, start_x, start_y, start_z):
+    """Where the ray of pixel (rr, cc) of view u meets the surface that pixel sees (its
+    triangle's plane, or its stored depth at a grazing angle)."""
+    t = triangle[u, rr, cc]
+    gx, gy, gz = planes[t, 0], planes[t, 1], planes[t, 2]
+    denom = gx * dx + gy * dy + gz * dz
+    if abs(denom) > _GRAZING:
+        return (planes[t, 3] - gx * start_x - gy * start_y - gz * start_z) / denom
+    return distance[u, rr, cc]
+
+
+@njit(cache=True)
 def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, distance, triangle,
-                planes, pcf_radius, bias):
-    """Filtered fraction of the receiver at (px, py, pz) that view v sees unoccluded."""
+                planes, pcf_radius, bias, opacity, next_layer):
+    """Filtered fraction of the light of view v that reaches the receiver at (px, py, pz): each
+    tap passes what the see-through surfaces in front of the receiver let through (1 -
+    opacity each, walking the view's layers: opacity (V, R, R), next_layer (V,))."""
     res = distance.shape[1]
     o = origin[v]
     qx, qy, qz = px - o[0], py - o[1], pz - o[2]
@@ -81,17 +95,19 @@ def _visibility(v, px, py, pz, projection, origin, right, up, forward, half, dis
             if rr < 0 or rr >= res or cc < 0 or cc >= res:
                 lit += w
                 continue
-            t = triangle[v, rr, cc]
-            if t < 0:
+            if triangle[v, rr, cc] < 0:
                 lit += w
                 continue
-            gx, gy, gz = planes[t, 0], planes[t, 1], planes[t, 2]
-            denom = gx * dx + gy * dy + gz * dz
-            t_occluder = distance[v, rr, cc]
-            if abs(denom) > _GRAZING:  # where the tap's ray meets the plane of the tap's triangle
-                t_occluder = (planes[t, 3] - gx * start_x - gy * start_y - gz * start_z) / denom
-            if t_receiver <= t_occluder + bias * footprint:
-                lit += w
+            # Each layer of surfaces in front of the receiver passes 1 - its opacity.
+            passed = 1.0
+            u = v
+            while u >= 0 and passed > 0.0 and triangle[u, rr, cc] >= 0:
+                t_occluder = _tap_depth(u, rr, cc, triangle, distance, planes, dx, dy, dz, start_x, start_y, start_z)
+                if t_receiver <= t_occluder + bias * footprint:
+                    break
+                passed *= 1.0 - opacity[u, rr, cc]
+                u = next_layer[u]
+            lit += w * passed
     return lit / (taps * taps)
 
 
@@ -114,7 +130,7 @@ def direct_irradiance(position, normal, geometric_normal,
                       kind, light_position, light_direction, radiant, light_range,
                       spot_scale, spot_offset, light_views, view_count,
                       projection, origin, right, up, forward, half, distance, triangle, planes,
-                      pcf_radius, normal_offset, bias, min_d2, seed_exponent, out):
+                      pcf_radius, normal_offset, bias, min_d2, seed_exponent, opacity, next_layer, out):
     """Fill out (N, 3) float64 with the direct irradiance of N receivers from L lights.
 
     Receivers: position (N, 3) float64, normal and geometric_normal (N, 3) unit. Lights:
@@ -123,7 +139,9 @@ def direct_irradiance(position, normal, geometric_normal,
     view_count (L,) of 0 (unshadowed), 1 (light_views[l, 0]) or 6 (cube faces +x -x +y -y +z
     -z, chosen by the dominant axis; -1 for a face left out, which no receiver can be in).
     Views as in light_raster, with distance (V, R, R) and triangle (V, R, R) images, and
-    planes (T, 4): each triangle's unit geometric normal and its dot with a corner.
+    planes (T, 4): each triangle's unit geometric normal and its dot with a corner; opacity
+    (V, R, R) and next_layer (V,): each pixel's surface's opacity and the view of the surfaces
+    behind a view's (-1: none), so light is scaled by what see-through surfaces let through.
     seed_exponent > 0 replaces 1/d² and the range window by the report's 1 / (1 + d^exp).
     """
     law = SEED if seed_exponent > 0.0 else INVERSE_SQUARE
@@ -174,7 +192,7 @@ def direct_irradiance(position, normal, geometric_normal,
                 if v >= 0:
                     visible = _visibility(v, px + gx * push, py + gy * push, pz + gz * push,
                                           projection, origin, right, up, forward, half,
-                                          distance, triangle, planes, pcf_radius, bias)
+                                          distance, triangle, planes, pcf_radius, bias, opacity, next_layer)
             scale = attenuation * cos_receiver * visible
             e0 += radiant[l, 0] * scale
             e1 += radiant[l, 1] * scale

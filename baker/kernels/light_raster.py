@@ -9,6 +9,8 @@ case. Work is split into (view, band of rows) tasks, run in parallel.
 import numpy as np
 from numba import njit, prange
 
+from .opacity import opacity_at
+
 PERSPECTIVE = 0
 ORTHOGRAPHIC = 1
 BANDS_PER_VIEW = 16
@@ -96,14 +98,17 @@ def _intersect(ox, oy, oz, dx, dy, dz, tri):
 
 
 @njit(parallel=True, cache=True)
-def rasterize_views(triangles, projection, origin, right, up, forward, half, near,
-                    out_distance, out_triangle, out_bary):
-    """Nearest hit per pixel of every view.
+def rasterize_views(triangles, projection, origin, right, up, forward, half, near, beyond, see_through,
+                    opacity, out_distance, out_triangle, out_bary):
+    """Nearest hit per pixel of every view that is farther than beyond[v, row, col] and not
+    cut out: a hit on a see-through triangle (see_through (T,) bool) whose opacity there
+    (opacity: kernels.opacity.OpacityArrays) is 0 is passed through.
 
     triangles (T, 3, 3) float64 world. Per view v: projection[v] (PERSPECTIVE or
     ORTHOGRAPHIC), origin/right/up/forward[v] (3,), half[v] (tan of the half field of view,
-    or half width in world units), near[v]. Outputs (V, R, R): out_distance float64 = inf
-    (distance from the light, or from the image plane for orthographic views),
+    or half width in world units), near[v]. beyond (V, R, R) float64: -inf for the nearest
+    surface, a distance for the one behind it, inf for none. Outputs (V, R, R): out_distance
+    float64 = inf (distance from the light, or from the image plane for orthographic views),
     out_triangle int32 = -1, out_bary (V, R, R, 2) float64.
     """
     views, res = out_distance.shape[0], out_distance.shape[1]
@@ -122,6 +127,8 @@ def rasterize_views(triangles, projection, origin, right, up, forward, half, nea
             for row in range(r0, r1 + 1):
                 b = half[v] - (row + 0.5) * pixel
                 for col in range(c0, c1 + 1):
+                    if beyond[v, row, col] == np.inf:
+                        continue
                     a = (col + 0.5) * pixel - half[v]
                     if projection[v] == PERSPECTIVE:
                         dx = f[0] + a * r[0] + b * u_[0]
@@ -135,7 +142,10 @@ def rasterize_views(triangles, projection, origin, right, up, forward, half, nea
                         oz = o[2] + a * r[2] + b * u_[2]
                         hit, bu, bv = _intersect(ox, oy, oz, f[0], f[1], f[2], tri)
                         distance = hit
-                    if hit > 0.0 and distance < out_distance[v, row, col]:
+                    if hit > 0.0 and beyond[v, row, col] < distance < out_distance[v, row, col]:
+                        if see_through[t] and opacity_at(t, min(max(bu, 0.0), 1.0), min(max(bv, 0.0), 1.0),
+                                                         opacity) <= 0.0:
+                            continue  # a cut-out texel: the light passes
                         out_distance[v, row, col] = distance
                         out_triangle[v, row, col] = t
                         out_bary[v, row, col, 0] = bu

@@ -71,11 +71,14 @@ def _sample(k, u, v, texels, texture_start, texture_size, texture_wrap):
 
 
 @njit(cache=True)
-def opacity_at(t, b1, b2, mode, alpha, cutoff, transmission, alpha_texture, transmission_texture,
-               triangle_material, alpha_uv, transmission_uv, color_alpha, texels, texture_start, texture_size,
-               texture_wrap):
-    """Opacity of triangle t at barycentrics (b1, b2) of its corners 1 and 2 (OpacityArrays' fields)."""
-    m = triangle_material[t]
+def opacity_at(t, b1, b2, o):
+    """Opacity of triangle t at barycentrics (b1, b2) of its corners 1 and 2; o: OpacityArrays."""
+    mode, alpha, cutoff, transmission = o.mode, o.alpha, o.cutoff, o.transmission
+    alpha_texture, transmission_texture, alpha_uv, transmission_uv = (o.alpha_texture, o.transmission_texture,
+                                                                      o.alpha_uv, o.transmission_uv)
+    color_alpha, texels, texture_start, texture_size, texture_wrap = (o.color_alpha, o.texels, o.texture_start,
+                                                                      o.texture_size, o.texture_wrap)
+    m = o.triangle_material[t]
     b0 = 1.0 - b1 - b2
     coverage = 1.0
     if mode[m] != MODE_OPAQUE:
@@ -100,11 +103,7 @@ def opacity_at(t, b1, b2, mode, alpha, cutoff, transmission, alpha_texture, tran
 
 
 @njit(parallel=True, cache=True)
-def opacity_points(triangle, bary, mode, alpha, cutoff, transmission, alpha_texture, transmission_texture,
-                   triangle_material, alpha_uv, transmission_uv, color_alpha, texels, texture_start, texture_size,
-                   texture_wrap, out):
-    """out[i]: opacity at triangle[i] (n,), barycentrics bary[i] (n, 2) of corners 1 and 2."""
+def opacity_points(triangle, bary, o, out):
+    """out[i]: opacity at triangle[i] (n,), barycentrics bary[i] (n, 2) of corners 1 and 2; o: OpacityArrays."""
     for i in prange(triangle.shape[0]):
-        out[i] = opacity_at(triangle[i], bary[i, 0], bary[i, 1], mode, alpha, cutoff, transmission, alpha_texture,
-                            transmission_texture, triangle_material, alpha_uv, transmission_uv, color_alpha, texels,
-                            texture_start, texture_size, texture_wrap)
+        out[i] = opacity_at(triangle[i], bary[i, 0], bary[i, 1], o)

@@ -140,17 +140,18 @@ def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, 
 
 
 @njit(parallel=True, cache=True)
-def ray_shares(first_ray, blocked, weight, share):
+def ray_shares(first_ray, passed, weight, share):
     """share[i]: the weighted fraction of pair i's rays (rows first_ray[i] to first_ray[i + 1])
-    that arrive, each weighing weight[row] (all alike where those add up to 0)."""
+    that arrive, each weighing weight[row] (all alike where those add up to 0), each ray
+    arriving with the share of its light passed[row] (0 blocked, 1 clear, between: through
+    see-through surfaces)."""
     for i in prange(share.shape[0]):
         a, b = first_ray[i], first_ray[i + 1]
-        total, seen, arrived = 0.0, 0.0, 0
+        total, seen, arrived = 0.0, 0.0, 0.0
         for r in range(a, b):
             total += weight[r]
-            if not blocked[r]:
-                seen += weight[r]
-                arrived += 1
+            seen += weight[r] * passed[r]
+            arrived += passed[r]
         share[i] = seen / total if total > 0.0 else arrived / (b - a)
 
 
