@@ -21,6 +21,7 @@ from . import __version__
 from .basecolor import auto_exposure, baked_basecolor, outgoing_radiance
 from .dilate import dilate
 from .direct import direct_light
+from .asset_warnings import back_lit_warnings, layout_warnings, scene_warnings, warning, warning_line
 from .atomic import atomic_path
 from .errors import BakeError, BakeWarning, ExportError, OptionsError, UnwrapError
 from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
@@ -123,6 +124,8 @@ class PreparedBake:
     shadows: dict  # the report's direct_light entry
     timings: dict  # seconds per stage so far
     plan: IndirectPlan | None = None
+    back_direct: tuple = ()  # (rows (n,), (n,) direct irradiance on the back of the double-sided texels)
+    warnings: tuple = ()  # what the stages so far left out or approximated (asset_warnings.warning entries)
 
 
 def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
@@ -170,17 +173,31 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
     second_bounce = options.bounces == 2
     with timer.stage("light_gbuffers"):
         light_gbuffers = build_light_gbuffers(scene.lights, soup, scene.bounds, options, with_vpls=second_bounce)
-    occluder, occluder_missing = _occluder(soup, scene, options, second_bounce)
+    occluder, occluder_missing, notes = _occluder(soup, scene, options, second_bounce)
     with timer.stage("direct"):
         direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
+        back_direct = _back_direct(texels, soup, scene, light_gbuffers, options, occluder)
     shadows = {"direct_shadows": "embree" if occluder is not None and options.direct_shadows != "shadowmap"
                else "shadowmap",
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
     prepared = PreparedBake(path, options, scene, atlas, texels, light_gbuffers, direct, shadows,
-                            dict(timer.timings))
+                            dict(timer.timings), back_direct=back_direct,
+                            warnings=tuple(notes + scene_warnings(scene) + layout_warnings(scene, atlas, texels)))
     return prepared, occluder, occluder_missing
+
+
+def _back_direct(texels, soup, scene, light_gbuffers, options, occluder) -> tuple:
+    """(rows, (n,) channel sum of the direct light on the back face) of the double-sided
+    texels, whose lightmap stores their front: the report warns where the back gets more."""
+    rows = np.flatnonzero(soup.double_sided[texels.texel_triangle])
+    if not len(rows):
+        return ()
+    backs = dataclasses.replace(texels, texel_index=texels.texel_index[rows], position=texels.position[rows],
+                                normal=-texels.normal[rows], geometric_normal=-texels.geometric_normal[rows],
+                                albedo=texels.albedo[rows], instance=texels.instance[rows])
+    return rows, direct_light(backs, scene.lights, light_gbuffers, options, scene.extent, occluder).sum(axis=1)
 
 
 def _no_second_bounce(prepared) -> SecondBounce:
@@ -207,25 +224,33 @@ def _finished(prepared, second: SecondBounce, timer) -> BakeResult:
                      indirect, gather_info, dilated, timer.timings)
     report["direct_light"] = prepared.shadows
     report["lightmap"]["content"] = CONTENTS[options.lightmap_content]
+    found = list(prepared.warnings)
+    if prepared.back_direct:
+        rows, back = prepared.back_direct
+        back_lit, report["double_sided"] = back_lit_warnings(scene, texels, rows, back, total[rows].sum(axis=1))
+        found += back_lit
+    report["warnings"] = found
+    for entry in found:
+        warnings.warn(warning_line(entry), BakeWarning, stacklevel=3)
     return BakeResult(scene, prepared.atlas, texels, prepared.light_gbuffers, direct, indirect, second.bound,
                       second.unoccluded, second.visibility_error, lightmap, report)
 
 
 def _occluder(soup, scene, options, second_bounce):
     """An Embree scene of every triangle where a stage may cast rays: (occluder or None, why
-    there is none). Asking for embree without embreex is an error; auto only warns."""
+    there is none, warnings). Asking for embree without embreex is an error; auto only warns."""
     wanted = options.direct_shadows != "shadowmap" or (second_bounce and options.indirect_visibility != "none")
     if not wanted:
-        return None, "no stage casts rays"
+        return None, "no stage casts rays", []
     missing = embree_missing()
     if missing is None:
         see_through = soup.see_through if soup.opacity is not None else None
         return Occluder.build(soup.positions, 0.5 * (scene.bounds[0] + scene.bounds[1]), max(scene.extent, 1e-300),
-                              see_through, soup.opacity), None
+                              see_through, soup.opacity), None, []
     if options.direct_shadows == "embree" or options.indirect_visibility == "embree":
         raise OptionsError(f"embree was asked for but {missing}")
-    warnings.warn(f"{missing}: baking with shadow maps and without indirect visibility", BakeWarning, stacklevel=2)
-    return None, missing
+    return None, missing, [warning("embree_missing", f"{missing}: baking with shadow maps and without indirect "
+                                                     "visibility")]
 
 
 def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | None = None,
@@ -262,8 +287,10 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
             light = _baked_light(result, uri, pixel_format, content, output)
             builder, summary = baked_gltf(result.scene, result.atlas, light)
             builder.write(outputs.enter_context(atomic_path(out_mesh)))
-            for warning in summary["warnings"]:  # also in the report, under mesh_light
-                warnings.warn(warning, BakeWarning, stacklevel=2)
+            for message in summary["warnings"]:  # also in the report, under mesh_light
+                entry = warning("baked_glb", message)
+                full["warnings"] = full.get("warnings", []) + [entry]
+                warnings.warn(warning_line(entry), BakeWarning, stacklevel=2)
             written["mesh"] = str(out_mesh)
             written["mesh_light"] = dict(summary, exposure=light.exposure, encoding_error=light.encoding_error)
         if preview is not None:

@@ -168,3 +168,13 @@ def _one_sided(source, target):
         material.pop("doubleSided", None)
     builder.write(target)
     return target
+
+
+def test_the_report_warns_where_a_double_sided_back_receives_more_than_its_front(tmp_path):
+    result = _bake(tmp_path, make_assets.double_sided_card, bounces=2)
+    names = [w["name"] for w in result.report["warnings"]]
+    assert "double_sided_back_lit" in names
+    shares = result.report["double_sided"]["back_brighter_share_by_mesh"]
+    assert shares["card"] > 0.9  # the light sees its back alone
+    lit_front = _bake(tmp_path, make_assets.cutout_card)  # not double-sided: nothing to say
+    assert "double_sided_back_lit" not in [w["name"] for w in lit_front.report["warnings"]]

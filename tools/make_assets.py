@@ -241,12 +241,13 @@ def half_transparent(path: Path) -> Path:
 
 def double_sided_card(path: Path) -> Path:
     """A 2 m card standing at z = 0 (x in [-1, 1]), its front facing +z, double-sided, and a
-    white wall 1 m behind it (z = -1, facing +z, towards the card's back); the sun comes from
-    behind the card (-z side, above), so the light sees the card's back face."""
+    low white wall 1 m behind it (z = -1, 0.5 m tall, facing +z, towards the card's back); the
+    sun comes from behind the card (-z side, above the wall's shadow), so the light sees the
+    card's back face."""
     card = {"doubleSided": True, "pbrMetallicRoughness": {"baseColorFactor": [0.9, 0.9, 0.9, 1.0],
                                                           "metallicFactor": 0.0}}
     parts = [part("card", quad((-1, 0, 0), (2, 0, 0), (0, 2, 0)), material=card),
-             part("wall", quad((-2, 0, -1), (4, 0, 0), (0, 2, 0)), WHITE)]
+             part("wall", quad((-2, 0, -1), (4, 0, 0), (0, 0.5, 0)), WHITE)]
     sun = directional_light((0.0, -0.5, 1.0), intensity=1.0, name="sun")  # towards +z: onto the card's back
     return write_scene(path, parts, [sun])
 

@@ -14,6 +14,7 @@ import time
 import traceback
 import warnings
 
+from ..asset_warnings import warning, warning_line
 from ..errors import BakeError, BakeWarning
 from ..export import write_report
 from ..pipeline import BakeResult, bake, write_outputs
@@ -49,7 +50,9 @@ def write_job(job: AssetJob, result: BakeResult, record: dict, messages: list[st
                            output=job.outputs)
     for stale in set(job.every_output()) - set(paths.values()) - {job.report}:
         stale.unlink(missing_ok=True)  # left by a bake with other output options
-    report["warnings"] = messages
+    # The bake's own warnings are in its report; a caught message that is not one of them joins them.
+    said = {warning_line(entry) for entry in report.get("warnings", [])}
+    report["warnings"] = report.get("warnings", []) + [warning("other", m) for m in messages if m not in said]
     report["cache"] = dict(record, outputs=output_sizes(paths.values()))
     write_report(job.report, report)
     return report
@@ -73,7 +76,7 @@ def asset_summary(job: AssetJob, status: str, seconds: float, report: dict) -> d
         },
         "second_bounce_error": second.get("error"),  # certified bound and visibility estimate
         "error": None,
-        "warnings": report.get("warnings", []),
+        "warnings": [warning_line(w) if isinstance(w, dict) else w for w in report.get("warnings", [])],
         "lightmap": {k: report.get("lightmap", {}).get(k) for k in ("width", "height", "texels_covered")},
     }
 
