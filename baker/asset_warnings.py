@@ -126,11 +126,17 @@ def layout_warnings(scene, atlas, texels) -> list[dict]:
             f"{atlas.chart_count} charts share {texels.count} covered texels ({per_chart:.1f} each, "
             f"{atlas.texels_per_unit:.3g} texels per scene unit): too few to hold the light's variation; raise "
             "--resolution, or ask for --texel-density (baker writes as many atlas pages as that needs)")))
-    total = atlas.width * atlas.height
-    use = texels.count / max(total, 1)
+    # Over whole pages: the last of several holds what the others left, and may be nearly empty.
+    pages = atlas.page_list
+    full = pages[:-1] if len(pages) > 1 else pages
+    covered = texels.covered
+    count = sum(int(covered[p.row:p.row + p.height, :p.width].sum()) for p in full)
+    total = sum(p.width * p.height for p in full)
+    use = count / max(total, 1)
     if use < MIN_ATLAS_USE:
+        where = "lightmap's" if len(pages) == 1 else f"{len(full)} full pages'"
         out.append(warning("atlas_mostly_unused", (
-            f"the {atlas.chart_count} charts cover {use:.0%} of the lightmap's {total} texels: their padding "
+            f"the {atlas.chart_count} charts cover {use:.0%} of the {where} {total} texels: their padding "
             "(--padding) and the gaps between them take the rest")))
     return out
 

@@ -26,7 +26,7 @@ class TriangleSoup:
     normals: np.ndarray  # (T, 3, 3) float64 unit corner normals (geometric where the asset's fail)
     geometric_normals: np.ndarray  # (T, 3) float64 unit
     texcoords: np.ndarray  # (T, 3, 2) float64 baseColor texture uv of each corner, transformed (zeros if none)
-    lightmap_uv: np.ndarray  # (T, 3, 2) float64 TEXCOORD_1 of each corner
+    lightmap_uv: np.ndarray  # (T, 3, 2) float64 TEXCOORD_1 of each corner, in the atlas's canvas of pages
     material: np.ndarray  # (T,) int32 index into Scene.materials
     instance: np.ndarray  # (T,) int32 index into Scene.instances
     materials: tuple[Material, ...]
@@ -73,7 +73,7 @@ def build_soup(scene: Scene, atlas: Atlas) -> TriangleSoup:
         parts["tex"].append(_texture_uv(inst, material.base_color_texture, src))
         parts["trans"].append(_texture_uv(inst, material.transmission_texture, src))
         parts["color"].append(inst.color[src] if inst.color is not None else np.ones(src.shape + (4,)))
-        parts["lm"].append(chart.uv[chart.triangles])
+        parts["lm"].append(atlas.canvas_uv(index))
         parts["mat"].append(np.full(len(src), inst.material, dtype=np.int32))
         parts["inst"].append(np.full(len(src), index, dtype=np.int32))
     material = np.concatenate(parts["mat"])

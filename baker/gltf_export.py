@@ -55,12 +55,12 @@ class BakedLight:
 
     form: str  # "lightmap" | "basecolor"
     content: str  # "all" | "indirect": what the lightmap holds
-    master: str  # the lightmap EXR's path relative to the asset
+    masters: tuple[str, ...]  # each atlas page's lightmap EXR, its path relative to the asset
     exposure: float  # the basecolor form's exposure, and the viewer's starting one
     keep_lights: bool  # content "all" only: keep the baked lights
-    lightmap_png: bytes | None = None  # form "lightmap": the RGBE8 PNG
-    basecolor_png: bytes | None = None  # form "basecolor": the sRGB atlas of albedo x E / pi
-    encoding_error: dict = field(default_factory=dict)  # the PNG's decoded error against the EXR
+    page_names: tuple[str, ...] = ("lightmap",)  # the atlas pages (Atlas.page_list), parallel to masters
+    pngs: tuple[bytes, ...] = ()  # per page: the RGBE8 PNG (form "lightmap") or the sRGB atlas of albedo x E / pi
+    encoding_error: dict = field(default_factory=dict)  # the PNGs' decoded error against the EXRs
 
 
 def baked_gltf(scene: Scene, atlas: Atlas, light: BakedLight) -> tuple[GlbBuilder, dict]:
@@ -77,6 +77,8 @@ def baked_gltf(scene: Scene, atlas: Atlas, light: BakedLight) -> tuple[GlbBuilde
     shift_uv = atlas.source == "xatlas" and shift_own_uv1(gltf)
     baked_prims = remesh(scene, atlas, gltf, builder, shift_uv)
     materials_baked, warnings = _bake_materials(gltf, builder, baked_prims, light)
+    for prim, page in baked_prims:  # which lightmap each primitive reads, by the page's name
+        _extras(prim)["baker"] = {"lightmap": light.page_names[page]}
     lights_info = _place_lights(scene, gltf, light)
     _extras(gltf)["baker"] = _root_extras(light, lights_info)
     gltf.setdefault("asset", {})["generator"] = "baker"
@@ -85,6 +87,9 @@ def baked_gltf(scene: Scene, atlas: Atlas, light: BakedLight) -> tuple[GlbBuilde
     builder.gltf, builder.data = compacted, data
     summary = {"form": light.form, "materials_baked": materials_baked, "primitives_baked": len(baked_prims),
                **lights_info, "warnings": warnings}
+    if len(light.page_names) > 1:
+        summary["primitives_by_lightmap"] = {name: sum(1 for _, page in baked_prims if page == k)
+                                             for k, name in enumerate(light.page_names)}
     return builder, summary
 
 
@@ -121,38 +126,50 @@ def _embed_images(doc, gltf: dict, builder: GlbBuilder) -> None:
         image.setdefault("mimeType", next((m for k, m in _IMAGE_MIME.items() if blob.startswith(k)), "image/png"))
 
 
-def _bake_materials(gltf: dict, builder: GlbBuilder, baked_prims: list[dict],
+def _bake_materials(gltf: dict, builder: GlbBuilder, baked_prims: list[tuple[dict, int]],
                     light: BakedLight) -> tuple[int, list[str]]:
-    """Point every baked primitive at a material that carries the light; return how many
-    materials carry it, and warnings.
+    """Point every baked primitive at a material that carries the light of its atlas page;
+    return how many materials carry it, and warnings.
 
     A material also used by primitives that were not baked (points, lines, meshes outside the
-    default scene) is copied, so those keep the original; baked primitives with no material
-    get one white diffuse material, as baker lit them."""
+    default scene), or by primitives on another page, is copied, so each keeps its own; baked
+    primitives with no material get one white diffuse material, as baker lit them."""
     materials = gltf.setdefault("materials", [])
-    baked_ids = {id(p) for p in baked_prims}
+    baked_ids = {id(p) for p, _ in baked_prims}
     unbaked_use = {prim.get("material") for mesh_index in _referenced_meshes(gltf)
                    for prim in gltf["meshes"][mesh_index].get("primitives", []) if id(prim) not in baked_ids}
+    pages_of = {}
+    for prim, page in baked_prims:
+        pages_of.setdefault(prim.get("material"), set()).add(page)
     target: dict = {}
-    for prim in baked_prims:
+    page_of_material: dict[int, int] = {}
+    for prim, page in baked_prims:
         source = prim.get("material")
-        if source not in target:
+        key = (source, page)
+        if key not in target:
+            first_page = min(pages_of[source])
             if source is None:
                 materials.append({"name": "baker_default", "pbrMetallicRoughness": {"metallicFactor": 0.0}})
-                target[source] = len(materials) - 1
-            elif source in unbaked_use:
-                materials.append(copy.deepcopy(materials[source]))
-                target[source] = len(materials) - 1
+                target[key] = len(materials) - 1
+            elif source in unbaked_use or page != first_page:
+                copy_of = copy.deepcopy(materials[source])
+                if page != first_page:
+                    copy_of["name"] = f"{copy_of.get('name', f'material{source}')} ({light.page_names[page]})"
+                materials.append(copy_of)
+                target[key] = len(materials) - 1
             else:
-                target[source] = source
-        prim["material"] = target[source]
-    texture = _add_texture(gltf, builder, light)
+                target[key] = source
+            page_of_material[target[key]] = page
+        prim["material"] = target[key]
+    textures = [_add_texture(gltf, builder, light, page) for page in range(len(light.page_names))]
     warnings = []
     for index in sorted(set(target.values())):
+        texture = textures[page_of_material[index]]
         if light.form == "lightmap":
             materials[index].setdefault("extensions", {})[_LIGHTMAP] = {
                 "index": texture, "texCoord": 1, "intensity": 1.0,
-                "extras": {"encoding": ENCODING, "decode": DECODE_SHORT, "content": light.content}}
+                "extras": {"encoding": ENCODING, "decode": DECODE_SHORT, "content": light.content,
+                           "lightmap": light.page_names[page_of_material[index]]}}
         else:
             warnings += _unlit_material(materials, index, texture)
     return len(set(target.values())), warnings
@@ -169,14 +186,16 @@ def _extras(obj: dict) -> dict:
     return obj.setdefault("extras", {})
 
 
-def _add_texture(gltf: dict, builder: GlbBuilder, light: BakedLight) -> int:
-    """The light's image, sampler and texture; returns the texture's index."""
+def _add_texture(gltf: dict, builder: GlbBuilder, light: BakedLight, page: int) -> int:
+    """The light's image of atlas page `page`, its sampler and texture; returns the texture's index."""
+    blob = light.pngs[page]
+    where = f" '{light.page_names[page]}'" if len(light.page_names) > 1 else ""
     if light.form == "lightmap":
-        blob, name = light.lightmap_png, f"lightmap ({ENCODING}: decode before filtering)"
+        name = f"lightmap{where} ({ENCODING}: decode before filtering)"
         # Encoded texels must not be filtered: a shader that decodes samples them as they are.
         sampler = {"magFilter": _NEAREST, "minFilter": _NEAREST, "wrapS": _CLAMP_TO_EDGE, "wrapT": _CLAMP_TO_EDGE}
     else:
-        blob, name = light.basecolor_png, "baked basecolor (albedo x E / pi, sRGB)"
+        name = f"baked basecolor{where} (albedo x E / pi, sRGB)"
         # No mip-maps: the charts of the atlas are a few texels apart.
         sampler = {"magFilter": _LINEAR, "minFilter": _LINEAR, "wrapS": _CLAMP_TO_EDGE, "wrapT": _CLAMP_TO_EDGE}
     images = gltf.setdefault("images", [])
@@ -299,7 +318,7 @@ def _add_lights(gltf: dict, lights) -> None:
 def _root_extras(light: BakedLight, lights_info: dict) -> dict:
     extras = {
         "form": light.form,
-        "lightmap": light.master,
+        "lightmap": light.masters[0],
         "content": light.content,
         "content_means": CONTENTS[light.content],
         "stores": STORES,
@@ -307,6 +326,9 @@ def _root_extras(light: BakedLight, lights_info: dict) -> dict:
         "exposure": light.exposure,
         **lights_info,
     }
+    if len(light.masters) > 1:  # one lightmap per atlas page, each its own texture
+        extras["lightmaps"] = [{"name": name, "lightmap": master} for name, master in zip(light.page_names,
+                                                                                          light.masters)]
     if light.form == "lightmap":
         extras.update(encoding=ENCODING, decode=DECODE, extension=_LIGHTMAP, encoding_error=light.encoding_error)
     else:

@@ -38,7 +38,10 @@ def shift_own_uv1(gltf: dict) -> bool:
             if isinstance(value.get("index"), int) and value.get("texCoord", 0) >= 1:
                 value["texCoord"] += 1
             for key, child in value.items():
-                if key != "extras":
+                # KHR_texture_transform's own texCoord overrides its textureInfo's: it moves too.
+                if key == "KHR_texture_transform" and isinstance(child, dict) and child.get("texCoord", 0) >= 1:
+                    child["texCoord"] += 1
+                elif key != "extras":
                     retarget(child)
         elif isinstance(value, list):
             for child in value:
@@ -48,8 +51,10 @@ def shift_own_uv1(gltf: dict) -> bool:
     return True
 
 
-def remesh(scene: Scene, atlas: Atlas, gltf: dict, builder: GlbBuilder, shift_uv: bool) -> list[dict]:
-    """Give every placed node its own mesh of re-indexed primitives; return the baked ones."""
+def remesh(scene: Scene, atlas: Atlas, gltf: dict, builder: GlbBuilder, shift_uv: bool) -> list[tuple[dict, int]]:
+    """Give every placed node its own mesh of re-indexed primitives; return the baked ones,
+    each with the atlas page it reads (a placement whose charts lie on several pages becomes a
+    primitive per page)."""
     doc = scene.document
     placed = {(inst.node, inst.gpu_instance, inst.primitive): i for i, inst in enumerate(scene.instances)}
     splits = shared_splits(scene, atlas)
@@ -66,9 +71,13 @@ def remesh(scene: Scene, atlas: Atlas, gltf: dict, builder: GlbBuilder, shift_uv
                 mesh["primitives"].append(copy.deepcopy(prim))
                 continue
             i = placed[(node, gpu, p)]
-            new = writer.primitive(prim, scene.instances[i], splits[i], shift_uv)
-            mesh["primitives"].append(new)
-            baked.append(new)
+            page = atlas.instances[i].page
+            page = np.zeros(len(splits[i].triangles), np.int64) if page is None else page
+            for k in np.unique(page):
+                faces = None if len(np.unique(page)) == 1 else np.flatnonzero(page == k)
+                new = writer.primitive(prim, scene.instances[i], splits[i], shift_uv, faces)
+                mesh["primitives"].append(new)
+                baked.append((new, int(k)))
         meshes.append(mesh)
         new_meshes[(node, gpu)] = len(meshes) - 1
     nodes = gltf["nodes"]
@@ -125,7 +134,9 @@ class _AttributeWriter:
         self.doc, self.builder = doc, builder
         self.written: dict[tuple, int] = {}
 
-    def primitive(self, prim: dict, inst, split: SharedSplit, shift_uv: bool) -> dict:
+    def primitive(self, prim: dict, inst, split: SharedSplit, shift_uv: bool, faces=None) -> dict:
+        """The baked primitive of a placement: every attribute re-indexed, its lightmap UVs, and
+        the triangles `faces` ((n,) rows of split.triangles; None: all)."""
         where = f"{self.doc.path.name}: mesh {inst.mesh} primitive {inst.primitive}"
         draco = "KHR_draco_mesh_compression" in prim.get("extensions", {})
         attributes = primitive_attributes(self.doc, prim, where)
@@ -159,7 +170,8 @@ class _AttributeWriter:
             out["targets"] = [{name: self._vertex_accessor(self.doc.accessor(index), name, source)
                                for name, index in target.items()} for target in prim["targets"]]
         index_type = np.uint16 if len(source) <= 65535 else np.uint32  # 65535 is primitive restart
-        out["indices"] = self._accessor(split.triangles.reshape(-1).astype(index_type), target=ELEMENT_ARRAY_BUFFER)
+        triangles = split.triangles if faces is None else split.triangles[faces]
+        out["indices"] = self._accessor(triangles.reshape(-1).astype(index_type), target=ELEMENT_ARRAY_BUFFER)
         out.pop("mode", None)  # triangles, the default
         return out
 

@@ -18,6 +18,7 @@ VISIBILITIES = ("none", "embree", "auto")
 SHADOWS = ("auto", "shadowmap", "embree")
 LIGHTMAP_CONTENTS = ("all", "indirect")
 BAKE_INTO = ("lightmap", "basecolor")
+ATLAS_LAYOUTS = ("auto", "shared", "per-mesh")
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,13 @@ class BakeOptions:
     )
     padding: int = field(
         default=2, metadata={"help": "texels of padding around every chart"}
+    )
+    atlas: str = field(
+        default="auto",
+        metadata={"help": "lightmap layout: shared (one atlas for every mesh, in pages where --texel-density "
+                  "needs more than --max-resolution), per-mesh (a lightmap of its own for every placed mesh, "
+                  "named after it), or auto: per-mesh where the asset's own TEXCOORD_1 overlaps across meshes "
+                  "but not within one, shared otherwise", "choices": ATLAS_LAYOUTS},
     )
     unwrap: bool = field(
         default=False,
@@ -137,7 +145,8 @@ class BakeOptions:
     )
     max_resolution: int = field(
         default=8192,
-        metadata={"help": "largest lightmap side --texel-density may lead to"},
+        metadata={"help": "largest lightmap page side: at --texel-density, charts that need more go on "
+                  "several pages of this size"},
     )
     lightmap_content: str = field(
         default="all",
@@ -150,7 +159,7 @@ class BakeOptions:
         """Return self when every option is in range; raise OptionsError naming the first that is not."""
         _require(self.resolution >= 1, f"--resolution must be at least 1, got {self.resolution}")
         _require(
-            self.resolution <= self.max_resolution,
+            self.resolution <= self.max_resolution or self.texel_density is not None,
             f"--resolution {self.resolution} is above the limit of {self.max_resolution}",
         )
         if self.texel_density is not None:
@@ -159,6 +168,7 @@ class BakeOptions:
                 f"--texel-density must be a positive number, got {self.texel_density}",
             )
         _require(self.padding >= 0, f"--padding must be 0 or more, got {self.padding}")
+        _require(self.atlas in ATLAS_LAYOUTS, f"--atlas must be one of {', '.join(ATLAS_LAYOUTS)}, got {self.atlas!r}")
         _require(
             self.light_resolution >= 32,
             f"--light-resolution must be at least 32, got {self.light_resolution}",

@@ -34,7 +34,7 @@ from .light_gbuffer import LightGBuffers, build_light_gbuffers
 from .lightmap_png import decode_rgbe, read_png_rgba, relative_error, rgbe_png_bytes
 from .options import BakeOptions, OutputOptions
 from .scene import Scene, load_scene
-from .unwrap import Atlas, unwrap
+from .unwrap import Atlas, AtlasPage, unwrap
 from .visibility import Occluder, embree_missing
 
 # progress(stage, fraction of the whole bake done, message)
@@ -217,14 +217,14 @@ def _finished(prepared, second: SecondBounce, timer) -> BakeResult:
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
     stored = indirect if options.lightmap_content == "indirect" else total
     with timer.stage("dilate"):
-        lightmap, dilated = dilate(texels.to_image(stored), texels.covered)
+        lightmap, dilated = _dilate_pages(texels.to_image(stored), texels.covered, prepared.atlas)
     if options.bounces == 2:
         gather_info["error"] = error_report(second)
     report = _report(prepared.path, options, scene, prepared.atlas, texels, prepared.light_gbuffers, direct,
                      indirect, gather_info, dilated, timer.timings)
     report["direct_light"] = prepared.shadows
     report["lightmap"]["content"] = CONTENTS[options.lightmap_content]
-    found = list(prepared.warnings)
+    found = list(prepared.atlas.notes) + list(prepared.warnings)
     if prepared.back_direct:
         rows, back = prepared.back_direct
         back_lit, report["double_sided"] = back_lit_warnings(scene, texels, rows, back, total[rows].sum(axis=1))
@@ -234,6 +234,33 @@ def _finished(prepared, second: SecondBounce, timer) -> BakeResult:
         warnings.warn(warning_line(entry), BakeWarning, stacklevel=3)
     return BakeResult(scene, prepared.atlas, texels, prepared.light_gbuffers, direct, indirect, second.bound,
                       second.unoccluded, second.visibility_error, lightmap, report)
+
+
+def _dilate_pages(image: np.ndarray, covered: np.ndarray, atlas: Atlas) -> tuple[np.ndarray, int]:
+    """The canvas with every page dilated on its own (no texel takes a neighbouring page's
+    light), the gaps between pages left black; and how many texels were filled."""
+    if not atlas.pages:
+        return dilate(image, covered)
+    out, filled = np.zeros_like(image), 0
+    for page in atlas.pages:
+        rows = slice(page.row, page.row + page.height)
+        out[rows, :page.width], count = dilate(image[rows, :page.width], covered[rows, :page.width])
+        filled += count
+    return out, filled
+
+
+def page_images(result: BakeResult) -> list[tuple[AtlasPage, np.ndarray, np.ndarray]]:
+    """(page, (H, W, 3) lightmap, (H, W) covered) of every page of a bake's atlas."""
+    return [(page, result.lightmap[page.row:page.row + page.height, :page.width],
+             result.texels.covered[page.row:page.row + page.height, :page.width])
+            for page in result.atlas.page_list]
+
+
+def page_path(out: str | Path, page: AtlasPage, pages: int) -> Path:
+    """Where a page's EXR goes: `out` itself for an atlas of one page, else
+    `<out stem>.<page name>.exr` beside it."""
+    out = Path(out)
+    return out if pages == 1 else out.with_name(f"{out.stem}.{page.name}{out.suffix}")
 
 
 def _occluder(soup, scene, options, second_bounce):
@@ -277,14 +304,20 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
     pixel_format, why = choose_exr_format(result.lightmap, result.texels.covered, not output.float)
     attributes = dict(EXR_ATTRIBUTES, **{"baker:version": __version__, "baker:asset": result.scene.source.name,
                                          EXR_CONTENT: CONTENTS[content]})
-    written = {"lightmap": str(out), "lightmap_format": pixel_format, "lightmap_format_reason": why}
+    pages = page_images(result)
+    paths = [page_path(out, page, len(pages)) for page, _, _ in pages]
+    written = {"lightmap": str(paths[0]), "lightmap_format": pixel_format, "lightmap_format_reason": why,
+               "lightmaps": [{"page": page.name, "path": str(path), "width": page.width, "height": page.height}
+                             for (page, _, _), path in zip(pages, paths)]}
     full = dict(result.report, outputs=written)
     with contextlib.ExitStack() as outputs:
-        write_exr(outputs.enter_context(atomic_path(out)), result.lightmap, pixel_format, attributes)
+        for (page, image, _), path in zip(pages, paths):
+            write_exr(outputs.enter_context(atomic_path(path)), image, pixel_format,
+                      dict(attributes, **({"baker:page": page.name} if len(pages) > 1 else {})))
         if out_mesh is not None:
             out_mesh = Path(out_mesh)
-            uri = os.path.relpath(out.resolve(), out_mesh.resolve().parent).replace(os.sep, "/")
-            light = _baked_light(result, uri, pixel_format, content, output)
+            uris = [os.path.relpath(path.resolve(), out_mesh.resolve().parent).replace(os.sep, "/") for path in paths]
+            light = _baked_light(result, uris, pixel_format, content, output)
             builder, summary = baked_gltf(result.scene, result.atlas, light)
             builder.write(outputs.enter_context(atomic_path(out_mesh)))
             for message in summary["warnings"]:  # also in the report, under mesh_light
@@ -318,21 +351,30 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
     return full
 
 
-def _baked_light(result: BakeResult, master: str, pixel_format: str, content: str,
+def _baked_light(result: BakeResult, masters: list[str], pixel_format: str, content: str,
                  output: OutputOptions) -> BakedLight:
-    """The light the baked GLB carries: the lightmap as RGBE8 (encoded from the values the
-    EXR holds, with its decoded error against them), or the basecolor atlas."""
+    """The light the baked GLB carries, a PNG per atlas page: the lightmap as RGBE8 (encoded
+    from the values the EXRs hold, with its decoded error against them), or the basecolor atlas."""
     texels = result.texels
     rows, cols = texels.texel_index.T
     exposure = output.exposure or auto_exposure(outgoing_radiance(texels.albedo, result.lightmap[rows, cols]))
-    common = dict(form=output.bake_into, content=content, master=master, exposure=exposure,
-                  keep_lights=output.keep_lights)
+    pages = result.atlas.page_list
+    common = dict(form=output.bake_into, content=content, masters=tuple(masters), exposure=exposure,
+                  keep_lights=output.keep_lights, page_names=tuple(page.name for page in pages))
+
+    def page_of(image, page):
+        return image[page.row:page.row + page.height, :page.width]
+
     if output.bake_into == "basecolor":
-        return BakedLight(basecolor_png=png_bytes(baked_basecolor(texels, result.lightmap, exposure)), **common)
+        canvas = baked_basecolor(texels, result.lightmap, exposure)
+        return BakedLight(pngs=tuple(png_bytes(page_of(canvas, page)) for page in pages), **common)
     stored = result.lightmap.astype(np.float16 if pixel_format == "half" else np.float32).astype(np.float64)
-    png = rgbe_png_bytes(stored)
-    error = relative_error(decode_rgbe(read_png_rgba(png)), stored, texels.covered)
-    return BakedLight(lightmap_png=png, encoding_error=error, **common)
+    pngs = tuple(rgbe_png_bytes(page_of(stored, page)) for page in pages)
+    decoded = np.zeros_like(stored)
+    for page, png in zip(pages, pngs):
+        decoded[page.row:page.row + page.height, :page.width] = decode_rgbe(read_png_rgba(png))
+    error = relative_error(decoded, stored, texels.covered)
+    return BakedLight(pngs=pngs, encoding_error=error, **common)
 
 
 def error_image_paths(out: str | Path) -> tuple[Path, Path, Path]:
@@ -404,6 +446,18 @@ def error_report(second: SecondBounce) -> dict:
     return report
 
 
+def _pages_report(scene, atlas, texels) -> list[dict]:
+    """Every page of the atlas: its name, size, covered texels and the primitives (mesh
+    instances, by name) that read it."""
+    readers: dict[int, list[str]] = {}
+    for inst, chart in zip(scene.instances, atlas.instances):
+        for page in (np.unique(chart.page) if chart.page is not None else [0]):
+            readers.setdefault(int(page), []).append(inst.name)
+    return [{"name": page.name, "width": page.width, "height": page.height,
+             "texels_covered": int(texels.covered[page.row:page.row + page.height, :page.width].sum()),
+             "primitives": readers.get(k, [])} for k, page in enumerate(atlas.page_list)]
+
+
 def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
             dilated, timings) -> dict:
     total = direct + indirect
@@ -449,6 +503,8 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
             "height": atlas.height,
             "uv_source": atlas.source,
             "uv_source_reason": atlas.reason,
+            "layout": atlas.layout,
+            "pages": _pages_report(scene, atlas, texels),
             "charts": atlas.chart_count,
             "texels_per_unit": atlas.texels_per_unit,
             "texels_covered": texels.count,

@@ -67,7 +67,7 @@ def _bad_inputs(tmp_path):
         ("not glTF", text, [], "not a glTF file"),
         ("truncated glb", truncated, [], "truncated"),
         ("missing buffer", missing_buffer, [], "gone.bin"),
-        ("NaN positions", nan, [], "NaN or Inf"),
+        ("NaN positions", nan, [], "NaN or infinite: nothing finite is left"),
         ("no triangles", lines_only, [], "no triangles"),
         ("no light", no_light, [], "no light"),
         ("resolution 0", good, ["--resolution", "0"], "--resolution must be at least 1"),

@@ -212,6 +212,7 @@ def test_output_options_from_the_command_line(tmp_path, capsys):
                  "--report", str(tmp_path / "r.json")]) == 0
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["outputs"]["mesh_light"]["form"] == "basecolor" and report["outputs"]["mesh_light"]["exposure"] == 2
+    capsys.readouterr()  # that bake's warnings (its 32² atlas is small for its charts)
     for flags, message in ((["--bake-into", "basecolor", "--lightmap-content", "indirect"],
                             "needs --lightmap-content all"),
                            (["--lightmap-content", "indirect", "--bounces", "1"], "needs --bounces 2"),

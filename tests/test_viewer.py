@@ -240,3 +240,22 @@ def test_view_serves_the_viewer_and_prints_its_address(node, baked_assets):
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_baked_pages_and_per_mesh_lightmaps_pass_the_validator(node, tmp_path):
+    from baker.cli import main
+    from tools import make_assets
+
+    glbs = []
+    for build, flags in ((make_assets.per_mesh_uv, ["--resolution", "128"]),
+                         (make_assets.level_pages, ["--texel-density", "16", "--max-resolution", "128"])):
+        source = build(tmp_path / f"{build.__name__}.glb")
+        for form in FORMS:
+            glb = tmp_path / f"{build.__name__}.{form}.glb"
+            assert main([str(source), "--out", str(tmp_path / f"{build.__name__}.{form}.exr"), "--out-mesh", str(glb),
+                         "--light-resolution", "32", "--bake-into", form, "--quiet", *flags]) == 0
+            glbs.append(glb)
+    run = subprocess.run([node, str(VIEWER / "validate.mjs"), *map(str, glbs)], capture_output=True, text=True,
+                         check=True)
+    results = [json.loads(line) for line in run.stdout.strip().splitlines()]
+    assert len(results) == 4 and all(r["errors"] == 0 and r["warnings"] == 0 for r in results), results

@@ -25,7 +25,7 @@ In assets/features/, one small asset for each material feature and lightmap layo
 - double_sided_card.glb   a double-sided card lit from behind, beside a wall it reflects onto
 - per_mesh_uv.glb         three meshes whose TEXCOORD_1 each fill the unit square (one lightmap per
                           mesh, as Bevy ships them)
-- level_pages.glb         a row of rooms that needs more than one atlas page at 32 texels per metre
+- level_pages.glb         a row of rooms that needs more than one atlas page at 16 texels per metre
                           in a lightmap of at most 128 texels a side
 """
 
@@ -276,8 +276,8 @@ def per_mesh_uv(path: Path) -> Path:
 
 
 def level_pages(path: Path) -> Path:
-    """Four 2 m rooms in a row, open to the sky, and a sun: 32 texels per metre need more room
-    than one 128 x 128 page."""
+    """Four closed 2 m rooms in a row, a lamp in each: at 16 texels per metre their 24 walls
+    (32 texels a side, and padding) need three 128 x 128 pages."""
     parts = [part(f"room{i}", box((3 * i, 0, 0), (3 * i + 2, 2, 2), inward=True), WHITE) for i in range(4)]
     return write_scene(path, parts, [point_light((3 * i + 1, 1.5, 1), intensity=2.0, name=f"lamp{i}")
                                      for i in range(4)])

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 import traceback
 import warnings
 
@@ -48,12 +49,16 @@ def write_job(job: AssetJob, result: BakeResult, record: dict, messages: list[st
     paths = job.output_paths()
     report = write_outputs(result, paths["lightmap"], out_mesh=paths.get("mesh"), preview=paths.get("preview"),
                            output=job.outputs)
-    for stale in set(job.every_output()) - set(paths.values()) - {job.report}:
-        stale.unlink(missing_ok=True)  # left by a bake with other output options
+    # An atlas of several pages writes lightmap.<page>.exr each instead of lightmap.exr.
+    written = [Path(page["path"]) for page in report["outputs"]["lightmaps"]]
+    written += [path for kind, path in paths.items() if kind != "lightmap"]
+    earlier_pages = set(job.folder.glob(f"{paths['lightmap'].stem}.*{paths['lightmap'].suffix}"))
+    for stale in (set(job.every_output()) | earlier_pages) - set(written) - {job.report}:
+        stale.unlink(missing_ok=True)  # left by a bake with other output options (or another atlas)
     # The bake's own warnings are in its report; a caught message that is not one of them joins them.
     said = {warning_line(entry) for entry in report.get("warnings", [])}
     report["warnings"] = report.get("warnings", []) + [warning("other", m) for m in messages if m not in said]
-    report["cache"] = dict(record, outputs=output_sizes(paths.values()))
+    report["cache"] = dict(record, outputs=output_sizes(written))
     write_report(job.report, report)
     return report
 
@@ -62,6 +67,10 @@ def asset_summary(job: AssetJob, status: str, seconds: float, report: dict) -> d
     """The summary entry of an asset baked or found in the cache, from its report."""
     second = report.get("second_bounce", {})
     files = {kind: str(path) for kind, path in job.output_paths().items()}
+    pages = report.get("outputs", {}).get("lightmaps", [])
+    if len(pages) > 1:  # an atlas of several pages: a lightmap file each
+        files["lightmap"] = pages[0]["path"]
+        files["lightmaps"] = [page["path"] for page in pages]
     return {
         "input": str(job.input),
         "status": status,
