@@ -186,8 +186,17 @@ def _compare_reference(result, samples: int, texels: int) -> dict:
     missing = embree_missing()
     if missing:
         raise OptionsError(f"--compare-reference needs Embree, but {missing}")
+    from .asset_warnings import warning, warning_line
     from .reference import compare, reference
 
+    used = {inst.material for inst in result.scene.instances}
+    special = [m.name for i, m in enumerate(result.scene.materials) if i in used and (m.see_through or m.double_sided)]
+    if special:
+        entry = warning("reference_opaque_one_sided", (
+            f"--compare-reference treats every surface as opaque and one-sided, and material(s) "
+            f"{', '.join(repr(n) for n in special[:4])} are not: the comparison is off where they matter"))
+        result.report["warnings"] = result.report.get("warnings", []) + [entry]
+        print(f"bake: warning: {warning_line(entry)}", file=sys.stderr)
     return compare(result, reference(result, noise=0.005, max_samples=samples, round_samples=min(16, samples),
                                      texels=texels or None))
 
