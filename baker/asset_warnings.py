@@ -10,6 +10,8 @@ from other stages, embree_missing, baked_glb).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # Material extensions that change the diffuse colour (or what passes through) which baker does
@@ -25,8 +27,10 @@ DIFFUSE_EXTENSIONS = {
 }
 # A chart needs this many texels to hold light that varies across it.
 MIN_TEXELS_PER_CHART = 16.0
-# Below this share of the atlas covered, charts and their padding waste most of the lightmap.
+# Below this share of the atlas covered, by charts of under CHART_SIDE_PER_PADDING x --padding
+# texels a side on average, the charts' padding takes most of the lightmap.
 MIN_ATLAS_USE = 0.3
+CHART_SIDE_PER_PADDING = 8
 # A double-sided texel's back "receives much more" than its front above this ratio.
 BACK_TO_FRONT = 2.0
 BACK_LIT_SHARE = 0.1  # of a mesh's double-sided texels, for its warning
@@ -111,7 +115,7 @@ def scene_warnings(scene) -> list[dict]:
     return out
 
 
-def layout_warnings(scene, atlas, texels) -> list[dict]:
+def layout_warnings(scene, atlas, texels, padding: int = 2) -> list[dict]:
     """Warnings about the lightmap layout: replaced UVs, and charts too small or too sparse."""
     out = []
     if atlas.source == "xatlas" and any(inst.uv1 is not None for inst in scene.instances):
@@ -133,11 +137,11 @@ def layout_warnings(scene, atlas, texels) -> list[dict]:
     count = sum(int(covered[p.row:p.row + p.height, :p.width].sum()) for p in full)
     total = sum(p.width * p.height for p in full)
     use = count / max(total, 1)
-    if use < MIN_ATLAS_USE:
+    if use < MIN_ATLAS_USE and math.sqrt(per_chart) < CHART_SIDE_PER_PADDING * max(padding, 1):
         where = "lightmap's" if len(pages) == 1 else f"{len(full)} full pages'"
         out.append(warning("atlas_mostly_unused", (
             f"the {atlas.chart_count} charts cover {use:.0%} of the {where} {total} texels: their padding "
-            "(--padding) and the gaps between them take the rest")))
+            f"(--padding {padding}) and the gaps between them take the rest")))
     return out
 
 

@@ -182,9 +182,9 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
+    found = notes + scene_warnings(scene) + layout_warnings(scene, atlas, texels, options.padding)
     prepared = PreparedBake(path, options, scene, atlas, texels, light_gbuffers, direct, shadows,
-                            dict(timer.timings), back_direct=back_direct,
-                            warnings=tuple(notes + scene_warnings(scene) + layout_warnings(scene, atlas, texels)))
+                            dict(timer.timings), back_direct=back_direct, warnings=tuple(found))
     return prepared, occluder, occluder_missing
 
 

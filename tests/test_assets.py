@@ -78,6 +78,8 @@ def test_real_asset_bakes(tmp_path, sun_file, relative, has_lights):
     assert baked.atlas.source == "TEXCOORD_1"
 
 
+# Every one of this box's 24 vertices has x = +-inf: every triangle touches one, so no finite part
+# is left to bake (tests/test_loading.py bakes the finite part of a box with one such vertex).
 @pytest.mark.parametrize("relative", ["assimp_BadBoxes/BoxWithInfinites.glb"])
 def test_real_asset_that_cannot_bake_fails_cleanly(tmp_path, sun_file, relative, capsys):
     path = REAL_ASSETS / relative
@@ -86,3 +88,39 @@ def test_real_asset_that_cannot_bake_fails_cleanly(tmp_path, sun_file, relative,
     assert main([str(path), "--out", str(tmp_path / "lm.exr"), "--lights", str(sun_file)]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert not (tmp_path / "lm.exr").exists()
+
+
+# What each shared real asset has that baker ignores or approximates, by warning name, at the
+# settings tests/conftest.py's baked_assets bakes them with (128², light images 64², a sun where
+# they carry no light; 256² for conftest.LARGER); every asset not named here gets none. The
+# layout's warnings (atlas_mostly_unused, few_texels_per_chart) are about that small lightmap.
+REAL_WARNINGS = {
+    "LightsPunctualLamp/LightsPunctualLamp.gltf": ["atlas_mostly_unused", "double_sided_back_lit", "emission_not_baked",
+                                                   "transmission_approximated"],
+    "kenney_city_builder/building-small-b.glb": ["atlas_mostly_unused"],
+    "kenney_city_builder/building-small-c.glb": ["atlas_mostly_unused", "few_texels_per_chart"],
+    "kenney_city_builder/building-small-d.glb": ["atlas_mostly_unused"],
+    "khronos_CesiumMilkTruck_Draco/CesiumMilkTruck.gltf": ["animations_at_rest_pose", "atlas_mostly_unused",
+                                                           "few_texels_per_chart"],
+    "khronos_MeshPrimitiveModes/MeshPrimitiveModes.gltf": ["primitives_not_baked"],
+    "khronos_MultiUVTest/MultiUVTest.gltf": ["emission_not_baked", "lightmap_uvs_replaced"],
+    "khronos_SimpleInstancing/SimpleInstancing.gltf": ["atlas_mostly_unused"],
+    "quaternius_modular_scifi/FloorTile_Corner.glb": ["atlas_mostly_unused"],
+    "quaternius_modular_scifi/Props_Crate.glb": ["atlas_mostly_unused"],
+    "quaternius_modular_scifi/Staircase.glb": ["atlas_mostly_unused"],
+    "quaternius_modular_scifi/Wall_1.glb": ["atlas_mostly_unused"],
+}
+
+
+def test_every_shared_real_asset_bakes_finite_with_its_warnings(baked_assets):
+    real = [asset for asset in baked_assets if not asset.name.startswith("assets/")]
+    if not real:
+        pytest.skip("shared real assets are not beside this checkout")
+    assert set(REAL_WARNINGS) <= {asset.name for asset in real}
+    for asset in real:
+        lightmap = asset.result.lightmap
+        assert np.all(np.isfinite(lightmap)) and lightmap.min() >= 0 and lightmap.max() > 0, asset
+        names = sorted({w["name"] for w in asset.result.report["warnings"]})
+        assert names == REAL_WARNINGS.get(asset.name, []), asset
+    meshopt = next(asset for asset in real if asset.name == "meshopt_BoxMeshopt/BoxMeshopt.glb")
+    assert meshopt.result.scene.triangle_count == 12
