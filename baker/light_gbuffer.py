@@ -315,6 +315,7 @@ def _rasterize_layers(views, soup: TriangleSoup, res: int):
     positions = np.ascontiguousarray(soup.positions)
     all_views, images, next_layer = [], [], []
     layer_views, beyond = list(views), np.full((len(views), res, res), -np.inf)
+    shown = np.ones((len(views), res, res))  # the share of the light that reaches each layer's pixels
     for layer in range(MAX_LAYERS):
         if not layer_views:
             break
@@ -332,8 +333,6 @@ def _rasterize_layers(views, soup: TriangleSoup, res: int):
         all_views += layer_views
         images.append((distance, triangle, bary, opacity))
         next_layer += [-1] * count
-        if layer == 0:
-            shown = np.ones((count, res, res))
         # What the surfaces of this layer let through, for the next one behind them.
         shown = shown * np.where(hit, 1.0 - opacity, 0.0)
         behind = shown >= MIN_TRANSMITTED

@@ -10,13 +10,16 @@ opacity 1) or has crossed MAX_CROSSINGS surfaces.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
-from .kernels.opacity import OpacityArrays, opacity_points
+from .kernels.opacity import OpacityArrays, opacity_points_serial
 
 MAX_CROSSINGS = 64  # a ray through more see-through surfaces than this is taken as stopped
 _STEP = 1e-6  # past a hit, in the occluder's local frame (scene size 1): float32 resolves 6e-8 there
-_BATCH_RAYS = 1 << 18
+_BATCH_RAYS = 1 << 16
 
 
 class SeeThrough:
@@ -38,14 +41,27 @@ class SeeThrough:
         """(n,) float32 share of the light each segment (start, unit direction (n, 3), length
         (n,), local frame, float32) carries past the see-through surfaces it crosses."""
         passed = np.ones(len(start), dtype=np.float32)
-        for a in range(0, len(start), _BATCH_RAYS):
+
+        def batch(a):
             b = min(a + _BATCH_RAYS, len(start))
-            passed[a:b] = self._trace(start[a:b].astype(np.float64), np.asarray(unit[a:b], dtype=np.float64),
-                                      length[a:b].astype(np.float64))
+            passed[a:b], rays = self._trace(start[a:b].astype(np.float64), np.asarray(unit[a:b], dtype=np.float64),
+                                            length[a:b].astype(np.float64))
+            return rays
+
+        # embreex lets go of the GIL while it traces, and the opacity kernel runs on the caller's
+        # thread: batches on threads use every core.
+        starts = range(0, len(start), _BATCH_RAYS)
+        if len(starts) > 1:
+            with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+                self.rays += sum(pool.map(batch, starts))
+        elif len(start):
+            self.rays += batch(0)
         return passed
 
-    def _trace(self, origin, unit, remaining) -> np.ndarray:
+    def _trace(self, origin, unit, remaining) -> tuple[np.ndarray, int]:
+        """(share passed (n,) float32, rays traced) of one batch of segments."""
         passed = np.ones(len(origin))
+        rays = 0
         active = np.flatnonzero(remaining > 0)
         for _ in range(MAX_CROSSINGS):
             if not len(active):
@@ -53,7 +69,7 @@ class SeeThrough:
             hits = self.scene.run(np.ascontiguousarray(origin[active], dtype=np.float32),
                                   np.ascontiguousarray(unit[active], dtype=np.float32),
                                   dists=np.ascontiguousarray(remaining[active], dtype=np.float32), output=1)
-            self.rays += len(active)
+            rays += len(active)
             prim = np.asarray(hits["primID"])
             hit = prim >= 0
             active, prim = active[hit], prim[hit]
@@ -61,7 +77,7 @@ class SeeThrough:
                 break
             bary = np.stack([np.asarray(hits["u"])[hit], np.asarray(hits["v"])[hit]], axis=1).astype(np.float64)
             opacity = np.empty(len(active))
-            opacity_points(self.triangle[prim], bary, self.opacity, opacity)
+            opacity_points_serial(self.triangle[prim], bary, self.opacity, opacity)
             passed[active] *= 1.0 - opacity
             step = np.asarray(hits["tfar"], dtype=np.float64)[hit] + _STEP
             origin[active] += unit[active] * step[:, None]
@@ -70,4 +86,4 @@ class SeeThrough:
             active = active[keep]
         else:
             passed[active] = 0.0  # crossed more surfaces than MAX_CROSSINGS: stopped
-        return passed.astype(np.float32)
+        return passed.astype(np.float32), rays

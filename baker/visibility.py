@@ -104,8 +104,8 @@ class Occluder:
                       target_triangle=None) -> np.ndarray:
         """(n,) float32: the share of light the segment between two surface points carries, 0
         where an opaque triangle blocks it, else what the see-through surfaces it crosses let
-        through. World positions and
-        unit normals (n, 3) (a zero normal for a point light), soup triangles (n,) where known.
+        through. World positions and unit normals (n, 3) (a zero normal for a point light), soup
+        triangles (n,) where known.
         Each end is lifted RAY_OFFSET along its normal and pulled as far towards its triangle's
         centroid: a point on an edge or in a corner (conservative rasterization puts texels
         there) must not start its ray in the plane of the neighbouring wall, where it would

@@ -15,6 +15,7 @@ import argparse
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -63,9 +64,11 @@ def main() -> None:
     args = parser.parse_args()
     options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution,
                                 indirect_visibility="embree")
+    warnings.simplefilter("ignore")  # the cards' double-sided backs: the same in every mode
     with tempfile.TemporaryDirectory() as folder:
         assets = {mode: cards_scene(Path(folder) / f"{mode}.glb", args.cards, mode) for mode in MODES}
-        baker.bake(assets["mask"], baker.BakeOptions(resolution=32, light_resolution=32))  # compile the kernels
+        for mode in MODES:  # compile the kernels
+            baker.bake(assets[mode], baker.BakeOptions(resolution=128, light_resolution=32))
         best: dict[str, dict] = {}
         for _ in range(args.rounds):
             for mode in MODES:

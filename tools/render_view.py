@@ -46,6 +46,8 @@ def render(asset, lightmap_path, eye, target, size=512, fov_degrees=60.0):
     atlas = unwrap(scene, BakeOptions())
     if atlas.source != "TEXCOORD_1":
         raise SystemExit(f"{asset}: has no usable TEXCOORD_1; pass the baked .glb")
+    if len(atlas.page_list) > 1:
+        raise SystemExit(f"{asset}: its lightmap has {len(atlas.page_list)} pages; render_view shows bakes of one")
     soup = build_soup(scene, atlas)
     lightmap, _ = read_exr(lightmap_path)
     eye, target = np.asarray(eye, float), np.asarray(target, float)

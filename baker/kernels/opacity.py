@@ -107,3 +107,11 @@ def opacity_points(triangle, bary, o, out):
     """out[i]: opacity at triangle[i] (n,), barycentrics bary[i] (n, 2) of corners 1 and 2; o: OpacityArrays."""
     for i in prange(triangle.shape[0]):
         out[i] = opacity_at(triangle[i], bary[i, 0], bary[i, 1], o)
+
+
+@njit(cache=True)
+def opacity_points_serial(triangle, bary, o, out):
+    """opacity_points on one thread, for callers that run on several threads of their own
+    (numba's parallel kernels must not be entered from several threads at once)."""
+    for i in range(triangle.shape[0]):
+        out[i] = opacity_at(triangle[i], bary[i, 0], bary[i, 1], o)
