@@ -57,8 +57,9 @@ def scene_warnings(scene) -> list[dict]:
     out = []
     animations = gltf.get("animations", [])
     if animations:
+        names = _names(a.get("name") or f"animation{i}" for i, a in enumerate(animations))
         out.append(warning("animations_at_rest_pose", (
-            f"{len(animations)} animation(s) ({_names(a.get('name') or f'animation{i}' for i, a in enumerate(animations))}) "
+            f"{len(animations)} animation(s) ({names}) "
             "not played: the asset is baked at rest pose (the nodes' own transforms), so what they move keeps "
             "that pose's light and shadows")))
     placed_nodes = {inst.node for inst in scene.instances}
@@ -72,8 +73,9 @@ def scene_warnings(scene) -> list[dict]:
     morphed = sorted({inst.mesh for inst in scene.instances
                       if meshes[inst.mesh]["primitives"][inst.primitive].get("targets")})
     if morphed:
+        names = _names(meshes[m].get("name") or f"mesh{m}" for m in morphed)
         out.append(warning("morph_targets_ignored", (
-            f"{len(morphed)} mesh(es) with morph targets ({_names(meshes[m].get('name') or f'mesh{m}' for m in morphed)}) "
+            f"{len(morphed)} mesh(es) with morph targets ({names}) "
             "baked without them: their base shape, whatever the weights")))
     used = sorted({inst.material for inst in scene.instances})
     materials = [scene.materials[m] for m in used]

@@ -289,7 +289,8 @@ def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary,
     not_vpls = {
         "guard band (another view's directions)": int((~inside).sum()),
         "back face seen by the light": int((inside & ~facing).sum()),
-        "no flux (outside the spot cone or range, or behind what stops it)": int((inside & facing & ~(weight > 0)).sum()),
+        "no flux (outside the spot cone or range, or behind what stops it)":
+            int((inside & facing & ~(weight > 0)).sum()),
     }
     flux = (np.broadcast_to(base, (len(rows), 3)) * through[:, None])[ok]
     area = omega_d2[ok] / np.maximum(cos_patch[ok], _MIN_COS_VPL)

@@ -181,7 +181,8 @@ class _Textures:
         key = (image, repr(sorted((sampler or {}).items())))
         if key not in self.made:
             images = self.gltf.setdefault("images", [])
-            images.append({"name": image, "mimeType": "image/png", "bufferView": self.builder.add_view(self.images[image])})
+            view = self.builder.add_view(self.images[image])
+            images.append({"name": image, "mimeType": "image/png", "bufferView": view})
             texture = {"source": len(images) - 1}
             if sampler:
                 samplers = self.gltf.setdefault("samplers", [])
