@@ -3,17 +3,20 @@
 The report's camera image plane, replaced by texture space (its future-work item): every
 texel that a triangle of the atlas touches gets a world position, a normal and an albedo.
 Rasterization is conservative, so texels on chart borders that a triangle only partly covers
-still get a sample, clamped inside that triangle.
+still get a sample, clamped inside that triangle. Each texel also carries the world area it
+stands for (every triangle's part inside its square), which makes it a patch of surface
+that can send light on (emitting texels, and the texels' light after each bounce).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import TriangleSoup, coverage_at, surface_at
-from .kernels.texel_raster import rasterize_texels
+from .geometry import TriangleSoup, coverage_at, emission_at, opacity_at, surface_at
+from .kernels.texel_raster import rasterize_texels, texel_areas
 
 
 @dataclass(frozen=True)
@@ -31,6 +34,15 @@ class TexelGBuffer:
     centre_covered: int  # texels whose centre lies inside their triangle
     degenerate_uv_triangles: int  # triangles with zero area in the lightmap, not rasterized
     cut_out: int = 0  # texels whose sample falls where alpha cuts the surface away: no receivers
+    area: np.ndarray | None = None  # (N,) float64 world area of the surface inside each texel's square
+    emission: np.ndarray | None = None  # (N, 3) float64 emitted radiance L_e at each sample; None: nothing emits
+    opacity: np.ndarray | None = None  # (N,) float64 share of the light each sample's surface stops; None: all 1
+
+    @property
+    def reflectance(self) -> np.ndarray:
+        """(N, 3) float64 the share of the light arriving at each texel that it reflects:
+        albedo x opacity (DESIGN.md, "Alpha")."""
+        return self.albedo if self.opacity is None else self.albedo * self.opacity[:, None]
 
     @property
     def count(self) -> int:
@@ -40,6 +52,13 @@ class TexelGBuffer:
     def texel_triangle(self) -> np.ndarray:
         """(N,) int32 the soup triangle each covered texel lies on."""
         return self.triangle[self.texel_index[:, 0], self.texel_index[:, 1]]
+
+    def rows(self, rows: np.ndarray) -> "TexelGBuffer":
+        """The G-buffer of texels `rows` alone (every per-texel array taken at them; the images kept)."""
+        per_texel = ("texel_index", "position", "normal", "geometric_normal", "albedo", "instance", "area",
+                     "emission", "opacity")
+        return dataclasses.replace(self, **{name: getattr(self, name)[rows] for name in per_texel
+                                            if getattr(self, name) is not None})
 
     def to_image(self, values: np.ndarray, fill: float = 0.0) -> np.ndarray:
         """Scatter per-texel values (N, C) into an (H, W, C) image."""
@@ -63,6 +82,10 @@ def build_texel_gbuffer(soup: TriangleSoup, width: int, height: int) -> TexelGBu
     covered = triangle >= 0
     rows, cols = np.nonzero(covered)
     surface = surface_at(soup, triangle[rows, cols], bary[rows, cols])
+    area = np.zeros((height, width))
+    corners = soup.positions
+    world_area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    texel_areas(uv_px, world_area, area)
     return TexelGBuffer(
         width=width,
         height=height,
@@ -77,4 +100,7 @@ def build_texel_gbuffer(soup: TriangleSoup, width: int, height: int) -> TexelGBu
         centre_covered=int((dist2[rows, cols] == 0.0).sum()),
         degenerate_uv_triangles=int(degenerate),
         cut_out=int(cut.sum()),
+        area=area[rows, cols],
+        emission=emission_at(soup, triangle[rows, cols], bary[rows, cols]) if soup.emissive_uv is not None else None,
+        opacity=opacity_at(soup, triangle[rows, cols], bary[rows, cols]) if soup.opacity is not None else None,
     )

@@ -33,6 +33,13 @@ class TriangleSoup:
     fallback_normal_corners: int  # corners whose asset normal was missing, zero or flipped
     color: np.ndarray | None = None  # (T, 3, 4) float64 COLOR_0 RGBA of each corner; None: no instance has one
     opacity: OpacityArrays | None = None  # None where every material is opaque (kernels/opacity.py)
+    emissive_uv: np.ndarray | None = None  # (T, 3, 2) float64 emissiveTexture uv of each corner; None: nothing emits
+
+    @property
+    def emissive(self) -> np.ndarray:
+        """(T,) bool: triangles whose material emits light."""
+        flags = np.array([m.emissive for m in self.materials], dtype=bool)
+        return flags[self.material] if len(flags) else np.zeros(len(self.material), bool)
 
     @property
     def see_through(self) -> np.ndarray:
@@ -49,7 +56,7 @@ class TriangleSoup:
 
 def build_soup(scene: Scene, atlas: Atlas) -> TriangleSoup:
     """Flatten every charted instance of `scene` into world-space triangles."""
-    parts = {k: [] for k in ("pos", "nrm", "geo", "tex", "trans", "color", "lm", "mat", "inst")}
+    parts = {k: [] for k in ("pos", "nrm", "geo", "tex", "trans", "emit", "color", "lm", "mat", "inst")}
     fallback = 0
     for index, (inst, chart) in enumerate(zip(scene.instances, atlas.instances)):
         src = chart.vertex_source[chart.triangles]  # (F, 3) instance vertex of each corner
@@ -72,6 +79,7 @@ def build_soup(scene: Scene, atlas: Atlas) -> TriangleSoup:
         parts["geo"].append(geo)
         parts["tex"].append(_texture_uv(inst, material.base_color_texture, src))
         parts["trans"].append(_texture_uv(inst, material.transmission_texture, src))
+        parts["emit"].append(_texture_uv(inst, material.emissive_texture, src))
         parts["color"].append(inst.color[src] if inst.color is not None else np.ones(src.shape + (4,)))
         parts["lm"].append(atlas.canvas_uv(index))
         parts["mat"].append(np.full(len(src), inst.material, dtype=np.int32))
@@ -91,6 +99,7 @@ def build_soup(scene: Scene, atlas: Atlas) -> TriangleSoup:
         fallback_normal_corners=fallback,
         color=color,
         opacity=_opacity_arrays(scene.materials, material, np.concatenate(parts["tex"]), transmission_uv, color),
+        emissive_uv=np.concatenate(parts["emit"]) if any(m.emissive for m in scene.materials) else None,
     )
 
 
@@ -205,6 +214,29 @@ def albedo_at(soup: TriangleSoup, triangle: np.ndarray, b: np.ndarray) -> np.nda
     if soup.color is not None:  # COLOR_0 multiplies baseColor (linear, interpolated)
         albedo *= np.einsum("nk,nkc->nc", b, soup.color[triangle][:, :, :3])
     return albedo
+
+
+def emission_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """(N, 3) float64 emitted radiance L_e (W/m²/sr) at points given by triangle (N,) and
+    barycentrics (N, 2) of corners 1, 2: emissiveFactor x strength x emissiveTexture
+    (sRGB-decoded, through its KHR_texture_transform); zero where the material emits nothing."""
+    out = np.zeros((len(triangle), 3))
+    if soup.emissive_uv is None or len(triangle) == 0:
+        return out
+    b = np.empty((len(triangle), 3))
+    b[:, 1:] = bary
+    b[:, 0] = 1.0 - bary[:, 0] - bary[:, 1]
+    materials = soup.material[triangle]
+    for index, material in enumerate(soup.materials):
+        if not material.emissive:
+            continue
+        rows = np.flatnonzero(materials == index)
+        out[rows] = material.emissive_factor
+        texture = material.emissive_texture
+        if texture is not None and len(rows):
+            texcoord = np.einsum("nk,nkc->nc", b[rows], soup.emissive_uv[triangle[rows]])
+            out[rows] *= sample_srgb_texture(texture.image[:, :, :3], texcoord, texture.wrap)
+    return out
 
 
 def srgb_to_linear(encoded: np.ndarray) -> np.ndarray:

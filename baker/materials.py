@@ -8,7 +8,10 @@ Per surface point (DESIGN.md, "Alpha"):
   elsewhere, BLEND makes coverage = alpha;
 - KHR_materials_transmission: transmission = transmissionFactor x transmissionTexture.r;
 - opacity = coverage x (1 - transmission): the share of the light a surface stops (and
-  reflects, times its albedo); 1 - opacity passes through it.
+  reflects, times its albedo); 1 - opacity passes through it;
+- emitted radiance L_e = emissiveFactor x emissiveTexture.rgb (sRGB-decoded) x
+  KHR_materials_emissive_strength's emissiveStrength, in W/m²/sr: read as radiometric, as
+  DESIGN.md reads the lights' candela as W/sr.
 Every texture is read through KHR_texture_transform (offset, rotation, scale, texCoord) where
 its textureInfo has one.
 """
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,6 +31,7 @@ OPAQUE, MASK, BLEND = "OPAQUE", "MASK", "BLEND"
 ALPHA_MODES = (OPAQUE, MASK, BLEND)
 IDENTITY_UV = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 _TRANSMISSION = "KHR_materials_transmission"
+_EMISSIVE_STRENGTH = "KHR_materials_emissive_strength"
 _TEXTURE_TRANSFORM = "KHR_texture_transform"
 
 
@@ -56,12 +60,18 @@ class Material:
     transmission_factor: float = 0.0  # KHR_materials_transmission
     transmission_texture: TextureRef | None = None  # its R channel scales the factor
     extensions: tuple[str, ...] = ()  # the material's glTF extensions, for the bake's warnings
-    emissive: bool = False  # emissiveFactor or emissiveTexture (baker does not bake emitters)
+    emissive_factor: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) float64 linear RGB, x strength
+    emissive_texture: TextureRef | None = None  # its sRGB-decoded RGB scales the factor
 
     @property
     def see_through(self) -> bool:
         """Whether some light may pass through it anywhere (its opacity is not 1 everywhere)."""
         return self.alpha_mode != OPAQUE or self.transmission_factor > 0
+
+    @property
+    def emissive(self) -> bool:
+        """Whether it emits light anywhere (a non-zero emissiveFactor x strength)."""
+        return bool(np.any(self.emissive_factor > 0))
 
 
 DEFAULT_MATERIAL = Material(name="default", base_color_factor=np.ones(4), base_color_texture=None,
@@ -89,6 +99,7 @@ def read_material(doc, index: int) -> Material:
     transmission_texture = _texture_ref(doc, transmission.get("transmissionTexture"), where)
     if transmission_factor == 0:
         transmission_texture = None  # factor x texture is 0 whatever the texture
+    emissive_factor, emissive_texture = _emission(doc, spec, extensions, where)
     return Material(
         name=spec.get("name") or f"material{index}",
         base_color_factor=np.clip(factor, 0.0, 1.0),
@@ -99,8 +110,24 @@ def read_material(doc, index: int) -> Material:
         transmission_factor=transmission_factor,
         transmission_texture=transmission_texture,
         extensions=tuple(sorted(extensions)),
-        emissive=bool(any(spec.get("emissiveFactor", [0, 0, 0])) or "emissiveTexture" in spec),
+        emissive_factor=emissive_factor,
+        emissive_texture=emissive_texture,
     )
+
+
+def _emission(doc, spec: dict, extensions: dict, where: str) -> tuple[np.ndarray, TextureRef | None]:
+    """(emissiveFactor x emissiveStrength (3,), emissiveTexture or None) of a material. glTF's
+    emissiveFactor defaults to black, so a texture without a factor emits nothing."""
+    factor = np.asarray(spec.get("emissiveFactor", [0.0, 0.0, 0.0]), dtype=np.float64)
+    if factor.shape != (3,) or not np.all(np.isfinite(factor)) or np.any(factor < 0):
+        raise SceneError(f"{where} has a bad emissiveFactor (three numbers of 0 or more)")
+    strength = extensions.get(_EMISSIVE_STRENGTH, {}).get("emissiveStrength", 1.0)
+    if isinstance(strength, bool) or not isinstance(strength, (int, float)) or not 0 <= strength < math.inf:
+        raise SceneError(f"{where}: {_EMISSIVE_STRENGTH} emissiveStrength must be a number of 0 or more, "
+                         f"got {strength!r}")
+    factor = np.minimum(factor, 1.0) * float(strength)  # glTF bounds the factor to [0, 1]; strength lifts it
+    texture = _texture_ref(doc, spec.get("emissiveTexture"), where) if np.any(factor > 0) else None
+    return factor, texture
 
 
 def uv_transform(info: dict, where: str) -> tuple[np.ndarray, int | None]:

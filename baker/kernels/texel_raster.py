@@ -247,3 +247,41 @@ def count_centre_coverage(uv_px, out_count):
                 # Strictly inside, either winding: shared edges between neighbours don't count.
                 if (e0 > 0 and e1 > 0 and e2 > 0) or (e0 < 0 and e1 < 0 and e2 < 0):
                     out_count[j, i] += 1
+
+
+@njit(cache=True)
+def _square_inside(i, j, ax, ay, bx, by, cx, cy):
+    """Do all four corners of texel (i, j)'s square lie inside triangle abc (either winding)?"""
+    inside = 0
+    for k in range(4):
+        px, py = i + (k & 1), j + (k >> 1)
+        e0 = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+        e1 = (cx - bx) * (py - by) - (cy - by) * (px - bx)
+        e2 = (ax - cx) * (py - cy) - (ay - cy) * (px - cx)
+        if (e0 >= 0 and e1 >= 0 and e2 >= 0) or (e0 <= 0 and e1 <= 0 and e2 <= 0):
+            inside += 1
+    return inside == 4
+
+
+@njit(cache=True)
+def texel_areas(uv_px, world_area, out_area):
+    """Add to out_area (H, W) float64 the world area of every triangle's part inside each
+    texel's square: its area there in texel units (the triangle clipped to the square) times
+    its world area over its whole area in texel units. uv_px (T, 3, 2) float64 corners in
+    texel units, world_area (T,) float64. Triangles of zero area in texel space add nothing
+    (rasterize_texels skips them too)."""
+    height, width = out_area.shape
+    for t in range(uv_px.shape[0]):
+        ax, ay = uv_px[t, 0, 0], uv_px[t, 0, 1]
+        bx, by = uv_px[t, 1, 0], uv_px[t, 1, 1]
+        cx, cy = uv_px[t, 2, 0], uv_px[t, 2, 1]
+        if _degenerate(ax, ay, bx, by, cx, cy):
+            continue
+        scale = world_area[t] / (0.5 * abs((bx - ax) * (cy - ay) - (cx - ax) * (by - ay)))
+        i0, i1, j0, j1 = _texel_box(ax, ay, bx, by, cx, cy, width, height)
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                if _square_inside(i, j, ax, ay, bx, by, cx, cy):
+                    out_area[j, i] += scale
+                else:
+                    out_area[j, i] += _footprint_centre(i, j, ax, ay, bx, by, cx, cy)[2] * scale
