@@ -20,6 +20,7 @@ indirect light passes through walls, as in the report.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -40,7 +41,8 @@ SEED_NC_PIXELS = 200.0  # the report's captions: nc = |Pc| / 200, read as "divid
 
 @dataclass(frozen=True)
 class SecondBounce:
-    """The second bounce of every covered texel, with what is known of its error."""
+    """The light one gather brings every covered texel (the second bounce's, or any other
+    bounce's), with what is known of its error."""
 
     irradiance: np.ndarray  # (N, 3) float64, with visibility where rays were cast
     bound: np.ndarray  # (N,) float64 certified bound of the tree's approximation (channel sum; 0: exact)
@@ -50,16 +52,28 @@ class SecondBounce:
 
 
 def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
-                   bounds: np.ndarray, progress=None, occluder=None,
-                   occluder_missing: str | None = None) -> SecondBounce:
+                   bounds: np.ndarray, progress=None, occluder=None, occluder_missing: str | None = None,
+                   surface_vpls: "VplSet | None" = None) -> SecondBounce:
     """Second-bounce irradiance of every covered texel, the certified bound of the tree's
     approximation and the estimate of the visibility rays' error (SecondBounce).
 
     progress, if given, is called with the fraction of texels done (exact method). occluder
     (visibility.Occluder), if given, lets --indirect-visibility cast rays; occluder_missing
-    says why there is none.
+    says why there is none. surface_vpls join the light images' VPLs (plan_indirect).
     """
-    plan = plan_indirect(texels, light_gbuffers, lights, options, bounds, occluder, occluder_missing)
+    plan = plan_indirect(texels, light_gbuffers, lights, options, bounds, occluder, occluder_missing, surface_vpls)
+    return evaluated(plan, occluder, progress)
+
+
+def gather_light(texels: TexelGBuffer, vpls: "VplSet", options: BakeOptions, bounds: np.ndarray, progress=None,
+                 occluder=None, occluder_missing: str | None = None, what: str = "surface VPLs") -> SecondBounce:
+    """The irradiance `vpls` send every covered texel, as indirect_light gathers the second
+    bounce's (plan_gather): emitting texels' light, or a later bounce's."""
+    return evaluated(plan_gather(texels, vpls, options, bounds, occluder, occluder_missing, what), occluder, progress)
+
+
+def evaluated(plan: "IndirectPlan", occluder=None, progress=None) -> SecondBounce:
+    """A plan evaluated in one part, here, with its approximation measured."""
     second = assemble_indirect(plan, [evaluate_indirect(plan, occluder=occluder, progress=progress)])
     return with_measured_approximation(plan, second)
 
@@ -100,13 +114,46 @@ class IndirectPart:
     stats: dict
 
 
+@dataclass(frozen=True)
+class VplSet:
+    """Virtual point lights to gather, whatever made them: the light images' (the second
+    bounce), emitting texels (light_gbuffer's units: a cosine emitter of flux pi L_e A), or
+    the texels' reflected light after a bounce (albedo x E x A). Physical mode: the gather
+    adds Φr cos θc cos θp / (pi (d² + A / pi)) of each (module docstring)."""
+
+    position: np.ndarray  # (K, 3) float64 world
+    normal: np.ndarray  # (K, 3) float64 unit
+    weight: np.ndarray  # (K, 3) float64 reflected (or emitted) flux Φr, W
+    area: np.ndarray  # (K,) float64 patch area A, world units²
+    view: np.ndarray  # (K,) int64 which tree it goes in (a light view, or a page of texels)
+    pixel: np.ndarray  # (K, 2) int64 (row, col) in that view's image: the tree's quad-tree order
+    triangle: np.ndarray  # (K,) int64 soup triangle under it (visibility rays' ends)
+
+    def __len__(self) -> int:
+        return len(self.weight)
+
+    def take(self, rows: np.ndarray) -> "VplSet":
+        return VplSet(*(np.take(getattr(self, f.name), rows, axis=0) for f in dataclasses.fields(self)))
+
+    def joined(self, other: "VplSet") -> "VplSet":
+        return VplSet(*(np.concatenate([getattr(self, f.name), getattr(other, f.name)])
+                        for f in dataclasses.fields(self)))
+
+
+def _reflecting(weight: np.ndarray) -> np.ndarray:
+    """(K,) bool: VPLs with light in some channel."""
+    return (weight[:, 0] > 0) | (weight[:, 1] > 0) | (weight[:, 2] > 0)
+
+
 def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
-                  bounds: np.ndarray, occluder=None, occluder_missing: str | None = None) -> IndirectPlan:
+                  bounds: np.ndarray, occluder=None, occluder_missing: str | None = None,
+                  surface_vpls: VplSet | None = None) -> IndirectPlan:
     """Decide the second bounce (method, light trees and texel tiles, visibility) without
-    evaluating it; arguments as indirect_light's."""
+    evaluating it; arguments as indirect_light's. surface_vpls, where given, join the light
+    images' VPLs: the light emitting surfaces sent that their texels reflect (texel VPLs)."""
     vpls = light_gbuffers.vpls
     all_weight = weight = vpl_weights(light_gbuffers, lights, options)
-    reflects = (weight[:, 0] > 0) | (weight[:, 1] > 0) | (weight[:, 2] > 0)
+    reflects = _reflecting(weight)
     info = {
         "method": options.gather,
         "falloff": options.falloff,
@@ -115,23 +162,52 @@ def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, o
         "vpls_skipped": {"black albedo: reflects nothing": int((~reflects).sum())},
         "pixels_not_vpls": _merged_not_vpls(light_gbuffers),
     }
+    keep = np.flatnonzero(reflects)
+    triangle = light_gbuffers.triangle[vpls.view, vpls.pixel[:, 0], vpls.pixel[:, 1]]
+    light = VplSet(vpls.position, vpls.normal, weight, vpls.area, vpls.view.astype(np.int64),
+                   vpls.pixel.astype(np.int64), triangle.astype(np.int64))
+    light = light if reflects.all() else light.take(keep)  # in most scenes every VPL reflects
+    naive = (light_gbuffers, all_weight)
+    if surface_vpls is not None:
+        reflecting = _reflecting(surface_vpls.weight)
+        info["surface_vpls"] = {"vpls": len(surface_vpls), "vpls_used": int(reflecting.sum()),
+                                "what": "texels reflecting the light emitting surfaces sent them"}
+        info["vpls_used"] += int(reflecting.sum())
+        light = light.joined(surface_vpls.take(np.flatnonzero(reflecting)))
+        naive = ()  # the naive double loop sums light images alone
+    return _plan(texels, light, info, options, bounds, occluder, occluder_missing, naive,
+                 "no VPL reflects any light (black albedo everywhere it is lit)")
+
+
+def plan_gather(texels: TexelGBuffer, vpls: VplSet, options: BakeOptions, bounds: np.ndarray, occluder=None,
+                occluder_missing: str | None = None, what: str = "surface VPLs") -> IndirectPlan:
+    """Decide a gather of `vpls` (emitting texels, or the texels' light after a bounce) as
+    plan_indirect decides the second bounce's: the same methods, trees and visibility."""
+    reflects = _reflecting(vpls.weight)
+    info = {"method": options.gather, "falloff": options.falloff, "vpls": len(vpls),
+            "vpls_used": int(reflects.sum()), "vpls_skipped": {"no light to send": int((~reflects).sum())}}
+    return _plan(texels, vpls.take(np.flatnonzero(reflects)), info, options, bounds, occluder, occluder_missing,
+                 (), f"none of the {what} sends any light")
+
+
+def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missing, naive, nothing) -> IndirectPlan:
+    """The plan of a gather of `vpls` (all of them with light); naive: the light G-buffers and
+    every VPL's weight where the naive double loop can sum them, else () (exact instead)."""
     frame = _Frame.of(bounds, options)
-    if not reflects.any():
-        info["skipped"] = "no VPL reflects any light (black albedo everywhere it is lit)"
+    if not len(vpls):
+        info["skipped"] = nothing
         info["pairs_evaluated"] = 0
         return IndirectPlan("", options, frame, texels, info)
     method = options.gather
+    if method == "naive" and not naive:
+        method = "exact"
+        info["naive"] = "the naive double loop sums light images: these VPLs are summed by the exact kernel"
     rays_before = occluder.rays if occluder is not None else 0
     seconds_before = occluder.seconds if occluder is not None else 0.0
-    keep = None if reflects.all() else np.flatnonzero(reflects)  # in most scenes every VPL reflects
-
-    def used(values):  # the rows of the VPLs that reflect light
-        return values if keep is None else np.take(values, keep, axis=0)
-
-    position, normal, weight = used(vpls.position), used(vpls.normal), used(weight)
+    position, normal, weight = vpls.position, vpls.normal, vpls.weight
     vpl_triangle = None  # the soup triangle under each VPL, for rays only
     if occluder is not None and options.indirect_visibility != "none":
-        vpl_triangle = used(light_gbuffers.triangle[vpls.view, vpls.pixel[:, 0], vpls.pixel[:, 1]])
+        vpl_triangle = vpls.triangle
     use_rays, info["visibility"] = decide_indirect_visibility(
         options, occluder, occluder_missing, (texels.position, texels.geometric_normal, texels.texel_triangle),
         (position, normal, vpl_triangle), weight)
@@ -142,25 +218,24 @@ def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, o
     if method in ("intensity", "distance", "tree", "auto"):
         texel_position = frame.to_local(texels.position)
         leaf_pixels = options.leaf_pixels or LEAF_PIXELS
-        tree = build_light_tree(position, normal, weight, used(vpls.area), used(vpls.view), used(vpls.pixel), frame,
-                                leaf_pixels, ray_targets=use_rays)
+        tree = build_light_tree(position, normal, weight, vpls.area, vpls.view, vpls.pixel, frame, leaf_pixels,
+                                ray_targets=use_rays)
         tile_texels = options.tile_texels or TILE_TEXELS
         tiles = build_texel_tiles(texel_position, texels.normal, texels.instance, tile_texels)
         info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1,
                         "leaf_pixels": leaf_pixels, "tiles": int(len(tiles.radius)), "tile_texels": tile_texels}
     if method == "auto":
-        method, info["auto"] = choose_method(texels, texel_position, tree, tiles, frame, options, int(reflects.sum()))
+        method, info["auto"] = choose_method(texels, texel_position, tree, tiles, frame, options, len(vpls))
     info["method"] = method
     if use_rays:  # the rays that decided; evaluation adds its own
         info["visibility"]["rays"] = occluder.rays - rays_before
         info["visibility"]["ray_seconds"] = round(occluder.seconds - seconds_before, 4)
     if method == "naive":
-        info["pairs_evaluated"] = int(texels.count) * int(light_gbuffers.triangle.size)
-        return IndirectPlan(method, options, frame, texels, info, naive=(light_gbuffers, all_weight))
+        info["pairs_evaluated"] = int(texels.count) * int(naive[0].triangle.size)
+        return IndirectPlan(method, options, frame, texels, info, naive=naive)
     if method == "exact":
-        info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
-        return IndirectPlan(method, options, frame, texels, info,
-                            vpls=VplArrays(position, normal, weight, used(vpls.area)))
+        info["pairs_evaluated"] = int(texels.count) * len(vpls)
+        return IndirectPlan(method, options, frame, texels, info, vpls=VplArrays(position, normal, weight, vpls.area))
     return IndirectPlan(method, options, frame, texels, info, tree=tree, tiles=tiles, texel_position=texel_position,
                         occluder=occluder if use_rays else None,
                         vpl_triangle=vpl_triangle[tree.order] if use_rays else None)

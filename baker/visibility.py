@@ -235,7 +235,8 @@ def decide_indirect_visibility(options, occluder, missing, texel_points, vpl_poi
     carries_light(texel_position[texel], texel_normal[texel], vpl_position[vpl], vpl_normal[vpl], carries)
     cos_texel = np.einsum("nc,nc->n", texel_normal[texel], offset)
     cos_vpl = -np.einsum("nc,nc->n", vpl_normal[vpl], offset)
-    light = (cos_texel * cos_vpl / np.maximum(np.einsum("nc,nc->n", offset, offset), 1e-300) ** 2)[carries]
+    d2 = np.einsum("nc,nc->n", offset, offset)[carries]  # > 0: a path that carries light has length
+    light = (cos_texel * cos_vpl)[carries] / np.maximum(d2 * d2, 1e-300)
     texel, vpl = texel[carries], vpl[carries]
     blocked = occluder.blocked(texel_position[texel], texel_normal[texel], vpl_position[vpl], vpl_normal[vpl],
                                texel_triangle[texel], vpl_triangle[vpl])
