@@ -5,7 +5,7 @@ Names: animations_at_rest_pose, skins_at_rest_pose, morph_targets_ignored,
 transmission_approximated, diffuse_extension_ignored, emission_not_baked, unlit_baked_as_lit,
 primitives_not_baked, non_finite_triangles_dropped, other_scenes_not_baked,
 lightmap_uvs_replaced, few_texels_per_chart, atlas_mostly_unused, double_sided_back_lit (and,
-from other stages, embree_missing, baked_glb).
+from other stages, embree_missing, baked_glb, double_sided_bounces_front_only, bounces_capped).
 """
 
 from __future__ import annotations
@@ -51,8 +51,9 @@ def _names(items, most: int = 4) -> str:
     return shown + (f" and {len(items) - most} more" if len(items) > most else "")
 
 
-def scene_warnings(scene) -> list[dict]:
-    """Warnings about the asset itself: what baker does not read, or reads approximately."""
+def scene_warnings(scene, emission_off: str | None = None) -> list[dict]:
+    """Warnings about the asset itself: what baker does not read, or reads approximately;
+    emission_off: why this bake leaves the emitting materials' light out (None: it bakes it)."""
     gltf = scene.document.gltf
     out = []
     animations = gltf.get("animations", [])
@@ -91,10 +92,10 @@ def scene_warnings(scene) -> list[dict]:
             out.append(warning("diffuse_extension_ignored", (
                 f"{name} of material(s) {_names(users)} not read ({why}): baker bakes baseColor x COLOR_0 alone")))
     emissive = [m.name for m in materials if m.emissive]
-    if emissive:
+    if emissive and emission_off:
         out.append(warning("emission_not_baked", (
-            f"material(s) {_names(emissive)} emit light (emissiveFactor / emissiveTexture), which baker does not bake: "
-            "their light is not in the lightmap")))
+            f"material(s) {_names(emissive)} emit light (emissiveFactor / emissiveTexture), which this bake leaves out "
+            f"({emission_off}): their light is not in the lightmap")))
     unlit = [m.name for m in materials if "KHR_materials_unlit" in m.extensions]
     if unlit:
         out.append(warning("unlit_baked_as_lit", (

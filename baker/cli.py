@@ -85,10 +85,18 @@ def add_option_flags(parser: argparse.ArgumentParser, options_class=BakeOptions,
             parser.add_argument(f"--no-{name}" if f.default else f"--{name}", dest=f.name,
                                 action="store_false" if f.default else "store_true", help=help_text, **unset)
         else:
-            kind = {"float": float, "float | None": float, "str": str}.get(f.type, int)
+            kind = {"float": float, "float | None": float, "str": str, "int | str": _count_or_word}.get(f.type, int)
             default = "" if f.default is None else f" (default {f.default})"
             parser.add_argument(f"--{name}", dest=f.name, type=kind, help=help_text + default,
                                 choices=f.metadata.get("choices"), **(unset or {"default": f.default}))
+
+
+def _count_or_word(text: str) -> int | str:
+    """An integer, or a word such as --bounces' auto (BakeOptions.validated checks which words)."""
+    try:
+        return int(text)
+    except ValueError:
+        return text
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -140,8 +148,8 @@ def _run(argv) -> int:
     if args.preview is not None and args.preview.suffix.lower() != ".png":
         raise OptionsError(f"--preview must name a .png file, got {args.preview}")
     check_output_paths(args.out, out_mesh, args.report, args.preview)
-    if args.compare_reference and (options.bounces == 1 or options.falloff != "physical"):
-        raise OptionsError("--compare-reference compares two physical bounces (--bounces 2, --falloff physical)")
+    if args.compare_reference and options.falloff != "physical":
+        raise OptionsError("--compare-reference compares physical light (--falloff physical)")
     if args.reference_samples < 2:
         raise OptionsError(f"--reference-samples must be at least 2, got {args.reference_samples}")
     if args.reference_texels < 0:

@@ -44,9 +44,9 @@ _MESHOPT = "EXT_meshopt_compression"
 _DECLARATION_ONLY = ("KHR_mesh_quantization",)
 
 STORES = "irradiance E (linear RGB, W/m^2; not multiplied by albedo); outgoing radiance = albedo / pi * E"
-CONTENTS = {"all": "direct + indirect irradiance (two bounces)",
-            "indirect": "indirect irradiance alone (the second bounce): draw direct light and shadows "
-                        "in real time"}
+CONTENTS = {"all": "direct + indirect irradiance (every bounce baked, emitting surfaces' light included)",
+            "indirect": "indirect irradiance alone (every bounce after the lights' direct light, and the light "
+                        "emitting surfaces send): draw direct light and shadows in real time"}
 
 
 @dataclass(frozen=True)

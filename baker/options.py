@@ -19,6 +19,8 @@ SHADOWS = ("auto", "shadowmap", "embree")
 LIGHTMAP_CONTENTS = ("all", "indirect")
 BAKE_INTO = ("lightmap", "basecolor")
 ATLAS_LAYOUTS = ("auto", "shared", "per-mesh")
+EMISSIVE = ("on", "off")
+MAX_BOUNCES = 100
 
 
 @dataclass(frozen=True)
@@ -70,10 +72,18 @@ class BakeOptions:
         default=0.5,
         metadata={"help": "depth tolerance of the shadow test, in light-pixel footprints"},
     )
-    bounces: int = field(
+    bounces: int | str = field(
         default=2,
-        metadata={"help": "1: direct light only; 2: plus the second bounce (the indirect gather)",
-                  "choices": (1, 2)},
+        metadata={"help": "1: direct light only; 2: plus the second bounce (the light images' VPLs gathered); N up "
+                  f"to {MAX_BOUNCES}: each texel's reflected light gathered again, N - 2 more times; auto: until a "
+                  "bounce adds less than --tolerance of the lightmap's total light (and the bounces after it would "
+                  "too)"},
+    )
+    emissive: str = field(
+        default="on",
+        metadata={"help": "on: emitting materials (emissiveFactor x emissiveTexture x KHR_materials_emissive_strength, "
+                  "read as W/m^2/sr) light the scene as emitter VPLs, and their light bounces like any other; off: "
+                  "their emission is left out (a warning says so)", "choices": EMISSIVE},
     )
     gather: str = field(
         default="auto",
@@ -198,7 +208,13 @@ class BakeOptions:
         _require(
             0 <= self.shadow_bias <= 16, f"--shadow-bias must be 0 to 16, got {self.shadow_bias}"
         )
-        _require(self.bounces in (1, 2), f"--bounces must be 1 or 2, got {self.bounces}")
+        _require(self.bounces == "auto" or (isinstance(self.bounces, int) and not isinstance(self.bounces, bool)
+                                            and 1 <= self.bounces <= MAX_BOUNCES),
+                 f"--bounces must be an integer from 1 to {MAX_BOUNCES} or auto, got {self.bounces!r}")
+        _require(self.emissive in EMISSIVE, f"--emissive must be on or off, got {self.emissive!r}")
+        _require(self.falloff == "physical" or self.bounces in (1, 2),
+                 f"--bounces {self.bounces} sends the texels' reflected light on, in watts: it needs --falloff "
+                 "physical (seed mode has no radiometry)")
         _require(self.gather in GATHERS, f"--gather must be one of {', '.join(GATHERS)}, got {self.gather!r}")
         _require(0 <= self.tolerance <= 1, f"--tolerance must be 0 to 1, got {self.tolerance}")
         _require(0 <= self.tolerance_floor <= 1, f"--tolerance-floor must be 0 to 1, got {self.tolerance_floor}")
@@ -224,8 +240,9 @@ class BakeOptions:
             _require(0 < self.nc < float("inf"), f"--nc must be a positive number, got {self.nc}")
         _require(self.lightmap_content in LIGHTMAP_CONTENTS,
                  f"--lightmap-content must be all or indirect, got {self.lightmap_content!r}")
-        _require(self.lightmap_content == "all" or self.bounces == 2,
-                 "--lightmap-content indirect is the second bounce: it needs --bounces 2")
+        _require(self.lightmap_content == "all" or self.bounces != 1,
+                 "--lightmap-content indirect is the light beyond the lights' direct light: it needs --bounces 2 "
+                 "or more")
         return self
 
     def as_dict(self) -> dict:
@@ -277,7 +294,8 @@ class OutputOptions:
     def validated(self, options: BakeOptions) -> "OutputOptions":
         """Return self when every option is in range and fits the bake `options`; raise
         OptionsError naming the first that is not."""
-        _require(not self.error_images or options.bounces == 2, "--error-images needs the second bounce (--bounces 2)")
+        _require(not self.error_images or options.bounces != 1,
+                 "--error-images needs the second bounce (--bounces 2 or more)")
         _require(self.bake_into in BAKE_INTO, f"--bake-into must be lightmap or basecolor, got {self.bake_into!r}")
         if self.exposure is not None:
             _require(0 < self.exposure < float("inf"), f"--exposure must be a positive number, got {self.exposure}")

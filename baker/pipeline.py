@@ -23,9 +23,10 @@ from .dilate import dilate
 from .direct import direct_light
 from .asset_warnings import back_lit_warnings, layout_warnings, scene_warnings, warning, warning_line
 from .atomic import atomic_path
-from .errors import BakeError, BakeWarning, ExportError, OptionsError, UnwrapError
+from .errors import BakeError, BakeWarning, ExportError, OptionsError, SceneError, UnwrapError
 from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
                      write_preview_png, write_report)
+from .bounces import BounceLight, emitted_light, error_report, run_bounces
 from .gather import (IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light, plan_indirect,
                      with_measured_approximation)
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
@@ -35,6 +36,7 @@ from .light_gbuffer import LightGBuffers, build_light_gbuffers
 from .lightmap_png import decode_rgbe, read_png_rgba, relative_error, rgbe_png_bytes
 from .options import BakeOptions, OutputOptions
 from .scene import Scene, load_scene
+from .surface_vpls import emitter_vpls, texel_vpls
 from .unwrap import Atlas, AtlasPage, unwrap
 from .visibility import Occluder, embree_missing
 
@@ -48,19 +50,20 @@ class BakeResult:
     atlas: Atlas
     texels: TexelGBuffer
     light_gbuffers: LightGBuffers
-    direct: np.ndarray  # (N, 3) float64 direct irradiance per covered texel
-    indirect: np.ndarray  # (N, 3) float64 second-bounce irradiance per covered texel
-    indirect_bound: np.ndarray  # (N,) float64 certified bound of the tree's approximation (channel sum)
-    indirect_unoccluded: np.ndarray  # (N,) float64 the unoccluded second bounce that bound is about (channel sum)
+    direct: np.ndarray  # (N, 3) float64 the punctual lights' direct irradiance per covered texel
+    indirect: np.ndarray  # (N, 3) float64 the rest per covered texel: emitting surfaces' light and every bounce
+    indirect_bound: np.ndarray  # (N,) float64 certified bound of the tree's approximation (channel sum), every bounce
+    indirect_unoccluded: np.ndarray  # (N,) float64 the unoccluded light that bound is about (channel sum)
     visibility_error: np.ndarray  # (N,) float64 estimated error of the visibility rays (channel sum; 0 without)
     lightmap: np.ndarray  # (H, W, 3) float64 irradiance (direct + indirect, or indirect: the
     #                      options' lightmap_content), dilated into the padding
     report: dict = field(default_factory=dict)
+    bounces: tuple[BounceLight, ...] = ()  # the light bounce by bounce (bounces.py), direct first
 
 
 # Share of the bake's run time each stage usually takes, for the progress fraction.
 _STAGES = (("load", 0.02), ("unwrap", 0.05), ("texel_gbuffer", 0.05), ("light_gbuffers", 0.08),
-           ("direct", 0.05), ("indirect", 0.7), ("dilate", 0.05))
+           ("direct", 0.05), ("emission", 0.1), ("indirect", 0.6), ("bounces", 0.3), ("dilate", 0.05))
 
 
 class _Timer:
@@ -72,6 +75,15 @@ class _Timer:
         self.done = 0.0
         weights = {name: w for name, w in _STAGES if name not in skipped}
         self.weights = {name: w / sum(weights.values()) for name, w in weights.items()}
+
+    def skip(self, name: str) -> None:
+        """Stage `name` will not run after all: the stages still to run share its weight."""
+        weight = self.weights.pop(name, 0.0)
+        left = sum(w for stage, w in self.weights.items() if stage not in self.timings)
+        if weight and left > 0:
+            for stage in self.weights:
+                if stage not in self.timings:
+                    self.weights[stage] *= (left + weight) / left
 
     @contextlib.contextmanager
     def stage(self, name: str):
@@ -92,20 +104,26 @@ class _Timer:
 
 def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
          progress: Progress | None = None, extra_lights=()) -> BakeResult:
-    """Bake the asset at `path` into a lightmap of direct plus (bounces 2) indirect irradiance.
+    """Bake the asset at `path` into a lightmap of direct light plus, with options.bounces, the
+    indirect light of every bounce asked for (bounces.py), emitting surfaces' light included.
 
     Lights from `lights_file` (JSON, see lights.load_lights_file) and `extra_lights` (its
     "lights" entries as plain data) are added to the asset's own."""
     options = options.validated()
-    timer = _Timer(progress, skipped=("indirect",) if options.bounces == 1 else ())
+    timer = _Timer(progress, skipped=_skipped_stages(options))
     prepared, occluder, occluder_missing = _up_to_second_bounce(path, options, lights_file, extra_lights, timer)
-    second = _no_second_bounce(prepared)
-    if options.bounces == 2:
+    second = None
+    if options.bounces != 1:
         with timer.stage("indirect") as stage_progress:
             second = indirect_light(prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options,
                                     prepared.scene.bounds, progress=stage_progress, occluder=occluder,
-                                    occluder_missing=occluder_missing)
-    return _finished(prepared, second, timer)
+                                    occluder_missing=occluder_missing, surface_vpls=_emitted_texel_vpls(prepared))
+    return _finished(prepared, second, timer, occluder, occluder_missing)
+
+
+def _skipped_stages(options: BakeOptions) -> tuple[str, ...]:
+    """Stages a bake with these options never runs, for the progress fraction."""
+    return (("indirect",) if options.bounces == 1 else ()) + (("bounces",) if options.bounces in (1, 2) else ())
 
 
 @dataclass(frozen=True)
@@ -113,7 +131,7 @@ class PreparedBake:
     """A bake up to its second bounce, which `plan` describes (None with --bounces 1) but
     nobody has evaluated: prepare_bake makes it, the plan's parts are evaluated wherever
     (gather.evaluate_indirect), and finish_bake makes the BakeResult of them, identical to
-    bake()'s."""
+    bake()'s (the bounces after the second run there, bounces.py)."""
 
     path: str | Path  # as bake() was given it
     options: BakeOptions
@@ -127,6 +145,10 @@ class PreparedBake:
     plan: IndirectPlan | None = None
     back_direct: tuple = ()  # (rows (n,), (n,) direct irradiance on the back of the double-sided texels)
     warnings: tuple = ()  # what the stages so far left out or approximated (asset_warnings.warning entries)
+    emission: SecondBounce | None = None  # bounce 1 of the emitting surfaces' light; None: nothing emits
+    emitters: dict | None = None  # the report's count of emitter VPLs; None where none were made
+    occluder: object = None  # the visibility.Occluder the bounces after the second cast rays through, or None
+    occluder_missing: str | None = None  # why there is none
 
 
 def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
@@ -139,7 +161,7 @@ def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_
         return prepared
     with timer.stage("indirect"):
         plan = plan_indirect(prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options,
-                             prepared.scene.bounds, occluder, occluder_missing)
+                             prepared.scene.bounds, occluder, occluder_missing, _emitted_texel_vpls(prepared))
     return dataclasses.replace(prepared, plan=plan, timings=dict(timer.timings))
 
 
@@ -148,19 +170,31 @@ def finish_bake(prepared: PreparedBake, parts: list[IndirectPart], seconds: floa
     gather.indirect_parts), which took `seconds` (added to the indirect stage's time)."""
     timer = _Timer(None)
     timer.timings.update(prepared.timings)
-    second = _no_second_bounce(prepared)
+    second = None
     if prepared.plan is not None:
         second = with_measured_approximation(prepared.plan, assemble_indirect(prepared.plan, parts))
         second.info["evaluated_in_parts"] = len(parts)
         timer.timings["indirect"] = round(timer.timings["indirect"] + seconds, 4)
-    return _finished(prepared, second, timer)
+    return _finished(prepared, second, timer, prepared.occluder, prepared.occluder_missing)
+
+
+def _emitted_texel_vpls(prepared: PreparedBake):
+    """The texel VPLs of the emitting surfaces' light (bounce 1), for the second bounce's
+    gather beside the light images' VPLs (their views after the light views); None without."""
+    if prepared.emission is None:
+        return None
+    return texel_vpls(prepared.texels, prepared.emission.irradiance, view_base=len(prepared.light_gbuffers.views))
 
 
 def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
     """(PreparedBake without a plan, occluder or None, why there is none): the stages before
-    the second bounce."""
+    the second bounce, the emitting surfaces' light included."""
     with timer.stage("load"):
         scene = load_scene(path, lights_file, extra_lights)
+    emission_off = _emission_off(scene, options)
+    if not scene.lights and (emission_off or not _emits(scene)):
+        raise SceneError(f"{scene.source.name}: the asset has no light (KHR_lights_punctual, or emissive materials "
+                         "with --emissive on); add some with --lights FILE")
     with timer.stage("unwrap"):
         atlas = unwrap(scene, options)
         soup = build_soup(scene, atlas)
@@ -171,22 +205,67 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
             raise UnwrapError(f"{scene.source.name}: a {atlas.width}x{atlas.height} lightmap is too small for its "
                               "charts (no texel is covered); raise --resolution")
         raise UnwrapError(f"{scene.source.name}: no lightmap texel is covered by any triangle (degenerate UVs)")
-    second_bounce = options.bounces == 2
+    emitters, emitter_counts = (None, None) if emission_off else emitter_vpls(soup, texels)
+    if not scene.lights and emitters is None:
+        raise SceneError(f"{scene.source.name}: the asset has no light: no KHR_lights_punctual light, and its "
+                         "emissive materials cover no area; add some with --lights FILE")
+    second_bounce = options.bounces != 1
     with timer.stage("light_gbuffers"):
         light_gbuffers = build_light_gbuffers(scene.lights, soup, scene.bounds, options, with_vpls=second_bounce)
-    occluder, occluder_missing, notes = _occluder(soup, scene, options, second_bounce)
+    occluder, occluder_missing, notes = _occluder(soup, scene, options, second_bounce or emitters is not None)
     with timer.stage("direct"):
         direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
         back_direct = _back_direct(texels, soup, scene, light_gbuffers, options, occluder)
+    emission = None
+    if emitters is None:
+        timer.skip("emission")
+    else:
+        with timer.stage("emission") as stage_progress:
+            emission = emitted_light(texels, emitters, options, scene.bounds, stage_progress, occluder,
+                                     occluder_missing)
     shadows = {"direct_shadows": "embree" if occluder is not None and options.direct_shadows != "shadowmap"
                else "shadowmap",
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
-    found = notes + scene_warnings(scene) + layout_warnings(scene, atlas, texels, options.padding)
+    found = (notes + scene_warnings(scene, emission_off) + layout_warnings(scene, atlas, texels, options.padding)
+             + _front_only_warnings(scene, options))
     prepared = PreparedBake(path, options, scene, atlas, texels, light_gbuffers, direct, shadows,
-                            dict(timer.timings), back_direct=back_direct, warnings=tuple(found))
+                            dict(timer.timings), back_direct=back_direct, warnings=tuple(found), emission=emission,
+                            emitters=emitter_counts, occluder=occluder, occluder_missing=occluder_missing)
     return prepared, occluder, occluder_missing
+
+
+def _emits(scene: Scene) -> bool:
+    """Does a material the scene's meshes use emit light?"""
+    return any(scene.materials[inst.material].emissive for inst in scene.instances)
+
+
+def _emission_off(scene: Scene, options: BakeOptions) -> str | None:
+    """Why the emitting materials' light is left out of this bake, or None where it is baked
+    (or nothing emits)."""
+    if not _emits(scene):
+        return None
+    if options.emissive == "off":
+        return "--emissive off"
+    if options.falloff != "physical":
+        return "--falloff seed has no radiometry to read emission in"
+    return None
+
+
+def _front_only_warnings(scene: Scene, options: BakeOptions) -> list[dict]:
+    """After the second bounce the texels' light bounces on from their front faces alone (the
+    lightmap holds the front): a warning where double-sided surfaces lose their backs' share."""
+    if options.bounces in (1, 2):
+        return []
+    sided = sorted({scene.materials[inst.material].name for inst in scene.instances
+                    if scene.materials[inst.material].double_sided})
+    if not sided:
+        return []
+    names = ", ".join(f"'{n}'" for n in sided[:4]) + (f" and {len(sided) - 4} more" if len(sided) > 4 else "")
+    return [warning("double_sided_bounces_front_only", (
+        f"double-sided material(s) {names}: after the second bounce the light their texels reflect on is their "
+        "front face's alone (the lightmap holds the front), so their backs' share of the later bounces is left out"))]
 
 
 def _back_direct(texels, soup, scene, light_gbuffers, options, occluder) -> tuple:
@@ -195,34 +274,37 @@ def _back_direct(texels, soup, scene, light_gbuffers, options, occluder) -> tupl
     rows = np.flatnonzero(soup.double_sided[texels.texel_triangle])
     if not len(rows):
         return ()
-    backs = dataclasses.replace(texels, texel_index=texels.texel_index[rows], position=texels.position[rows],
-                                normal=-texels.normal[rows], geometric_normal=-texels.geometric_normal[rows],
-                                albedo=texels.albedo[rows], instance=texels.instance[rows])
+    picked = texels.rows(rows)
+    backs = dataclasses.replace(picked, normal=-picked.normal, geometric_normal=-picked.geometric_normal)
     return rows, direct_light(backs, scene.lights, light_gbuffers, options, scene.extent, occluder).sum(axis=1)
 
 
-def _no_second_bounce(prepared) -> SecondBounce:
-    """The second bounce of a bake with --bounces 1: nothing."""
-    count = prepared.texels.count
-    nothing = np.zeros(count)
-    return SecondBounce(np.zeros((count, 3)), nothing, nothing, nothing,
-                        {"skipped": "--bounces 1: no VPLs built, no gather"})
-
-
-def _finished(prepared, second: SecondBounce, timer) -> BakeResult:
-    """The stages after the second bounce, and the report."""
+def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_missing) -> BakeResult:
+    """The bounces after the second, the stages after them, and the report."""
     scene, texels, direct, options = prepared.scene, prepared.texels, prepared.direct, prepared.options
-    indirect, gather_info = second.irradiance, second.info
+    seconds = {"direct": timer.timings.get("direct", 0.0), "emission": timer.timings.get("emission", 0.0),
+               "second": timer.timings.get("indirect", 0.0)}
+    if options.bounces in (1, 2):
+        bounces = run_bounces(texels, direct, prepared.emission, second, options, scene.bounds, seconds,
+                              emitters=prepared.emitters)
+    else:
+        with timer.stage("bounces") as stage_progress:
+            bounces = run_bounces(texels, direct, prepared.emission, second, options, scene.bounds, seconds,
+                                  occluder, occluder_missing, stage_progress, prepared.emitters)
+    indirect = bounces.total.irradiance
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
     stored = indirect if options.lightmap_content == "indirect" else total
     with timer.stage("dilate"):
         lightmap, dilated = _dilate_pages(texels.to_image(stored), texels.covered, prepared.atlas)
-    if options.bounces == 2:
+    if second is None:
+        gather_info = {"skipped": "--bounces 1: no VPLs of the light images built, no second bounce"}
+    else:
+        gather_info = second.info
         gather_info["error"] = error_report(second)
     report = _report(prepared.path, options, scene, prepared.atlas, texels, prepared.light_gbuffers, direct,
-                     indirect, gather_info, dilated, timer.timings)
+                     indirect, gather_info, dilated, timer.timings, bounces.info)
     report["direct_light"] = prepared.shadows
     report["lightmap"]["content"] = CONTENTS[options.lightmap_content]
     found = list(prepared.atlas.notes) + list(prepared.warnings)
@@ -230,11 +312,13 @@ def _finished(prepared, second: SecondBounce, timer) -> BakeResult:
         rows, back = prepared.back_direct
         back_lit, report["double_sided"] = back_lit_warnings(scene, texels, rows, back, total[rows].sum(axis=1))
         found += back_lit
+    if bounces.info["stopped"].startswith("auto: stopped at the most"):
+        found.append(warning("bounces_capped", bounces.info["stopped"]))
     report["warnings"] = found
     for entry in found:
         warnings.warn(warning_line(entry), BakeWarning, stacklevel=3)
-    return BakeResult(scene, prepared.atlas, texels, prepared.light_gbuffers, direct, indirect, second.bound,
-                      second.unoccluded, second.visibility_error, lightmap, report)
+    return BakeResult(scene, prepared.atlas, texels, prepared.light_gbuffers, direct, indirect, bounces.total.bound,
+                      bounces.total.unoccluded, bounces.total.visibility_error, lightmap, report, bounces.light)
 
 
 def _dilate_pages(image: np.ndarray, covered: np.ndarray, atlas: Atlas) -> tuple[np.ndarray, int]:
@@ -340,7 +424,7 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
             mask = result.texels.to_image((result.indirect_bound > 0)[:, None].astype(np.float64))
             write_mask_png(outputs.enter_context(atomic_path(mask_path)), mask[:, :, 0] > 0)
             estimate = _relative(result.visibility_error, result.indirect.sum(axis=1))
-            rays = "visibility_estimate" in result.report["second_bounce"].get("error", {})
+            rays = "visibility_estimate" in result.report["bounces"]["error"]
             write_exr(outputs.enter_context(atomic_path(visibility_path)), result.texels.to_image(estimate[:, None]),
                       "float", {"baker:quantity": "estimated visibility error / second-bounce irradiance (channels "
                                                   "added; not certified)" if rays else
@@ -402,51 +486,6 @@ def check_output_paths(*paths: str | Path | None) -> None:
             raise ExportError(f"{path}: the folder {path.parent} does not exist")
 
 
-def error_report(second: SecondBounce) -> dict:
-    """What is known of the second bounce's error, per texel: certified, the tree's
-    approximation relative to the unoccluded sum it bounds (and that approximation's error
-    measured on a sample of texels); estimated, visibility's, relative to the (visible) second
-    bounce. Texels without light are left out of both; texels darker
-    than the tree's tolerance floor, which it holds to the floor absolutely, are counted apart."""
-    unoccluded, bound = second.unoccluded, second.bound
-    floor = second.info.get("tolerance_floor_irradiance", 0.0)
-    above = unoccluded > max(floor, 0.0)
-    relative = bound[above] / unoccluded[above]
-    below = (unoccluded > 0) & ~above
-    certified = {
-        "covers": "the tree gather's approximation of the unoccluded second bounce (no visibility): the sum of "
-                  "the intervals of every node it approximated, in exact arithmetic (the float32 evaluation adds "
-                  "its rounding, measured under 1e-5 of a texel's value); a worst case: "
-                  "approximation_measured is the error itself on a sample of texels",
-        "relative_to": "each texel's unoccluded second bounce",
-        "mean_relative": float(relative.mean()) if relative.size else 0.0,
-        "p95_relative": float(np.quantile(relative, 0.95)) if relative.size else 0.0,
-        "max_relative": float(relative.max()) if relative.size else 0.0,
-        "texels_with_approximation": int((bound > 0).sum()),
-    }
-    if below.any():
-        certified["texels_below_floor"] = int(below.sum())
-        certified["max_below_floor_relative_to_floor"] = float(bound[below].max() / floor)
-    report = {"certified": certified}
-    if "approximation_measured" in second.info:
-        report["approximation_measured"] = second.info["approximation_measured"]
-    visible = second.irradiance.sum(axis=1)
-    seen = visible > 0
-    if second.info.get("visibility", {}).get("mode") == "embree":
-        relative = second.visibility_error[seen] / visible[seen]
-        report["visibility_estimate"] = {
-            "covers": "the visibility rays' error, estimated (not certified): where a tile's probe rays agree "
-                      "on a node, the share of its light they may misjudge, from how many of the tile's nodes its "
-                      "texels see in different shares; where they disagree, the expected squared error of each "
-                      "texel's share of rays; both scaled to what a traced sample of the bake measured",
-            "relative_to": "each texel's second bounce (with visibility)",
-            "mean_relative": float(relative.mean()) if relative.size else 0.0,
-            "p95_relative": float(np.quantile(relative, 0.95)) if relative.size else 0.0,
-            "texels_fully_blocked": int(((unoccluded > 0) & ~seen).sum()),
-            "calibration": second.info["visibility"].get("estimate_calibration")}
-    return report
-
-
 def _pages_report(scene, atlas, texels) -> list[dict]:
     """Every page of the atlas: its name, size, covered texels and the primitives (mesh
     instances, by name) that read it."""
@@ -460,12 +499,17 @@ def _pages_report(scene, atlas, texels) -> list[dict]:
 
 
 def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
-            dilated, timings) -> dict:
+            dilated, timings, bounces: dict) -> dict:
     total = direct + indirect
     lit = total.max(axis=1) > 0
     skipped = []
     if "skipped" in gather_info:
         skipped.append({"what": "second bounce", "why": gather_info["skipped"]})
+    if "emitters" not in bounces:
+        why = ("no material the meshes use emits light" if not _emits(scene) else _emission_off(scene, options))
+        skipped.append({"what": "emitting surfaces' light", "why": why})
+    if options.bounces != 1:
+        skipped.append({"what": f"bounces after bounce {bounces['done']}", "why": bounces["stopped"]})
     for why, count in gather_info.get("vpls_skipped", {}).items():
         if count:
             skipped.append({"what": f"{count} VPLs", "why": why})
@@ -487,7 +531,7 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
         "asset": str(path),
         "options": options.as_dict(),
         "options_digest": options.digest(),
-        "bounces": options.bounces,
+        "bounces": bounces,
         "second_bounce": dict(gather_info, seconds=timings.get("indirect", 0.0)),
         "scene": {
             "triangles": scene.triangle_count,

@@ -114,11 +114,6 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None, extra_li
             raise SceneError(f"{doc.path.name}: every one of its {stats['non_finite_triangles_skipped']} triangles "
                              "touches a vertex whose position is NaN or infinite: nothing finite is left to bake")
         raise SceneError(f"{doc.path.name}: the asset has no triangles to bake")
-    if not lights:
-        raise SceneError(
-            f"{doc.path.name}: the asset has no light (KHR_lights_punctual); "
-            "add some with --lights FILE"
-        )
     used = [inst.positions[np.unique(inst.triangles)] for inst in instances]
     mins = np.min([points.min(0) for points in used], 0)
     maxs = np.max([points.max(0) for points in used], 0)

@@ -223,13 +223,14 @@ def test_bake_modes_run_from_the_command_line(tmp_path, flags):
 
 
 def test_bad_mode_options_are_one_line_errors(tmp_path, capsys):
-    for flags in (["--gather", "fast"], ["--bounces", "3"], ["--exp", "0"], ["--nc", "-1"]):
+    for flags in (["--gather", "fast"], ["--bounces", "0"], ["--bounces", "101"], ["--bounces", "many"], ["--exp", "0"],
+                  ["--nc", "-1"], ["--emissive", "maybe"], ["--bounces", "3", "--falloff", "seed"]):
         assert main([str(ASSETS / "cornell_box.glb"), "--out", str(tmp_path / "lm.exr"), *flags]) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("bounces", [1, 2])
+@pytest.mark.parametrize("bounces", [1, 2, 3])
 def test_progress_reports_every_stage_in_order(bounces):
     import baker
 
@@ -239,8 +240,8 @@ def test_progress_reports_every_stage_in_order(bounces):
     fractions = [fraction for _, fraction, _ in calls]
     assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
     done = [stage for stage, _, message in calls if message.startswith("done")]
-    expected = ["load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "indirect", "dilate"]
-    assert done == [s for s in expected if bounces == 2 or s != "indirect"]
+    expected = ["load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "indirect", "bounces", "dilate"]
+    assert done == [s for s in expected if (bounces >= 2 or s != "indirect") and (bounces >= 3 or s != "bounces")]
 
 
 def test_without_embreex_auto_warns_and_bakes_and_an_explicit_embree_fails(tmp_path, monkeypatch, capsys):

@@ -18,7 +18,8 @@ from baker.cli import main
 from baker.export import read_exr
 
 BAKE = [sys.executable, "-m", "baker"]
-# cornell_box: the tree with visibility rays, split in 3; spot_room: the exact sum, split in 2;
+# cornell_box: the tree with visibility rays, split in 3, and a third bounce (baked by the task that
+# assembles the second); spot_room: the exact sum, split in 2;
 # cube_lights (24 light views, the tree without rays) and two_rooms: one task each.
 MANIFEST = """
 [defaults]
@@ -30,6 +31,7 @@ input = "in"
 [[asset]]
 input = "in/cornell_box.glb"
 split_texels = 3
+bounces = 3
 [[asset]]
 input = "in/spot_room.glb"
 gather = "exact"
@@ -72,6 +74,8 @@ def check_cluster_bake(out: Path, summary: Path, local: dict) -> dict:
         assert second_bounce.get("evaluated_in_parts") == SPLIT.get(stem), stem
     assert entries["spot_room"]["methods"]["second_bounce"] == "exact"
     assert entries["cornell_box"]["methods"]["indirect_visibility"] == "embree"
+    bounces = json.loads((out / "cornell_box" / "report.json").read_text())["bounces"]
+    assert bounces["done"] == 3 and bounces["per_bounce"][-1]["visibility"] == "embree"
     return entries
 
 

@@ -11,7 +11,8 @@ An asset with split_texels N > 1 is N + 3 tasks instead: `prepare` runs the bake
 second bounce and plans it (pipeline.prepare_bake: the light trees, texel tiles, method and
 visibility, built once), `plan` takes the plan out of it, N `part` tasks each evaluate one
 share of the texel tiles (gather.indirect_parts), the plan sent to every worker that runs
-one, and `finish` assembles the parts, dilates and writes the outputs as a whole bake does.
+one, and `finish` assembles the parts, bakes the bounces after the second (each needs the one
+before it whole), dilates and writes the outputs as a whole bake does.
 The lightmap is the whole bake's, bit for bit (tests/test_cluster.py).
 
 dask.distributed is imported only here, when a batch asks for a cluster.

@@ -164,10 +164,12 @@ def _checked_value(key, value, where, base):
             raise OptionsError(f"{where}: split_texels must be an integer from 1 to {MAX_SPLIT}, got {value!r}")
         return value
     kind = (_BAKE_FIELDS.get(key) or _OUTPUT_FIELDS[key]).type
-    ok = {"bool": isinstance(value, bool), "int": _is_int(value), "str": isinstance(value, str)}.get(
+    ok = {"bool": isinstance(value, bool), "int": _is_int(value), "str": isinstance(value, str),
+          "int | str": _is_int(value) or isinstance(value, str)}.get(
         kind, (_is_int(value) or isinstance(value, float)))  # float, float | None
     if not ok:
-        wanted = {"bool": "true or false", "int": "an integer", "str": "a string"}.get(kind, "a number")
+        wanted = {"bool": "true or false", "int": "an integer", "str": "a string",
+                  "int | str": "an integer or a word"}.get(kind, "a number")
         raise OptionsError(f"{where}: {key} must be {wanted}, got {value!r}")
     return float(value) if kind.startswith("float") else value
 

@@ -82,8 +82,10 @@ def asset_summary(job: AssetJob, status: str, seconds: float, report: dict) -> d
             "direct_shadows": report.get("direct_light", {}).get("direct_shadows"),
             "uv_source": report.get("lightmap", {}).get("uv_source"),
             "lightmap_format": report.get("outputs", {}).get("lightmap_format"),
+            "bounces": report.get("bounces", {}).get("done"),
         },
         "second_bounce_error": second.get("error"),  # certified bound and visibility estimate
+        "bounces_error": report.get("bounces", {}).get("error"),  # the same, over every bounce
         "error": None,
         "warnings": [warning_line(w) if isinstance(w, dict) else w for w in report.get("warnings", [])],
         "lightmap": {k: report.get("lightmap", {}).get(k) for k in ("width", "height", "texels_covered")},
