@@ -1,4 +1,4 @@
-"""baker: two-bounce diffuse lightmaps for glTF assets.
+"""baker: diffuse lightmaps for glTF assets (any number of bounces, emitting surfaces included).
 
     result = baker.bake("asset.glb", baker.BakeOptions(resolution=512))
     baker.write_outputs(result, "lightmap.exr", out_mesh="asset_baked.glb",

@@ -206,6 +206,7 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
                               "charts (no texel is covered); raise --resolution")
         raise UnwrapError(f"{scene.source.name}: no lightmap texel is covered by any triangle (degenerate UVs)")
     emitters, emitter_counts = (None, None) if emission_off else emitter_vpls(soup, texels)
+    emitter_counts = emitter_counts if emitters is not None else None
     if not scene.lights and emitters is None:
         raise SceneError(f"{scene.source.name}: the asset has no light: no KHR_lights_punctual light, and its "
                          "emissive materials cover no area; add some with --lights FILE")
@@ -506,7 +507,8 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
     if "skipped" in gather_info:
         skipped.append({"what": "second bounce", "why": gather_info["skipped"]})
     if "emitters" not in bounces:
-        why = ("no material the meshes use emits light" if not _emits(scene) else _emission_off(scene, options))
+        why = (_emission_off(scene, options) or ("the emitting materials cover no area" if _emits(scene) else
+                                                 "no material the meshes use emits light"))
         skipped.append({"what": "emitting surfaces' light", "why": why})
     if options.bounces != 1:
         skipped.append({"what": f"bounces after bounce {bounces['done']}", "why": bounces["stopped"]})

@@ -95,7 +95,7 @@ def test_real_asset_that_cannot_bake_fails_cleanly(tmp_path, sun_file, relative,
 # they carry no light; 256² for conftest.LARGER); every asset not named here gets none. The
 # layout's warnings (atlas_mostly_unused, few_texels_per_chart) are about that small lightmap.
 REAL_WARNINGS = {
-    "LightsPunctualLamp/LightsPunctualLamp.gltf": ["atlas_mostly_unused", "double_sided_back_lit", "emission_not_baked",
+    "LightsPunctualLamp/LightsPunctualLamp.gltf": ["atlas_mostly_unused", "double_sided_back_lit",
                                                    "transmission_approximated"],
     "kenney_city_builder/building-small-b.glb": ["atlas_mostly_unused"],
     "kenney_city_builder/building-small-c.glb": ["atlas_mostly_unused", "few_texels_per_chart"],
@@ -103,7 +103,7 @@ REAL_WARNINGS = {
     "khronos_CesiumMilkTruck_Draco/CesiumMilkTruck.gltf": ["animations_at_rest_pose", "atlas_mostly_unused",
                                                            "few_texels_per_chart"],
     "khronos_MeshPrimitiveModes/MeshPrimitiveModes.gltf": ["primitives_not_baked"],
-    "khronos_MultiUVTest/MultiUVTest.gltf": ["emission_not_baked", "lightmap_uvs_replaced"],
+    "khronos_MultiUVTest/MultiUVTest.gltf": ["lightmap_uvs_replaced"],
     "khronos_SimpleInstancing/SimpleInstancing.gltf": ["atlas_mostly_unused"],
     "quaternius_modular_scifi/FloorTile_Corner.glb": ["atlas_mostly_unused"],
     "quaternius_modular_scifi/Props_Crate.glb": ["atlas_mostly_unused"],

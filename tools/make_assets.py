@@ -27,6 +27,9 @@ In assets/features/, one small asset for each material feature and lightmap layo
                           mesh, as Bevy ships them)
 - level_pages.glb         a row of rooms that needs more than one atlas page at 16 texels per metre
                           in a lightmap of at most 128 texels a side
+- emissive_room.glb       a closed room with no punctual light, lit by a screen (an emissive
+                          texture, KHR_materials_emissive_strength) and a neon strip (a coloured
+                          emissiveFactor, strength 40) under the ceiling, a crate between them
 """
 
 from __future__ import annotations
@@ -283,6 +286,38 @@ def level_pages(path: Path) -> Path:
                                      for i in range(4)])
 
 
+# The screen's emissive texture: four quadrants of these sRGB colours ((row, column) -> RGB), the
+# strength it is shown at, and the neon strip's colour and strength.
+SCREEN_COLOURS = {(0, 0): (255, 255, 255), (0, 1): (255, 64, 64), (1, 0): (64, 128, 255), (1, 1): (128, 128, 128)}
+SCREEN_STRENGTH = 4.0
+NEON_FACTOR = (1.0, 0.3, 0.8)
+NEON_STRENGTH = 40.0
+
+
+def emissive_room(path: Path) -> Path:
+    """A 3 x 2.5 x 3 m closed room (faces inward) lit only by what its materials emit: a 1.2 x
+    0.8 m screen on the back wall (z = 0.01, facing +z) showing SCREEN_COLOURS at
+    SCREEN_STRENGTH, and a 2 m neon strip under the ceiling by the front wall (facing down),
+    with a crate on the floor between them."""
+    screen_png = png_bytes(np.array([[SCREEN_COLOURS[(j // 2, i // 2)] for i in range(4)] for j in range(4)],
+                                    dtype=np.uint8))
+    strength = "KHR_materials_emissive_strength"
+    screen = {"pbrMetallicRoughness": {"baseColorFactor": [0.05, 0.05, 0.05, 1.0], "metallicFactor": 0.0},
+              "emissiveFactor": [1.0, 1.0, 1.0],
+              "emissiveTexture": {"image": "screen", "sampler": {"magFilter": 9728, "minFilter": 9728,
+                                                                 "wrapS": 33071, "wrapT": 33071}},
+              "extensions": {strength: {"emissiveStrength": SCREEN_STRENGTH}}}
+    neon = {"pbrMetallicRoughness": {"baseColorFactor": [0.8, 0.8, 0.8, 1.0], "metallicFactor": 0.0},
+            "emissiveFactor": list(NEON_FACTOR), "extensions": {strength: {"emissiveStrength": NEON_STRENGTH}}}
+    uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], dtype=np.float32)  # the screen's image upright
+    parts = [part("room", box((0, 0, 0), (3, 2.5, 3), inward=True), WHITE),
+             part("screen", quad((0.9, 0.8, 0.01), (1.2, 0, 0), (0, 0.8, 0)), material=screen,
+                  attributes={"TEXCOORD_0": uv}),
+             part("neon", quad((0.5, 2.45, 2.9), (0, 0, -0.05), (2.0, 0, 0)), material=neon),
+             part("crate", box((1.2, 0, 1.2), (1.8, 0.6, 1.8)), (0.6, 0.5, 0.4))]
+    return write_scene(path, parts, [], images={"screen": screen_png}, extensions_used=(strength,))
+
+
 FEATURE_ASSETS = {
     "texture_transform.glb": texture_transform,
     "vertex_colors.glb": vertex_colors,
@@ -291,6 +326,7 @@ FEATURE_ASSETS = {
     "double_sided_card.glb": double_sided_card,
     "per_mesh_uv.glb": per_mesh_uv,
     "level_pages.glb": level_pages,
+    "emissive_room.glb": emissive_room,
 }
 
 
