@@ -5,7 +5,8 @@ Names: animations_at_rest_pose, skins_at_rest_pose, morph_targets_ignored,
 transmission_approximated, diffuse_extension_ignored, emission_not_baked, unlit_baked_as_lit,
 primitives_not_baked, non_finite_triangles_dropped, other_scenes_not_baked,
 lightmap_uvs_replaced, few_texels_per_chart, atlas_mostly_unused, double_sided_back_lit (and,
-from other stages, embree_missing, baked_glb, double_sided_bounces_front_only, bounces_capped).
+from other stages, embree_missing, baked_glb, double_sided_bounces_front_only, bounces_capped,
+lightmap_black).
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@ For `--bake-into basecolor`: a viewer with no lightmap support shows an unlit te
 so the texture holds the outgoing radiance of the Lambertian surface, L = albedo E / pi, tone-
 mapped as three.js's LinearToneMapping does (L times the exposure, clipped to [0, 1]) and
 encoded with the sRGB transfer function. The viewer shows the lightmap form the same way, so
-the two forms of one bake look alike at one exposure.
+the two forms of one bake look alike at one exposure. An emitting surface whose emission the
+bake baked adds its own radiance L_e (an unlit material shows no emissive of its own).
 """
 
 from __future__ import annotations
@@ -43,10 +44,13 @@ def tone_map_srgb8(radiance: np.ndarray, exposure: float) -> np.ndarray:
     return np.rint(linear_to_srgb(np.asarray(radiance) * exposure) * 255.0).astype(np.uint8)
 
 
-def baked_basecolor(texels: TexelGBuffer, lightmap: np.ndarray, exposure: float) -> np.ndarray:
+def baked_basecolor(texels: TexelGBuffer, lightmap: np.ndarray, exposure: float, emission: bool = False) -> np.ndarray:
     """(H, W, 3) uint8 sRGB atlas on the lightmap's layout: each covered texel's tone-mapped
-    albedo x E / pi, dilated into the uncovered texels like the lightmap."""
+    albedo x E / pi (plus its emitted radiance L_e with `emission`), dilated into the
+    uncovered texels like the lightmap."""
     rows, cols = texels.texel_index.T
     radiance = outgoing_radiance(texels.albedo, lightmap[rows, cols, :3])
+    if emission and texels.emission is not None:
+        radiance = radiance + texels.emission
     image, _ = dilate(texels.to_image(radiance), texels.covered)
     return tone_map_srgb8(image, exposure)

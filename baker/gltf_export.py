@@ -61,6 +61,7 @@ class BakedLight:
     page_names: tuple[str, ...] = ("lightmap",)  # the atlas pages (Atlas.page_list), parallel to masters
     pngs: tuple[bytes, ...] = ()  # per page: the RGBE8 PNG (form "lightmap") or the sRGB atlas of albedo x E / pi
     encoding_error: dict = field(default_factory=dict)  # the PNGs' decoded error against the EXRs
+    emission: bool = False  # form "basecolor": its atlas holds the emitting materials' own radiance too
 
 
 def baked_gltf(scene: Scene, atlas: Atlas, light: BakedLight) -> tuple[GlbBuilder, dict]:
@@ -171,7 +172,7 @@ def _bake_materials(gltf: dict, builder: GlbBuilder, baked_prims: list[tuple[dic
                 "extras": {"encoding": ENCODING, "decode": DECODE_SHORT, "content": light.content,
                            "lightmap": light.page_names[page_of_material[index]]}}
         else:
-            warnings += _unlit_material(materials, index, texture)
+            warnings += _unlit_material(materials, index, texture, light.emission)
     return len(set(target.values())), warnings
 
 
@@ -207,8 +208,9 @@ def _add_texture(gltf: dict, builder: GlbBuilder, light: BakedLight, page: int) 
     return len(textures) - 1
 
 
-def _unlit_material(materials: list, index: int, texture: int) -> list[str]:
-    """Turn material `index` into KHR_materials_unlit with the baked texture; return warnings."""
+def _unlit_material(materials: list, index: int, texture: int, emission: bool) -> list[str]:
+    """Turn material `index` into KHR_materials_unlit with the baked texture (which holds its
+    emission where `emission`); return warnings."""
     old = materials[index]
     name = old.get("name", f"material{index}")
     pbr = old.get("pbrMetallicRoughness", {})
@@ -217,15 +219,16 @@ def _unlit_material(materials: list, index: int, texture: int) -> list[str]:
     if old.get("alphaMode", "OPAQUE") != "OPAQUE" and "baseColorTexture" in pbr:
         warnings.append(f"material {name}: --bake-into basecolor keeps its alphaMode and baseColorFactor "
                         "alpha, not its texture's alpha")
-    if any(old.get("emissiveFactor", [0, 0, 0])) or "emissiveTexture" in old:
-        warnings.append(f"material {name}: its emission is not in the baked basecolor (baker does not bake emitters)")
+    if any(old.get("emissiveFactor", [0, 0, 0])) and not emission:
+        warnings.append(f"material {name}: its emission is not in the baked basecolor (the bake left emission out)")
     new = {"name": name,
            "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, alpha],
                                     "baseColorTexture": {"index": texture, "texCoord": 1},
                                     # The unlit extension's fallback for viewers without it.
                                     "metallicFactor": 0.0, "roughnessFactor": 1.0},
            "extensions": {_UNLIT: {}},
-           "extras": dict(_extras(old), baker="basecolor: albedo x E / pi, exposed, sRGB")}
+           "extras": dict(_extras(old), baker="basecolor: albedo x E / pi" + (" + emitted radiance" if emission else "")
+                          + ", exposed, sRGB")}
     for key in ("alphaMode", "alphaCutoff", "doubleSided"):
         if key in old:
             new[key] = old[key]

@@ -315,6 +315,10 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
         found += back_lit
     if bounces.info["stopped"].startswith("auto: stopped at the most"):
         found.append(warning("bounces_capped", bounces.info["stopped"]))
+    if not total.any():
+        found.append(warning("lightmap_black", (
+            f"no texel receives any light: {'its lights' if scene.lights else 'its emitting surfaces'} reach no "
+            "surface the lightmap holds; add lights with --lights FILE")))
     report["warnings"] = found
     for entry in found:
         warnings.warn(warning_line(entry), BakeWarning, stacklevel=3)
@@ -452,8 +456,10 @@ def _baked_light(result: BakeResult, masters: list[str], pixel_format: str, cont
         return image[page.row:page.row + page.height, :page.width]
 
     if output.bake_into == "basecolor":
-        canvas = baked_basecolor(texels, result.lightmap, exposure)
-        return BakedLight(pngs=tuple(png_bytes(page_of(canvas, page)) for page in pages), **common)
+        emission = "emitters" in result.report["bounces"]  # the bake baked emission: the atlas shows it
+        canvas = baked_basecolor(texels, result.lightmap, exposure, emission)
+        return BakedLight(pngs=tuple(png_bytes(page_of(canvas, page)) for page in pages), emission=emission,
+                          **common)
     stored = result.lightmap.astype(np.float16 if pixel_format == "half" else np.float32).astype(np.float64)
     pngs = tuple(rgbe_png_bytes(page_of(stored, page)) for page in pages)
     decoded = np.zeros_like(stored)

@@ -174,6 +174,8 @@ def baked_assets(tmp_path_factory) -> list[BakedAsset]:
             except SceneError as exc:  # an asset without lights is lit by the sun
                 if "no light" not in str(exc):
                     raise
+                result = None
+            if result is None or not result.lightmap.any():  # or whose own emission reaches nothing
                 result, lights = baker.bake(source, options, lights_file=sun), sun
             exr = folder / f"{stem}.exr"
             meshes = {form: folder / f"{stem}.{form}.glb" for form in FORMS}

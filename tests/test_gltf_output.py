@@ -95,6 +95,7 @@ def test_the_embedded_lightmap_decodes_to_the_exr(baked_assets):
 
 
 def test_basecolor_form_is_unlit_albedo_times_irradiance_on_texcoord_1(baked_assets):
+    assert any("emitters" in asset.result.report["bounces"] for asset in baked_assets)  # one emits
     for asset in baked_assets:
         doc = read_gltf(asset.meshes["basecolor"])
         gltf = doc.gltf
@@ -112,7 +113,10 @@ def test_basecolor_form_is_unlit_albedo_times_irradiance_on_texcoord_1(baked_ass
         exposure = gltf["extras"]["baker"]["exposure"]
         texels = asset.result.texels
         rows, cols = texels.texel_index.T
-        expected = tone_map_srgb8(outgoing_radiance(texels.albedo, asset.result.lightmap[rows, cols]), exposure)
+        radiance = outgoing_radiance(texels.albedo, asset.result.lightmap[rows, cols])
+        if "emitters" in asset.result.report["bounces"]:  # an emitting surface shows its own radiance too
+            radiance = radiance + texels.emission
+        expected = tone_map_srgb8(radiance, exposure)
         assert baked.shape[:2] == texels.covered.shape
         assert np.abs(baked[rows, cols, :3].astype(int) - expected).max() <= 1, asset  # 1: rounding
 
