@@ -1,4 +1,5 @@
-"""A converged reference: two-bounce irradiance at covered texels by Monte Carlo with Embree.
+"""A converged reference: irradiance at covered texels by Monte Carlo with Embree, over as many
+bounces as the bake baked, emitting surfaces included.
 
 Independent of the bake's method on purpose (it shares only the scene, the triangle soup and
 the texels' sample points). The direct term is exact for punctual lights: each light with one
@@ -17,10 +18,24 @@ one sample of each per texel and round:
   find too rarely (its heavy tail left 9% noise at 256 samples on the Cornell box).
 
 Each strategy's sample of light l counts albedo(y) E_l(y) · p_A / (p_A + q_l), so each term is
-bounded where either density is large. No emission (punctual lights only) and nothing beyond
-the second bounce, as in the bake. Rounds run until the 95th percentile of the texels'
-relative standard error is under `noise`, or `max_samples`; the standard error per texel is
-returned beside the estimate. Physical falloff only (seed mode has no radiometry).
+bounded where either density is large.
+
+Emitting surfaces (where the bake baked them): each emitting triangle is a one-sided
+Lambertian emitter of radiance L_e (geometry.emission_at), facing its geometric normal. The
+light they send a point z, ∫ L_e cos θz cos θe / d² V dA, is estimated by two strategies and
+the balance heuristic: a point drawn on the emitters (area density p_e: triangles in
+proportion to area x their factor's largest channel, a point uniform on one) and its shadow
+ray, counting L_e π p_A / (p_e + p_A); and z's cosine-weighted ray, where it hits an emitter,
+counting π L_e p_A / (p_A + p_e) (p_A the cosine strategy's area density).
+
+More bounces: the light of bounce 3 and on is a path. At its hit y, the hemisphere sample
+estimates what reaches y as it does at the texel (the second bounce at y by both strategies,
+with a photon of its own, the emitted light by both of its own), times albedo(y), and so on
+from each vertex to the bake's last bounce: the photons keep a hot spot under a light
+bounded at every depth, not only the first. Rounds run until the 95th
+percentile of the texels' relative standard error is under `noise`, or `max_samples`; the
+standard error per texel is returned beside the estimate. Physical falloff only (seed mode has
+no radiometry).
 """
 
 from __future__ import annotations
@@ -33,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import albedo_at
+from .geometry import albedo_at, emission_at
 from .kernels import reference_paths as paths
 
 _EPSILON = 1e-5  # ray offsets, of the scene's size
@@ -46,7 +61,7 @@ _DISK_RADIUS = 0.5 * 1.001  # directional photons start on a disk over the scene
 @dataclass(frozen=True)
 class Reference:
     rows: np.ndarray  # (N,) the result's texels estimated (all, or a random subset)
-    irradiance: np.ndarray  # (N, 3) direct + one bounce
+    irradiance: np.ndarray  # (N, 3) every bounce the bake baked (`bounces`), emitted light included
     direct: np.ndarray  # (N, 3)
     standard_error: np.ndarray  # (N,) of the channel sum (the direct part is exact: 0 there)
     samples: int  # samples per texel (each one of both strategies)
@@ -54,13 +69,17 @@ class Reference:
     rays: int
     seconds: float
     history: list  # per round: samples, seconds, rays, median and RMS relative standard error (compared texels)
+    bounces: int = 2  # the bounces it estimates (1: the light straight from the lights and emitters)
 
 
 def reference(result, noise: float = 0.005, max_samples: int = 1024, round_samples: int = 16, seed: int = 0,
-              texels: int | None = None, strategies: tuple = ("hemisphere", "photon")) -> Reference:
+              texels: int | None = None, strategies: tuple = ("hemisphere", "photon"), bounces: int | None = None,
+              emission: bool | None = None) -> Reference:
     """Monte Carlo irradiance of a BakeResult's texels (see the module). `texels` estimates a
     random subset of that many (their error statistics estimate the whole lightmap's);
-    `strategies` drops one of the two for tests of the weighting."""
+    `strategies` drops one of the two for tests of the weighting. bounces (default: as many as
+    the bake baked) and emission (default: where the bake baked the emitting surfaces' light)
+    say what to estimate."""
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
@@ -80,6 +99,10 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
     x = _Points(t.position[rows], t.normal[rows], t.geometric_normal[rows], t.texel_triangle[rows])
     lights = [light for light in result.scene.lights if light.radiant.sum() > 0]
     emitters = _Emitters(lights, size)
+    bounces = _baked_bounces(result) if bounces is None else bounces
+    emission = "emitters" in result.report.get("bounces", {}) if emission is None else emission
+    surfaces = _EmittingSurfaces(soup) if emission else None
+    paths_of = _Paths(tracer, emitters, surfaces, bounces)
     direct = _direct(tracer, emitters, x)
     lit = direct.sum(1)
     total = np.zeros((len(rows), 3))
@@ -89,8 +112,8 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
     grid = math.isqrt(round_samples)
     step = min(round_samples, max(1, _BATCH_SAMPLES // max(len(rows), 1)))  # samples traced together
     tiled = x.take(np.tile(np.arange(len(rows)), step))  # numpy's overhead is per call: batch them
-    while samples < max_samples and lights:
-        this_round = _sample_round(tracer, emitters, tiled, len(rows), round_samples, step, grid, strategies, rng)
+    while samples < max_samples and ((lights and bounces >= 2) or surfaces):
+        this_round = _sample_round(paths_of, tiled, len(rows), round_samples, step, grid, strategies, rng)
         samples += round_samples
         rounds += 1
         total += this_round
@@ -106,10 +129,15 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
         if rounds >= _MIN_ROUNDS and (len(relative) == 0 or np.quantile(relative, 0.95) <= noise):
             break
     return Reference(rows, direct + total / max(samples, 1), direct, error, samples, rounds, tracer.rays,
-                     time.perf_counter() - began, history)
+                     time.perf_counter() - began, history, bounces)
 
 
-def _sample_round(tracer, emitters, tiled, n, round_samples, step, grid, strategies, rng) -> np.ndarray:
+def _baked_bounces(result) -> int:
+    """How many bounces a BakeResult baked."""
+    return max((light.bounce for light in getattr(result, "bounces", ())), default=2)
+
+
+def _sample_round(paths_of, tiled, n, round_samples, step, grid, strategies, rng) -> np.ndarray:
     """The sum (n, 3) of one round's samples per texel. A round's samples are stratified over a
     grid x grid of the unit square (each texel jittered on its own), so the round's mean is the
     unit of independence: the standard error comes from the spread of the round means.
@@ -120,13 +148,8 @@ def _sample_round(tracer, emitters, tiled, n, round_samples, step, grid, strateg
     for first in range(0, round_samples, step):
         ks = range(first, min(first + step, round_samples))
         points = tiled if len(ks) == step else tiled.take(np.s_[:n * len(ks)])
-        sample = np.zeros((n * len(ks), 3))
-        if "hemisphere" in strategies:
-            sample += _hemisphere_sample(tracer, emitters, points, _unit_square(rng, n, cells, ks, grid),
-                                         weighted="photon" in strategies)
-        if "photon" in strategies:
-            sample += _photon_sample(tracer, emitters, points, _unit_square(rng, n, flipped, ks, grid), rng,
-                                     weighted="hemisphere" in strategies)
+        u = (_unit_square(rng, n, cells, ks, grid), _unit_square(rng, n, flipped, ks, grid))
+        sample = paths_of.arriving(points, paths_of.bounces, rng, u, strategies)
         total += sample.reshape(len(ks), n, 3).sum(axis=0)
     return total
 
@@ -266,27 +289,17 @@ def _direct(tracer, emitters, points: _Points) -> np.ndarray:
                np.zeros((len(points.position), 3)))
 
 
-def _hemisphere_sample(tracer, emitters, x: _Points, u, weighted) -> np.ndarray:
-    """A cosine-weighted direction per row (about the shading normal), its hit lit by every
-    light. A direction below the facet (where shading and facet normals differ) lands on the
-    facet itself, as a smooth surface would be seen there."""
-    n = len(x.position)
-    start, direction, _ = _rays(n)
-    paths.hemisphere_rays(u, x.position, x.normal, x.geometric, x.triangle, tracer.centroids, tracer.centre,
-                          tracer.size, _EPSILON, start, direction)
-    triangle, bary, distance = tracer.closest(start, direction)
-    p_area = np.zeros(n)
-    paths.hemisphere_hits(triangle, distance, direction.astype(np.float64), x.normal, tracer.soup.geometric_normals[
-        np.maximum(triangle, 0)], p_area)
-    rows = np.flatnonzero(p_area > 0)
-    y, albedo = tracer.surface(triangle[rows], bary[rows])
-    out = np.zeros((n, 3))
+def _lit(emitters, tracer, y: _Points, albedo, p_area, weighted) -> np.ndarray:
+    """The hemisphere strategy's half of the second bounce (n, 3): points y that cosine-weighted
+    rays found (with area density p_area (n,)) lit by every light, times their albedo, each
+    light's share weighed against its photons' density (balance heuristic) where `weighted`."""
+    out = np.zeros((len(y.position), 3))
     for index in range(len(emitters.lights)):
         irradiance, density, rays = emitters.terms(index, y, tracer)
         lit = np.flatnonzero(irradiance.sum(1) > 0)
         lit = lit[~tracer.occluded(*(a[lit] for a in rays))]
-        weight = p_area[rows[lit]] / (p_area[rows[lit]] + density[lit]) if weighted else 1.0
-        out[rows[lit]] += albedo[lit] * irradiance[lit] * np.reshape(weight, (-1, 1))
+        weight = p_area[lit] / (p_area[lit] + density[lit]) if weighted else 1.0
+        out[lit] += albedo[lit] * irradiance[lit] * np.reshape(weight, (-1, 1))
     return out
 
 
@@ -355,3 +368,103 @@ def compare(result, ref: Reference, irradiance: np.ndarray | None = None) -> dic
         "reference_noise_rms": float(np.sqrt(np.mean(noise**2))),
         "reference_noise_p95": float(np.quantile(noise, 0.95)),
     }
+
+
+class _EmittingSurfaces:
+    """The emitting triangles as the reference sees them (see the module): one-sided emitters
+    of radiance L_e facing their geometric normal, drawn in proportion to area x their
+    factor's largest channel (a bound of L_e over a texture, so the estimate is unbiased
+    whatever the texture), a point uniform on one: area density p_e = P(t) / A_t."""
+
+    def __init__(self, soup):
+        corners = soup.positions
+        area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+        factor = np.array([m.emissive_factor.max() for m in soup.materials]).reshape(-1)[soup.material]
+        power = np.where(soup.emissive & (area > 0), area * factor, 0.0)
+        self.soup = soup
+        self.triangles = np.flatnonzero(power > 0)
+        total = float(power.sum())
+        self.cdf = np.cumsum(power[self.triangles]) / total if total > 0 else np.zeros(0)
+        self.density = np.divide(power / total if total > 0 else power, area, out=np.zeros_like(area),
+                                 where=power > 0)  # (T,) p_e on each triangle
+
+    def sampled(self, tracer, points: _Points, rng) -> np.ndarray:
+        """The emitter-drawn half of the emitted light arriving at the points (n, 3): a point on
+        an emitter each and its shadow ray, L_e π p_A / (p_e + p_A)."""
+        n = len(points.position)
+        out = np.zeros((n, 3))
+        if not len(self.triangles) or not n:
+            return out
+        pick = self.triangles[np.minimum(np.searchsorted(self.cdf, rng.random(n) * self.cdf[-1]),
+                                         len(self.triangles) - 1)]
+        u = rng.random((n, 2))
+        root = np.sqrt(u[:, 0])
+        bary = np.stack([root * (1 - u[:, 1]), root * u[:, 1]], axis=1)  # uniform on the triangle
+        y, _ = tracer.surface(pick, bary)
+        start, unit, length = _rays(n)
+        p_area = np.zeros(n)
+        paths.connections(points.position, points.normal, points.geometric, points.triangle, y.position, y.geometric,
+                          y.triangle, tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, unit, length,
+                          p_area)
+        seen = np.flatnonzero(p_area > 0)
+        seen = seen[~tracer.occluded(start[seen], unit[seen], length[seen])]
+        p_e, p = self.density[pick[seen]], p_area[seen]
+        out[seen] = emission_at(self.soup, pick[seen], bary[seen]) * (math.pi * p / (p_e + p))[:, None]
+        return out
+
+    def hit(self, triangle, bary, p_area) -> np.ndarray:
+        """The cosine-ray half (n, 3): rays that hit triangle (n,) (-1: none) at barycentrics
+        (n, 2) with area density p_area (n,) (0: a miss or a back face) see π L_e p_A / (p_A + p_e)."""
+        out = np.zeros((len(triangle), 3))
+        rows = np.flatnonzero(p_area > 0)
+        rows = rows[self.density[triangle[rows]] > 0]
+        if len(rows):
+            p, p_e = p_area[rows], self.density[triangle[rows]]
+            out[rows] = math.pi * emission_at(self.soup, triangle[rows], bary[rows]) * (p / (p + p_e))[:, None]
+        return out
+
+
+class _Paths:
+    """What the reference traces from a surface point (see the module): the scene's tracer, its
+    punctual lights and emitting surfaces, and how many bounces the estimate holds."""
+
+    def __init__(self, tracer, emitters, surfaces, bounces):
+        self.tracer, self.emitters, self.surfaces, self.bounces = tracer, emitters, surfaces, bounces
+
+    def arriving(self, points: _Points, bounces: int, rng, u=None, strategies=("hemisphere", "photon")) -> np.ndarray:
+        """(n, 3) the light that reaches surface points within `bounces` bounces (1: straight
+        from its source), but for the punctual lights' direct light there (the caller's: exact at
+        a texel, the vertex before's second bounce deeper): the emitted light (both halves); the
+        second bounce, the cosine-weighted ray's hit y lit by every light and a photon's hit
+        connected (both `strategies`, weighed by the balance heuristic); and the same again from
+        y, one bounce fewer, times y's albedo. u: the two strategies' uniform (n, 2) samples
+        (drawn here where not given)."""
+        n = len(points.position)
+        out = np.zeros((n, 3))
+        if bounces < 1 or not n:
+            return out
+        tracer, emitters, surfaces = self.tracer, self.emitters, self.surfaces
+        u_hemisphere, u_photon = (rng.random((n, 2)), rng.random((n, 2))) if u is None else u
+        hemisphere, photon = "hemisphere" in strategies, "photon" in strategies
+        if surfaces is not None:
+            out += surfaces.sampled(tracer, points, rng)
+        if surfaces is not None or bounces >= 3 or (bounces >= 2 and hemisphere):
+            start, direction, _ = _rays(n)
+            paths.hemisphere_rays(u_hemisphere, points.position, points.normal, points.geometric, points.triangle,
+                                  tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, direction)
+            triangle, bary, distance = tracer.closest(start, direction)
+            p_area = np.zeros(n)
+            paths.hemisphere_hits(triangle, distance, direction.astype(np.float64), points.normal,
+                                  tracer.soup.geometric_normals[np.maximum(triangle, 0)], p_area)
+            if surfaces is not None:
+                out += surfaces.hit(triangle, bary, p_area)
+            if bounces >= 2:
+                rows = np.flatnonzero(p_area > 0)
+                y, albedo = tracer.surface(triangle[rows], bary[rows])
+                if hemisphere:
+                    out[rows] += _lit(emitters, tracer, y, albedo, p_area[rows], weighted=photon)
+                if bounces >= 3 or surfaces is not None:
+                    out[rows] += albedo * self.arriving(y, bounces - 1, rng)
+        if bounces >= 2 and photon and emitters.lights:
+            out += _photon_sample(tracer, emitters, points, u_photon, rng, weighted=hemisphere)
+        return out

@@ -11,6 +11,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import ASSETS
 
 import baker
 from baker.scene_builder import box, directional_light, merge, part, point_light, quad, spot_light, write_scene
@@ -201,3 +202,29 @@ def test_a_4096_lightmap_stays_exact_in_its_direct_light(tmp_path):
     assert np.all(np.isfinite(result.lightmap)) and result.texels.count > 1e7
     ref = reference(result, max_samples=2, round_samples=1, texels=2000)
     np.testing.assert_allclose(result.direct[ref.rows], ref.direct, rtol=1e-9, atol=1e-12)
+
+
+def test_a_closed_box_lit_by_one_emissive_wall_agrees_with_the_reference(tmp_path):
+    # No light but the x = 0 wall's emission (W/m²/sr), four bounces of it. Measured: 4.4% with
+    # the reference's noise removed at 64² (its corners dark by up to 46%: texel VPLs a texel
+    # away from their receivers, where the disk term is coarse), 1.9% at 128².
+    positions, triangles, normals = box((0, 0, 0), (2, 2, 2), inward=True)
+    wall = np.all(np.abs(positions[triangles][:, :, 0]) < 1e-9, axis=1)
+    glow = {"pbrMetallicRoughness": {"baseColorFactor": [0.7, 0.7, 0.7, 1.0]}, "emissiveFactor": [1.0, 0.8, 0.6]}
+    parts = [part("walls", (positions, triangles[~wall], normals), (0.7, 0.7, 0.7)),
+             part("glow", (positions, triangles[wall], normals), material=glow)]
+    result = baker.bake(write_scene(tmp_path / "glow.glb", parts, []), dataclasses.replace(SMALL, bounces=4))
+    _physical(result)
+    assert result.direct.max() == 0 and result.report["bounces"]["done"] == 4
+    ref, _ = _agrees(result, texels=400)
+    assert ref.bounces == 4
+
+
+def test_the_cornell_box_with_four_bounces_agrees_with_the_reference():
+    # Measured: 5.0% with the reference's noise removed (its noise 1.7% RMS at 2048 samples).
+    result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(SMALL, bounces=4))
+    _physical(result)
+    shares = [row["share"] for row in result.report["bounces"]["per_bounce"]]
+    assert len(shares) == 4 and shares[0] > shares[1] > shares[2] > shares[3] > 0
+    ref, _ = _agrees(result, texels=400)
+    assert ref.bounces == 4
