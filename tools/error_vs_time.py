@@ -20,6 +20,15 @@ light images 64² to --light-resolution, each a point of baker's curve) face the
 own curve (its RMS noise against its time, scaled from the sampled texels to all of them):
 for each bake, how long the reference takes to reach the same error. Both curves are drawn
 in `reference.png`; `--no-reference` skips all of it.
+
+Bounces (issue 19; `--bounce-assets`, default the Cornell box and the emissive room of
+assets/features, `--max-bounces`, `--only-bounces` for this part alone): one default bake of
+--max-bounces bounces holds every bake of fewer (bounce k's light does not depend on the
+bounces after it), so each row is the bake of N bounces: bounce N's time and share of the
+light, its gather's error against the exact sum (measured on 256 texels, its certified bound
+beside it), the whole lightmap's error against the Monte Carlo reference of N bounces (the
+bake's own error) and against the reference of the most bounces (what stopping at N leaves
+out, too), each with the reference's noise removed; then the bake with --bounces auto.
 """
 
 from __future__ import annotations
@@ -178,6 +187,83 @@ def scaling(path, args, repeats=5):
             for (result, options, exact_seconds), seconds in zip(runs, best)]
 
 
+def bounce_rows(path, args) -> dict:
+    """The bounces of one asset (see the module): a row per N up to args.max_bounces, and auto."""
+    options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution,
+                                bounces=args.max_bounces)
+    baker.bake(path, dataclasses.replace(options, bounces=3))  # warm: every kernel compiled
+    start = time.perf_counter()
+    result = baker.bake(path, options)
+    seconds = time.perf_counter() - start
+    auto_options = dataclasses.replace(options, bounces="auto")
+    start = time.perf_counter()
+    auto = baker.bake(path, auto_options)
+    auto_seconds = time.perf_counter() - start
+    most = max(args.max_bounces, auto.report["bounces"]["done"])
+    refs = {n: reference(result, noise=0.0, max_samples=args.bounce_reference_samples,
+                         texels=args.bounce_reference_texels, bounces=n) for n in sorted({*range(1, args.max_bounces + 1),
+                                                                                          most})}
+    per_bounce = result.report["bounces"]["per_bounce"]
+    stages = {k: v for k, v in result.report["timings_s"].items() if k not in ("emission", "indirect", "bounces")}
+    before = sum(stages.values())  # every stage but the bounces' gathers (load, unwrap, G-buffers, direct, dilate)
+    rows, elapsed = [], before
+    for n in range(1, args.max_bounces + 1):
+        light = sum((entry.irradiance for entry in result.bounces if entry.bounce <= n), np.zeros_like(result.direct))
+        mine = [row for row in per_bounce if row["bounce"] == n]
+        took = sum(row["seconds"] + row.get("carried_seconds", 0.0) for row in mine if row["source"] != "punctual "
+                   "lights")
+        elapsed += took
+        gathers = [row for row in mine if row["source"] != "punctual lights"]
+        measured = [(_gather_error(result, row) or {}) for row in gathers]
+        rows.append({"bounces": n, "bounce_seconds": took, "seconds": elapsed,
+                     "share": sum(row["share"] for row in mine),
+                     "gather_rmse": max((m.get("rmse_relative", 0.0) for m in measured), default=0.0),
+                     "bound_mean": max((_bound(result, row) for row in gathers), default=0.0),
+                     "vs_reference": compare(result, refs[n], light)["relative_rmse_noise_removed"],
+                     "vs_most": compare(result, refs[most], light)["relative_rmse_noise_removed"],
+                     "reference_noise": compare(result, refs[n], light)["reference_noise_rms"]})
+        print(f"  {path.name:18s} {n} bounces: bounce {took:7.2f} s, share {rows[-1]['share']:.3f}, vs ref(N) "
+              f"{rows[-1]['vs_reference']:.2e}, vs ref({most}) {rows[-1]['vs_most']:.2e}", file=sys.stderr, flush=True)
+    automatic = {"bounces": auto.report["bounces"]["done"], "seconds": auto_seconds,
+                 "stopped": auto.report["bounces"]["stopped"],
+                 "vs_most": compare(auto, refs[most])["relative_rmse_noise_removed"]}
+    return {"asset": path.name, "texels": int(result.texels.count), "whole_seconds": seconds, "most": most,
+            "reference_texels": len(refs[most].rows), "reference_samples": refs[most].samples, "rows": rows,
+            "auto": automatic}
+
+
+def _gather_error(result, row):
+    """A bounce's gather measured against the exact sum (the report's approximation_measured)."""
+    if row["bounce"] == 2:
+        return result.report["second_bounce"]["error"].get("approximation_measured")
+    return row.get("error", {}).get("approximation_measured")
+
+
+def _bound(result, row) -> float:
+    """A bounce's mean certified bound relative to its unoccluded light (0: exact)."""
+    error = result.report["second_bounce"]["error"] if row["bounce"] == 2 else row.get("error", {})
+    return error.get("certified", {}).get("mean_relative", 0.0)
+
+
+def bounce_markdown(tables) -> str:
+    lines = []
+    for t in tables:
+        lines += ["", f"{t['asset']}: bounces ({t['texels']} texels; one bake of {len(t['rows'])} bounces, "
+                  f"{t['whole_seconds']:.1f} s warm, holds the bakes of fewer; reference: {t['reference_texels']} "
+                  f"texels, {t['reference_samples']} samples, errors with its noise removed)", "",
+                  f"| bounces N | bounce N seconds | bake seconds | bounce N share (of {len(t['rows'])}) | its gather vs "
+                  "exact (RMSE) | its certified bound (mean) | vs reference of N | its noise (RMS) | vs reference of "
+                  + str(t["most"]) + " |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in t["rows"]:
+            lines.append(f"| {r['bounces']} | {r['bounce_seconds']:.2f} | {r['seconds']:.2f} | {r['share']:.3f} | "
+                         f"{r['gather_rmse']:.2e} | {r['bound_mean']:.2f} | {r['vs_reference']:.2e} | "
+                         f"{r['reference_noise']:.2e} | {r['vs_most']:.2e} |")
+        a = t["auto"]
+        lines += ["", f"--bounces auto: {a['bounces']} bounces in {a['seconds']:.2f} s, {a['vs_most']:.2e} against the "
+                  f"reference of {t['most']} ({a['stopped']})"]
+    return "\n".join(lines) + "\n"
+
+
 def markdown(rows, sizes, scaling_rows, truths, args) -> str:
     exact = {r["asset"]: r["seconds"] for r in rows if r["method"] == "exact"}
     lines = [f"lightmap {args.resolution}², light images {args.light_resolution}² per view; error vs the exact "
@@ -280,10 +366,24 @@ def main() -> None:
     parser.add_argument("--no-reference", action="store_true", help="skip the Monte Carlo reference and its curve")
     parser.add_argument("--reference-texels", type=int, default=4096)
     parser.add_argument("--reference-samples", type=int, default=4096)
+    parser.add_argument("--bounce-assets", nargs="*", default=[str(ROOT / "assets" / "cornell_box.glb"),
+                                                                   str(ROOT / "assets" / "features" / "emissive_room.glb")])
+    parser.add_argument("--max-bounces", type=int, default=6)
+    parser.add_argument("--bounce-reference-texels", type=int, default=500)
+    parser.add_argument("--bounce-reference-samples", type=int, default=2048)
+    parser.add_argument("--only-bounces", action="store_true", help="the bounces' table alone")
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "error_vs_time")
     args = parser.parse_args()
     assets = [Path(a) for a in args.assets] if args.assets else sorted((ROOT / "assets").glob("*.glb"))
     args.out.mkdir(parents=True, exist_ok=True)
+    bounce_tables = [bounce_rows(Path(a), args) for a in args.bounce_assets]
+    bounce_table = bounce_markdown(bounce_tables)
+    (args.out / "bounces.md").write_text(bounce_table)
+    (args.out / "bounces.json").write_text(json.dumps(bounce_tables, indent=2))
+    print(bounce_table)
+    if args.only_bounces:
+        print(f"wrote {args.out / 'bounces.md'}, bounces.json")
+        return
     rows, sizes, truths = [], {}, []
     for asset in assets:
         asset_rows, vpls, texels, truth = run_asset(asset, args)
