@@ -217,6 +217,12 @@ def _relative_summary(second: SecondBounce) -> dict:
             "visibility_estimate_mean_relative": float(estimate.mean()) if estimate.size else 0.0}
 
 
+def _spread(relative: np.ndarray, which: tuple[str, ...]) -> dict:
+    """{"<which>_relative": value} of relative errors (n,): their mean, 95th percentile, max (0 for none)."""
+    reduce = {"mean": np.mean, "p95": lambda v: np.quantile(v, 0.95), "max": np.max}
+    return {f"{name}_relative": float(reduce[name](relative)) if relative.size else 0.0 for name in which}
+
+
 def error_report(second: SecondBounce) -> dict:
     """What is known of a gather's error, per texel: certified, the tree's approximation
     relative to the unoccluded sum it bounds (and that approximation's error measured on a
@@ -234,9 +240,7 @@ def error_report(second: SecondBounce) -> dict:
                   "its rounding, measured under 1e-5 of a texel's value); a worst case: "
                   "approximation_measured is the error itself on a sample of texels",
         "relative_to": "each texel's unoccluded light of the gather",
-        "mean_relative": float(relative.mean()) if relative.size else 0.0,
-        "p95_relative": float(np.quantile(relative, 0.95)) if relative.size else 0.0,
-        "max_relative": float(relative.max()) if relative.size else 0.0,
+        **_spread(relative, ("mean", "p95", "max")),
         "texels_with_approximation": int((bound > 0).sum()),
     }
     if below.any():
@@ -255,8 +259,7 @@ def error_report(second: SecondBounce) -> dict:
                       "texels see in different shares; where they disagree, the expected squared error of each "
                       "texel's share of rays; both scaled to what a traced sample of the bake measured",
             "relative_to": "each texel's light of the gather (with visibility)",
-            "mean_relative": float(relative.mean()) if relative.size else 0.0,
-            "p95_relative": float(np.quantile(relative, 0.95)) if relative.size else 0.0,
+            **_spread(relative, ("mean", "p95")),
             "texels_fully_blocked": int(((unoccluded > 0) & ~seen).sum()),
             "calibration": second.info["visibility"].get("estimate_calibration")}
     return report

@@ -238,15 +238,18 @@ def count_centre_coverage(uv_px, out_count):
             continue
         i0, i1, j0, j1 = _texel_box(ax, ay, bx, by, cx, cy, width, height)
         for j in range(j0, j1 + 1):
-            py = j + 0.5
             for i in range(i0, i1 + 1):
-                px = i + 0.5
-                e0 = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
-                e1 = (cx - bx) * (py - by) - (cy - by) * (px - bx)
-                e2 = (ax - cx) * (py - cy) - (ay - cy) * (px - cx)
+                e0, e1, e2 = _edge_functions(i + 0.5, j + 0.5, ax, ay, bx, by, cx, cy)
                 # Strictly inside, either winding: shared edges between neighbours don't count.
                 if (e0 > 0 and e1 > 0 and e2 > 0) or (e0 < 0 and e1 < 0 and e2 < 0):
                     out_count[j, i] += 1
+
+
+@njit(cache=True, inline="always")
+def _edge_functions(px, py, ax, ay, bx, by, cx, cy):
+    """Twice the signed areas of p with each edge of triangle abc: all of one sign inside it."""
+    return ((bx - ax) * (py - ay) - (by - ay) * (px - ax), (cx - bx) * (py - by) - (cy - by) * (px - bx),
+            (ax - cx) * (py - cy) - (ay - cy) * (px - cx))
 
 
 @njit(cache=True)
@@ -254,10 +257,7 @@ def _square_inside(i, j, ax, ay, bx, by, cx, cy):
     """Do all four corners of texel (i, j)'s square lie inside triangle abc (either winding)?"""
     inside = 0
     for k in range(4):
-        px, py = i + (k & 1), j + (k >> 1)
-        e0 = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
-        e1 = (cx - bx) * (py - by) - (cy - by) * (px - bx)
-        e2 = (ax - cx) * (py - cy) - (ay - cy) * (px - cx)
+        e0, e1, e2 = _edge_functions(i + (k & 1), j + (k >> 1), ax, ay, bx, by, cx, cy)
         if (e0 >= 0 and e1 >= 0 and e2 >= 0) or (e0 <= 0 and e1 <= 0 and e2 <= 0):
             inside += 1
     return inside == 4
