@@ -119,6 +119,21 @@ def scene_warnings(scene, emission_off: str | None = None) -> list[dict]:
     return out
 
 
+def front_only_warnings(scene, bounces) -> list[dict]:
+    """After the second bounce the texels' light bounces on from their front faces alone (the
+    lightmap holds the front): a warning where double-sided surfaces lose their backs' share."""
+    if bounces in (1, 2):
+        return []
+    sided = [scene.materials[m].name for m in sorted({inst.material for inst in scene.instances})
+             if scene.materials[m].double_sided]
+    if not sided:
+        return []
+    return [warning("double_sided_bounces_front_only", (
+        f"double-sided material(s) {_names(sided)}: after the second bounce the light their texels reflect on is "
+        "their front face's alone (the lightmap holds the front), so their backs' share of the later bounces is "
+        "left out"))]
+
+
 def layout_warnings(scene, atlas, texels, padding: int = 2) -> list[dict]:
     """Warnings about the lightmap layout: replaced UVs, and charts too small or too sparse."""
     out = []

@@ -43,6 +43,7 @@ MAX_AUTO_BOUNCES = 64
 # at 64² texels: stopping on the whole tolerance left its texels 0.79-0.97% dark of the limit).
 AUTO_TAIL_SHARE = 0.5
 CARRIED_TOLERANCE = 0.1  # the carried errors' gather: its own bound is added, so any tolerance holds
+_CAPPED = "auto: stopped at the most it bakes"
 
 
 @dataclass(frozen=True)
@@ -133,7 +134,7 @@ def _stop_reason(bounce: int, sums: list[float], options: BakeOptions) -> str:
                 f"about {tail / total:.3g} (its ratio to bounce {bounce - 1}, {ratio:.3g}, kept): under "
                 f"--tolerance {tolerance:g} and half of it")
     if bounce >= MAX_AUTO_BOUNCES:
-        return (f"auto: stopped at the most it bakes, {MAX_AUTO_BOUNCES} bounces, with bounce {bounce} still adding "
+        return (f"{_CAPPED}, {MAX_AUTO_BOUNCES} bounces, with bounce {bounce} still adding "
                 f"{last / total:.3g} of the light (albedo near 1 in a closed scene?)")
     return ""
 
@@ -193,7 +194,8 @@ def _report(light, gathered, total: SecondBounce, stop: str, options: BakeOption
             row["carried_seconds"] = round(carried_seconds, 4)
         rows.append(row)
     done = max(entry.bounce for entry in light)
-    report = {"asked": options.bounces, "done": done, "stopped": stop, "per_bounce": rows,
+    report = {"asked": options.bounces, "done": done, "stopped": stop, "capped": stop.startswith(_CAPPED),
+              "per_bounce": rows,
               "error": dict(error_report(total), covers=(
                   "every bounce after the direct light: each gather's own certified bound and visibility estimate, "
                   "and what the errors of the bounce before it carried into its VPLs (bounces.py)"))}

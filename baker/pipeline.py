@@ -21,7 +21,8 @@ from . import __version__
 from .basecolor import auto_exposure, baked_basecolor, outgoing_radiance
 from .dilate import dilate
 from .direct import direct_light
-from .asset_warnings import back_lit_warnings, layout_warnings, scene_warnings, warning, warning_line
+from .asset_warnings import (back_lit_warnings, front_only_warnings, layout_warnings, scene_warnings, warning,
+                             warning_line)
 from .atomic import atomic_path
 from .errors import BakeError, BakeWarning, ExportError, OptionsError, SceneError, UnwrapError
 from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
@@ -36,7 +37,7 @@ from .light_gbuffer import LightGBuffers, build_light_gbuffers
 from .lightmap_png import decode_rgbe, read_png_rgba, relative_error, rgbe_png_bytes
 from .options import BakeOptions, OutputOptions
 from .scene import Scene, load_scene
-from .surface_vpls import emitter_vpls, texel_vpls
+from .surface_vpls import emission_left_out, emits, emitter_vpls, texel_vpls
 from .unwrap import Atlas, AtlasPage, unwrap
 from .visibility import Occluder, embree_missing
 
@@ -191,8 +192,8 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
     the second bounce, the emitting surfaces' light included."""
     with timer.stage("load"):
         scene = load_scene(path, lights_file, extra_lights)
-    emission_off = _emission_off(scene, options)
-    if not scene.lights and (emission_off or not _emits(scene)):
+    emission_off = emission_left_out(scene, options)
+    if not scene.lights and (emission_off or not emits(scene)):
         raise SceneError(f"{scene.source.name}: the asset has no light (KHR_lights_punctual, or emissive materials "
                          "with --emissive on); add some with --lights FILE")
     with timer.stage("unwrap"):
@@ -230,43 +231,11 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
     found = (notes + scene_warnings(scene, emission_off) + layout_warnings(scene, atlas, texels, options.padding)
-             + _front_only_warnings(scene, options))
+             + front_only_warnings(scene, options.bounces))
     prepared = PreparedBake(path, options, scene, atlas, texels, light_gbuffers, direct, shadows,
                             dict(timer.timings), back_direct=back_direct, warnings=tuple(found), emission=emission,
                             emitters=emitter_counts, occluder=occluder, occluder_missing=occluder_missing)
     return prepared, occluder, occluder_missing
-
-
-def _emits(scene: Scene) -> bool:
-    """Does a material the scene's meshes use emit light?"""
-    return any(scene.materials[inst.material].emissive for inst in scene.instances)
-
-
-def _emission_off(scene: Scene, options: BakeOptions) -> str | None:
-    """Why the emitting materials' light is left out of this bake, or None where it is baked
-    (or nothing emits)."""
-    if not _emits(scene):
-        return None
-    if options.emissive == "off":
-        return "--emissive off"
-    if options.falloff != "physical":
-        return "--falloff seed has no radiometry to read emission in"
-    return None
-
-
-def _front_only_warnings(scene: Scene, options: BakeOptions) -> list[dict]:
-    """After the second bounce the texels' light bounces on from their front faces alone (the
-    lightmap holds the front): a warning where double-sided surfaces lose their backs' share."""
-    if options.bounces in (1, 2):
-        return []
-    sided = sorted({scene.materials[inst.material].name for inst in scene.instances
-                    if scene.materials[inst.material].double_sided})
-    if not sided:
-        return []
-    names = ", ".join(f"'{n}'" for n in sided[:4]) + (f" and {len(sided) - 4} more" if len(sided) > 4 else "")
-    return [warning("double_sided_bounces_front_only", (
-        f"double-sided material(s) {names}: after the second bounce the light their texels reflect on is their "
-        "front face's alone (the lightmap holds the front), so their backs' share of the later bounces is left out"))]
 
 
 def _back_direct(texels, soup, scene, light_gbuffers, options, occluder) -> tuple:
@@ -285,13 +254,10 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
     scene, texels, direct, options = prepared.scene, prepared.texels, prepared.direct, prepared.options
     seconds = {"direct": timer.timings.get("direct", 0.0), "emission": timer.timings.get("emission", 0.0),
                "second": timer.timings.get("indirect", 0.0)}
-    if options.bounces in (1, 2):
-        bounces = run_bounces(texels, direct, prepared.emission, second, options, scene.bounds, seconds,
-                              emitters=prepared.emitters)
-    else:
-        with timer.stage("bounces") as stage_progress:
-            bounces = run_bounces(texels, direct, prepared.emission, second, options, scene.bounds, seconds,
-                                  occluder, occluder_missing, stage_progress, prepared.emitters)
+    later = options.bounces not in (1, 2)  # bounces after the second: a stage of their own
+    with (timer.stage("bounces") if later else contextlib.nullcontext()) as stage_progress:
+        bounces = run_bounces(texels, direct, prepared.emission, second, options, scene.bounds, seconds, occluder,
+                              occluder_missing, stage_progress, prepared.emitters)
     indirect = bounces.total.irradiance
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
@@ -313,7 +279,7 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
         rows, back = prepared.back_direct
         back_lit, report["double_sided"] = back_lit_warnings(scene, texels, rows, back, total[rows].sum(axis=1))
         found += back_lit
-    if bounces.info["stopped"].startswith("auto: stopped at the most"):
+    if bounces.info.get("capped"):
         found.append(warning("bounces_capped", bounces.info["stopped"]))
     if not total.any():
         found.append(warning("lightmap_black", (
@@ -513,7 +479,7 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
     if "skipped" in gather_info:
         skipped.append({"what": "second bounce", "why": gather_info["skipped"]})
     if "emitters" not in bounces:
-        why = (_emission_off(scene, options) or ("the emitting materials cover no area" if _emits(scene) else
+        why = (emission_left_out(scene, options) or ("the emitting materials cover no area" if emits(scene) else
                                                  "no material the meshes use emits light"))
         skipped.append({"what": "emitting surfaces' light", "why": why})
     if options.bounces != 1:

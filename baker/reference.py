@@ -348,7 +348,7 @@ def compare(result, ref: Reference, irradiance: np.ndarray | None = None) -> dic
     truth = ref.irradiance.sum(axis=1)
     lit = _compared(truth)
     mean = float(truth.mean()) if len(truth) else 0.0
-    out = {"texels_compared": int(lit.sum()), "texels_dark": int((~lit).sum()),
+    out = {"bounces": ref.bounces, "texels_compared": int(lit.sum()), "texels_dark": int((~lit).sum()),
            "texels_in_lightmap": int(result.texels.count), "samples_per_texel": ref.samples, "rays": ref.rays,
            "seconds": round(ref.seconds, 3),
            # Light the bake puts where the reference finds (almost) none, relative to the mean.

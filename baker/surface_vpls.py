@@ -28,6 +28,23 @@ from .gather import VplSet
 from .gbuffer import TexelGBuffer
 from .geometry import TriangleSoup, emission_at, surface_at
 
+def emits(scene) -> bool:
+    """Does a material the scene's meshes use emit light?"""
+    return any(scene.materials[inst.material].emissive for inst in scene.instances)
+
+
+def emission_left_out(scene, options) -> str | None:
+    """Why a bake with these options (BakeOptions) leaves the emitting materials' light out,
+    or None where it bakes it (or nothing emits)."""
+    if not emits(scene):
+        return None
+    if options.emissive == "off":
+        return "--emissive off"
+    if options.falloff != "physical":
+        return "--falloff seed has no radiometry to read emission in"
+    return None
+
+
 MAX_TRIANGLE_SAMPLES = 64  # VPLs of an emitting triangle with no texel of its own, at most
 _ROWS_PER_VIEW = 1 << 16  # lightmap rows per tree view (the tree's pixel codes hold 20 bits)
 

@@ -182,3 +182,19 @@ def test_an_emitter_of_no_size_and_one_of_radiance_1e9_next_to_a_wall_bake_finit
     corners = inst.positions[inst.triangles]  # 1e-6 m in float32 beside 1 m: 9.5e-7 m
     area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1).sum()
     np.testing.assert_allclose(emitters["flux_w"], math.pi * 1e9 * area, rtol=1e-6)
+
+
+def test_auto_at_its_most_bounces_and_double_sided_backs_after_the_second_are_warnings(tmp_path, monkeypatch):
+    # A closed white box (albedo 1) keeps every bounce's light: auto stops only at its most.
+    import baker.bounces
+
+    monkeypatch.setattr(baker.bounces, "MAX_AUTO_BOUNCES", 5)
+    white = write_scene(tmp_path / "white.glb", [part("room", box((0, 0, 0), (2, 2, 2), inward=True), (1, 1, 1))],
+                        [point_light((1, 1, 1), intensity=1.0)])
+    with pytest.warns(BakeWarning, match="bounces_capped"):
+        capped = baker.bake(white, baker.BakeOptions(resolution=32, light_resolution=32, bounces="auto"))
+    assert capped.report["bounces"]["done"] == 5 and capped.report["bounces"]["capped"]
+    card = make_assets.double_sided_card(tmp_path / "card.glb")
+    names = [w["name"] for w in baker.bake(card, baker.BakeOptions(resolution=32, light_resolution=32,
+                                                                    bounces=3)).report["warnings"]]
+    assert "double_sided_bounces_front_only" in names

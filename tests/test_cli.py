@@ -275,6 +275,12 @@ def test_compare_reference_puts_the_error_against_monte_carlo_in_the_report(tmp_
     assert reference["texels_compared"] == 500 and reference["texels_in_lightmap"] > 1000
     assert reference["samples_per_texel"] <= 256
     assert reference["relative_rmse_noise_removed"] < 0.01 and reference["relative_error_p95"] < 0.03
-    assert reference["reference_noise_median"] < 0.01
+    assert reference["reference_noise_median"] < 0.01 and reference["bounces"] == 2
+    # Three bounces: the reference follows the bake's count, E = (1 + rho + rho²) I / R² both.
+    assert main([str(path), "--out", str(tmp_path / "lm3.exr"), "--report", str(report), *SMALL, "--no-mesh",
+                 "--bounces", "3", "--compare-reference", "--reference-samples", "64", "--reference-texels",
+                 "200"]) == 0
+    reference = json.loads(report.read_text())["reference"]
+    assert reference["bounces"] == 3 and reference["relative_rmse_noise_removed"] < 0.01
     assert main([str(path), "--out", str(tmp_path / "x.exr"), *SMALL, "--no-mesh", "--compare-reference",
-                 "--bounces", "1"]) == 2
+                 "--falloff", "seed"]) == 2

@@ -148,7 +148,8 @@ def test_black_albedo_everywhere_skips_the_second_bounce(tmp_path):
 def test_one_bounce_builds_no_vpls():
     result = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(resolution=32, light_resolution=32, bounces=1))
     assert result.light_gbuffers.vpls is None and np.all(result.indirect == 0)
-    assert {"what": "second bounce", "why": "--bounces 1: no VPLs built, no gather"} in result.report["skipped"]
+    assert {"what": "second bounce", "why": "--bounces 1: no VPLs of the light images built, no second bounce"} in \
+        result.report["skipped"]
 
 
 def test_seed_mode_reproduces_equation_1_2_on_two_vpls():
