@@ -205,9 +205,9 @@ def test_a_4096_lightmap_stays_exact_in_its_direct_light(tmp_path):
 
 
 def test_a_closed_box_lit_by_one_emissive_wall_agrees_with_the_reference(tmp_path):
-    # No light but the x = 0 wall's emission (W/m²/sr), four bounces of it. Measured: 4.4% with
-    # the reference's noise removed at 64² (its corners dark by up to 46%: texel VPLs a texel
-    # away from their receivers, where the disk term is coarse), 1.9% at 128².
+    # No light but the x = 0 wall's emission (W/m²/sr), four bounces of it. Measured on 400
+    # texels: 4.2% with the reference's noise removed at 64² (its corners dark by up to 46%:
+    # texel VPLs a texel away from their receivers, where the disk term is coarse), 1.6% at 128².
     positions, triangles, normals = box((0, 0, 0), (2, 2, 2), inward=True)
     wall = np.all(np.abs(positions[triangles][:, :, 0]) < 1e-9, axis=1)
     glow = {"pbrMetallicRoughness": {"baseColorFactor": [0.7, 0.7, 0.7, 1.0]}, "emissiveFactor": [1.0, 0.8, 0.6]}
@@ -221,7 +221,8 @@ def test_a_closed_box_lit_by_one_emissive_wall_agrees_with_the_reference(tmp_pat
 
 
 def test_the_cornell_box_with_four_bounces_agrees_with_the_reference():
-    # Measured: 5.0% with the reference's noise removed (its noise 1.7% RMS at 2048 samples).
+    # Measured on 400 texels: 3.9% with the reference's noise removed (its noise 1.7% RMS at 2048
+    # samples; 2.2% for two bounces), 2.2% at 128².
     result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(SMALL, bounces=4))
     _physical(result)
     shares = [row["share"] for row in result.report["bounces"]["per_bounce"]]
