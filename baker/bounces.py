@@ -87,10 +87,9 @@ def run_bounces(texels: TexelGBuffer, direct: np.ndarray, emission: SecondBounce
         gathered.append((BounceLight(1, "emitting surfaces", emission.irradiance, seconds.get("emission", 0.0)),
                          emission, (zero, zero, 0.0)))
     sums = [float(direct.sum() + (emission.irradiance.sum() if emission is not None else 0.0))]
-    stop = "--bounces 1: direct light only" if second is None else ""
+    stop = "--bounces 1: the light straight from the lights and emitting surfaces alone" if second is None else ""
     if second is not None:
-        carried = _carried(texels, emission, (zero, zero), options, bounds) if emission is not None else (zero, zero,
-                                                                                                          0.0)
+        carried = (zero, zero, 0.0) if emission is None else _carried(texels, emission, (zero, zero), options, bounds)
         gathered.append((BounceLight(2, "reflected", second.irradiance, seconds.get("second", 0.0) + carried[2]),
                          second, carried))
         sums.append(float(second.irradiance.sum()))

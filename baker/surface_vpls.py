@@ -28,6 +28,10 @@ from .gather import VplSet
 from .gbuffer import TexelGBuffer
 from .geometry import TriangleSoup, emission_at, surface_at
 
+MAX_TRIANGLE_SAMPLES = 64  # VPLs of an emitting triangle with no texel of its own, at most
+_ROWS_PER_VIEW = 1 << 16  # lightmap rows per tree view (the tree's pixel codes hold 20 bits)
+
+
 def emits(scene) -> bool:
     """Does a material the scene's meshes use emit light?"""
     return any(scene.materials[inst.material].emissive for inst in scene.instances)
@@ -43,10 +47,6 @@ def emission_left_out(scene, options) -> str | None:
     if options.falloff != "physical":
         return "--falloff seed has no radiometry to read emission in"
     return None
-
-
-MAX_TRIANGLE_SAMPLES = 64  # VPLs of an emitting triangle with no texel of its own, at most
-_ROWS_PER_VIEW = 1 << 16  # lightmap rows per tree view (the tree's pixel codes hold 20 bits)
 
 
 def texel_vpls(texels: TexelGBuffer, irradiance: np.ndarray, view_base: int = 0) -> VplSet:
