@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SceneError
-from .kernels.falloff import INVERSE_SQUARE, falloffs
-from .transforms import node_local_matrix
+from ..errors import SceneError
+from ..kernels.falloff import INVERSE_SQUARE, falloffs
+from ..transforms import node_local_matrix
 
 KINDS = ("point", "spot", "directional")
 
