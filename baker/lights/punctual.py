@@ -31,6 +31,7 @@ class Light:
     range: float  # scene units; inf where the asset gives none
     inner_cone: float  # radians, spot only
     outer_cone: float  # radians, spot only
+    part_of: str = ""  # what the light is a part of: "sky" for the sky's views (lights/sky_views.py)
 
     @property
     def radiant(self) -> np.ndarray:
