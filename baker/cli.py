@@ -84,8 +84,13 @@ def add_option_flags(parser: argparse.ArgumentParser, options_class=BakeOptions,
         if isinstance(f.default, bool):
             parser.add_argument(f"--no-{name}" if f.default else f"--{name}", dest=f.name,
                                 action="store_false" if f.default else "store_true", help=help_text, **unset)
+        elif "nargs" in f.metadata:  # R G B
+            default = " ".join(f"{v:g}" for v in f.default)
+            parser.add_argument(f"--{name}", dest=f.name, type=float, nargs=f.metadata["nargs"],
+                                metavar=("R", "G", "B"), help=f"{help_text} (default {default})",
+                                **(unset or {"default": f.default}))
         else:
-            kind = {"float": float, "float | None": float, "str": str}.get(f.type, int)
+            kind = {"float": float, "float | None": float, "str": str, "str | None": str}.get(f.type, int)
             default = "" if f.default is None else f" (default {f.default})"
             parser.add_argument(f"--{name}", dest=f.name, type=kind, help=help_text + default,
                                 choices=f.metadata.get("choices"), **(unset or {"default": f.default}))

@@ -18,6 +18,9 @@ VISIBILITIES = ("none", "embree", "auto")
 SHADOWS = ("auto", "shadowmap", "embree")
 LIGHTMAP_CONTENTS = ("all", "indirect")
 BAKE_INTO = ("lightmap", "basecolor")
+SKIES = ("uniform", "gradient")  # or an environment image's path
+SKY_IMAGE_SUFFIXES = (".hdr", ".exr")
+MAX_SKY_VIEWS = 4096
 
 
 @dataclass(frozen=True)
@@ -146,6 +149,55 @@ class BakeOptions:
                   "direct light and shadows in real time (the lights stay)", "choices": LIGHTMAP_CONTENTS},
     )
 
+    sky: str | None = field(
+        default=None,
+        metadata={"help": "light the asset by a sky too, added to its own lights and --lights: uniform "
+                  "(--sky-radiance), gradient (--sky-zenith, --sky-horizon, --sky-ground) or an equirectangular "
+                  ".hdr / .exr environment (radiance in W/m^2/sr, +Y up); baked as --sky-views directional "
+                  "light views"},
+    )
+    sky_radiance: tuple = field(
+        default=(1.0, 1.0, 1.0),
+        metadata={"help": "--sky uniform (and the default sky): radiance R G B, W/m^2/sr; an open plane "
+                  "under it gets E = pi x this", "nargs": 3},
+    )
+    sky_zenith: tuple = field(
+        default=(0.3, 0.5, 1.0),
+        metadata={"help": "--sky gradient: radiance R G B straight up, W/m^2/sr", "nargs": 3},
+    )
+    sky_horizon: tuple = field(
+        default=(1.0, 1.0, 1.0),
+        metadata={"help": "--sky gradient: radiance R G B at the horizon (linear in the sine of the elevation "
+                  "up to the zenith's)", "nargs": 3},
+    )
+    sky_ground: tuple = field(
+        default=(0.0, 0.0, 0.0),
+        metadata={"help": "--sky gradient: radiance R G B from below the horizon; black (the default) leaves "
+                  "the lower hemisphere out of the bake (an outdoor level has its own ground)", "nargs": 3},
+    )
+    sky_rotation: float = field(
+        default=0.0,
+        metadata={"help": "turn the sky by this many degrees about +Y (right-handed: at 90 what an "
+                  "environment shows at +X arrives from -Z)"},
+    )
+    sky_views: int = field(
+        default=64,
+        metadata={"help": "directional light views the sky is split into (even: half of them a hemisphere, "
+                  "cells of equal solid angle; an environment's bright patches, a sun, get one more each); "
+                  "more views, less error in sky shadows and in light on tilted surfaces, more time"},
+    )
+    default_sky: bool = field(
+        default=True,
+        metadata={"help": "fail on an asset with no light (no KHR_lights_punctual light, no --lights, no --sky) "
+                  "instead of baking it under the default sky, --sky uniform"},
+    )
+
+    def __post_init__(self):
+        for name in ("sky_radiance", "sky_zenith", "sky_horizon", "sky_ground"):  # lists (argparse, TOML) to tuples
+            value = getattr(self, name)
+            if isinstance(value, list):
+                object.__setattr__(self, name, tuple(value))
+
     def validated(self) -> "BakeOptions":
         """Return self when every option is in range; raise OptionsError naming the first that is not."""
         _require(self.resolution >= 1, f"--resolution must be at least 1, got {self.resolution}")
@@ -203,6 +255,18 @@ class BakeOptions:
                  f"--lightmap-content must be all or indirect, got {self.lightmap_content!r}")
         _require(self.lightmap_content == "all" or self.bounces == 2,
                  "--lightmap-content indirect is the second bounce: it needs --bounces 2")
+        if self.sky is not None:
+            _require(isinstance(self.sky, str) and (self.sky in SKIES or self.sky.lower().endswith(SKY_IMAGE_SUFFIXES)),
+                     f"--sky must be uniform, gradient or an .hdr / .exr image, got {self.sky!r}")
+        for name in ("sky_radiance", "sky_zenith", "sky_horizon", "sky_ground"):
+            value = getattr(self, name)
+            _require(isinstance(value, (tuple, list)) and len(value) == 3 and all(
+                isinstance(c, (int, float)) and not isinstance(c, bool) and 0 <= c < float("inf") for c in value),
+                f"--{name.replace('_', '-')} must be three non-negative numbers R G B, got {value!r}")
+        _require(isinstance(self.sky_rotation, (int, float)) and abs(self.sky_rotation) < float("inf"),
+                 f"--sky-rotation must be a finite number of degrees, got {self.sky_rotation!r}")
+        _require(isinstance(self.sky_views, int) and 2 <= self.sky_views <= MAX_SKY_VIEWS and self.sky_views % 2 == 0,
+                 f"--sky-views must be an even integer from 2 to {MAX_SKY_VIEWS}, got {self.sky_views!r}")
         return self
 
     def as_dict(self) -> dict:
