@@ -21,8 +21,9 @@ from . import __version__
 from .basecolor import auto_exposure, baked_basecolor, outgoing_radiance
 from .dilate import dilate
 from .direct import direct_light
+from .direct_sky import FINE_VIEWS, sky_direct, view_error
 from .atomic import atomic_path
-from .errors import BakeError, BakeWarning, ExportError, OptionsError, UnwrapError
+from .errors import BakeError, BakeWarning, ExportError, OptionsError, SceneError, UnwrapError
 from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
                      write_preview_png, write_report)
 from .gather import IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light, plan_indirect
@@ -30,6 +31,8 @@ from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
 from .gltf_export import CONTENTS, BakedLight, baked_gltf
 from .light_gbuffer import LightGBuffers, build_light_gbuffers
+from .lights.sky import sky_from_options, uniform_sky
+from .lights.sky_views import SkyViews, sky_views
 from .lightmap_png import decode_rgbe, read_png_rgba, relative_error, rgbe_png_bytes
 from .options import BakeOptions, OutputOptions
 from .scene import Scene, load_scene
@@ -54,6 +57,12 @@ class BakeResult:
     lightmap: np.ndarray  # (H, W, 3) float64 irradiance (direct + indirect, or indirect: the
     #                      options' lightmap_content), dilated into the padding
     report: dict = field(default_factory=dict)
+    sky: SkyViews | None = None  # the sky and its views, where one lit the bake
+
+    @property
+    def lights(self) -> tuple:
+        """Every light the bake baked: the scene's, then the sky's views (light_gbuffers.per_light's order)."""
+        return self.scene.lights + (self.sky.lights if self.sky is not None else ())
 
 
 # Share of the bake's run time each stage usually takes, for the progress fraction.
@@ -100,7 +109,7 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     second = _no_second_bounce(prepared)
     if options.bounces == 2:
         with timer.stage("indirect") as stage_progress:
-            second = indirect_light(prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options,
+            second = indirect_light(prepared.texels, prepared.light_gbuffers, prepared.lights, options,
                                     prepared.scene.bounds, progress=stage_progress, occluder=occluder,
                                     occluder_missing=occluder_missing)
     return _finished(prepared, second, timer)
@@ -123,6 +132,12 @@ class PreparedBake:
     shadows: dict  # the report's direct_light entry
     timings: dict  # seconds per stage so far
     plan: IndirectPlan | None = None
+    sky: SkyViews | None = None
+
+    @property
+    def lights(self) -> tuple:
+        """The scene's lights, then the sky's views."""
+        return self.scene.lights + (self.sky.lights if self.sky is not None else ())
 
 
 def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
@@ -134,7 +149,7 @@ def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_
     if options.bounces == 1:
         return prepared
     with timer.stage("indirect"):
-        plan = plan_indirect(prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options,
+        plan = plan_indirect(prepared.texels, prepared.light_gbuffers, prepared.lights, options,
                              prepared.scene.bounds, occluder, occluder_missing)
     return dataclasses.replace(prepared, plan=plan, timings=dict(timer.timings))
 
@@ -157,6 +172,8 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
     the second bounce."""
     with timer.stage("load"):
         scene = load_scene(path, lights_file, extra_lights)
+        sky = _sky(scene, options)
+    lights = scene.lights + (sky.lights if sky is not None else ())
     with timer.stage("unwrap"):
         atlas = unwrap(scene, options)
         soup = build_soup(scene, atlas)
@@ -169,18 +186,43 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
         raise UnwrapError(f"{scene.source.name}: no lightmap texel is covered by any triangle (degenerate UVs)")
     second_bounce = options.bounces == 2
     with timer.stage("light_gbuffers"):
-        light_gbuffers = build_light_gbuffers(scene.lights, soup, scene.bounds, options, with_vpls=second_bounce)
+        light_gbuffers = build_light_gbuffers(lights, soup, scene.bounds, options, with_vpls=second_bounce)
     occluder, occluder_missing = _occluder(soup, scene, options, second_bounce)
     with timer.stage("direct"):
-        direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
+        rays = occluder is not None and options.direct_shadows != "shadowmap"
+        if sky is not None and rays:  # the sky's views in batches of their own (direct_sky.py)
+            direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
+            direct += sky_direct(texels.position, texels.normal, texels.geometric_normal, texels.texel_triangle,
+                                 *sky.directions_and_illuminance(), occluder)
+        else:
+            direct = direct_light(texels, lights, light_gbuffers, options, scene.extent, occluder)
+    if sky is not None:
+        fine = sky_views(sky.sky, max(FINE_VIEWS, 4 * options.sky_views))
+        sky = dataclasses.replace(sky, error=view_error(sky, fine, texels, occluder if rays else None))
     shadows = {"direct_shadows": "embree" if occluder is not None and options.direct_shadows != "shadowmap"
                else "shadowmap",
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
     prepared = PreparedBake(path, options, scene, atlas, texels, light_gbuffers, direct, shadows,
-                            dict(timer.timings))
+                            dict(timer.timings), sky=sky)
     return prepared, occluder, occluder_missing
+
+
+def _sky(scene: Scene, options: BakeOptions) -> SkyViews | None:
+    """The sky's views: the one --sky names, or for an asset with no light at all the default
+    sky (--sky uniform, said in a warning) unless --no-default-sky; None for no sky."""
+    sky = sky_from_options(options)
+    if sky is None and not scene.lights:
+        if not options.default_sky:
+            raise SceneError(f"{scene.source.name}: the asset has no light (KHR_lights_punctual); add some with "
+                             "--lights FILE or --sky, or leave out --no-default-sky to bake under a uniform sky")
+        sky = uniform_sky(options.sky_radiance, options.sky_rotation)
+        radiance = " ".join(f"{c:g}" for c in options.sky_radiance)
+        sky.description["default"] = (f"{scene.source.name} has no light: baked under the default sky, --sky uniform "
+                                      f"of radiance {radiance} W/m^2/sr (--no-default-sky makes this an error)")
+        warnings.warn(sky.description["default"], BakeWarning, stacklevel=3)
+    return None if sky is None else sky_views(sky, options.sky_views)
 
 
 def _no_second_bounce(prepared) -> SecondBounce:
@@ -204,11 +246,11 @@ def _finished(prepared, second: SecondBounce, timer) -> BakeResult:
     if options.bounces == 2:
         gather_info["error"] = error_report(second)
     report = _report(prepared.path, options, scene, prepared.atlas, texels, prepared.light_gbuffers, direct,
-                     indirect, gather_info, dilated, timer.timings)
+                     indirect, gather_info, dilated, timer.timings, prepared.sky)
     report["direct_light"] = prepared.shadows
     report["lightmap"]["content"] = CONTENTS[options.lightmap_content]
     return BakeResult(scene, prepared.atlas, texels, prepared.light_gbuffers, direct, indirect, second.bound,
-                      second.unoccluded, second.visibility_error, lightmap, report)
+                      second.unoccluded, second.visibility_error, lightmap, report, prepared.sky)
 
 
 def _occluder(soup, scene, options, second_bounce):
@@ -377,7 +419,7 @@ def error_report(second: SecondBounce) -> dict:
 
 
 def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
-            dilated, timings) -> dict:
+            dilated, timings, sky=None) -> dict:
     total = direct + indirect
     lit = total.max(axis=1) > 0
     skipped = []
@@ -389,11 +431,13 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
     for why, count in gather_info.get("pixels_not_vpls", {}).items():
         if count:
             skipped.append({"what": f"{count} light-image pixels that see a surface", "why": f"no VPL: {why}"})
-    for info in light_gbuffers.per_light:
+    for info in light_gbuffers.per_light[:len(scene.lights)]:
         if "skipped" in info:
             skipped.append({"what": f"light {info['name']}", "why": info["skipped"]})
         for face, why in info["skipped_views"].items():
             skipped.append({"what": f"light {info['name']} view {face}", "why": why})
+    if sky is not None:
+        skipped += sky.skipped_report(light_gbuffers.per_light[len(scene.lights):])
     if scene.stats["degenerate_triangles_skipped"]:
         skipped.append({"what": f"{scene.stats['degenerate_triangles_skipped']} degenerate triangles",
                         "why": "zero area: no normal, nothing to light"})
@@ -429,7 +473,8 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
             "texels_unlit": int((~lit).sum()),
             "degenerate_uv_triangles": texels.degenerate_uv_triangles,
         },
-        "lights": [dict(info) for info in light_gbuffers.per_light],
+        "lights": [dict(info) for info in light_gbuffers.per_light[:len(scene.lights)]],
+        "sky": None if sky is None else sky.report(light_gbuffers.per_light[len(scene.lights):]),
         "light_resolution": light_gbuffers.resolution,
         "vpls": int(len(light_gbuffers.vpls.view)) if light_gbuffers.vpls is not None else 0,
         "irradiance": {

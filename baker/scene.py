@@ -125,11 +125,6 @@ def load_scene(path: str | Path, lights_file: str | Path | None = None, extra_li
     lights.extend(added)
     if not instances:
         raise SceneError(f"{doc.path.name}: the asset has no triangles to bake")
-    if not lights:
-        raise SceneError(
-            f"{doc.path.name}: the asset has no light (KHR_lights_punctual); "
-            "add some with --lights FILE"
-        )
     used = [inst.positions[np.unique(inst.triangles)] for inst in instances]
     mins = np.min([points.min(0) for points in used], 0)
     maxs = np.max([points.max(0) for points in used], 0)
