@@ -8,7 +8,7 @@ Each lit pixel of every light image is a virtual point light (light_gbuffer.py).
 Seed mode (the report's equation 1.2): E_p = Σ_l nc_l Σ_pc I_pc cos θp cos θc pc_color /
 (1 + d^exp), with I_pc the light arriving at the pixel by equation 1.1 and nc_l = 200 / |Pc_l|
 (|Pc_l| the pixels of light l's images that become VPLs: not the guard band, not back
-faces, not pixels without flux) unless --nc gives it.
+faces, not pixels without flux) unless --nc gives it; the sky's views are one light there.
 
 Methods: `exact` sums precomputed VPL arrays, culled of VPLs that reflect nothing, in a blocked
 float32 kernel; `naive` is the report's straightforward double loop over every pixel of every
@@ -33,6 +33,7 @@ from .light_gbuffer import LightGBuffers
 from .light_tree import (LEAF_PIXELS, LEAF_PIXELS_WITH_RAYS, TILE_TEXELS, TILE_TEXELS_WITH_RAYS, build_light_tree,
                          build_texel_tiles)
 from .options import BakeOptions
+from .sky_vpls import CELL_PIXELS, merge_sky_vpls, sky_vpl_mask
 from .traversal import choose_method, traverse
 from .visibility import decide_indirect_visibility
 
@@ -129,9 +130,21 @@ def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, o
         return values if keep is None else np.take(values, keep, axis=0)
 
     position, normal, weight = used(vpls.position), used(vpls.normal), used(weight)
+    area, view, pixel = used(vpls.area), used(vpls.view), used(vpls.pixel)
     vpl_triangle = None  # the soup triangle under each VPL, for rays only
     if occluder is not None and options.indirect_visibility != "none":
         vpl_triangle = used(light_gbuffers.triangle[vpls.view, vpls.pixel[:, 0], vpls.pixel[:, 1]])
+    sky = sky_vpl_mask(light_gbuffers, lights)
+    if sky.any() and method != "naive":  # naive sums every pixel of every light image
+        sky_views = [light_gbuffers.views[v] for v in np.flatnonzero(sky)]
+        cell = CELL_PIXELS * 2 * sky_views[0].half / light_gbuffers.resolution
+        others = int((~sky[view]).sum())
+        merged, count = merge_sky_vpls(position, normal, weight, area, view, pixel, vpl_triangle, sky[view], cell,
+                                       bounds[0] - cell)
+        position, normal, weight, area, view, pixel, vpl_triangle = merged
+        info["sky_vpls"] = {"views": len(sky_views), "vpls": count, "merged_into": len(position) - others,
+                            "cell": cell, "how": "the VPLs of every sky view in one cell of this size and facing one "
+                                                 "way are one VPL (sky_vpls.py)"}
     use_rays, info["visibility"] = decide_indirect_visibility(
         options, occluder, occluder_missing, (texels.position, texels.geometric_normal, texels.texel_triangle),
         (position, normal, vpl_triangle), weight)
@@ -142,8 +155,7 @@ def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, o
     if method in ("intensity", "distance", "tree", "auto"):
         texel_position = frame.to_local(texels.position)
         leaf_pixels = options.leaf_pixels or (LEAF_PIXELS_WITH_RAYS if use_rays else LEAF_PIXELS)
-        tree = build_light_tree(position, normal, weight, used(vpls.area), used(vpls.view), used(vpls.pixel), frame,
-                                leaf_pixels, ray_targets=use_rays)
+        tree = build_light_tree(position, normal, weight, area, view, pixel, frame, leaf_pixels, ray_targets=use_rays)
         tile_texels = options.tile_texels or (TILE_TEXELS_WITH_RAYS if use_rays else TILE_TEXELS)
         tiles = build_texel_tiles(texel_position, texels.normal, texels.instance, tile_texels)
         info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1,
@@ -158,9 +170,8 @@ def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, o
         info["pairs_evaluated"] = int(texels.count) * int(light_gbuffers.triangle.size)
         return IndirectPlan(method, options, frame, texels, info, naive=(light_gbuffers, all_weight))
     if method == "exact":
-        info["pairs_evaluated"] = int(texels.count) * int(reflects.sum())
-        return IndirectPlan(method, options, frame, texels, info,
-                            vpls=VplArrays(position, normal, weight, used(vpls.area)))
+        info["pairs_evaluated"] = int(texels.count) * len(position)
+        return IndirectPlan(method, options, frame, texels, info, vpls=VplArrays(position, normal, weight, area))
     return IndirectPlan(method, options, frame, texels, info, tree=tree, tiles=tiles, texel_position=texel_position,
                         occluder=occluder if use_rays else None,
                         vpl_triangle=vpl_triangle[tree.order] if use_rays else None)
@@ -309,14 +320,18 @@ def vpl_weights(light_gbuffers: LightGBuffers, lights, options: BakeOptions) -> 
     light_of_view = np.array([view.light for view in light_gbuffers.views], dtype=np.int64)
     light_index = light_of_view[vpls.view] if len(vpls.view) else np.zeros(0, np.int64)
     weight = np.zeros((len(vpls.view), 3))
+    wholes: dict = {}  # a light, or the whole its views make up (the sky): normalized once
     for index, light in enumerate(lights):
-        rows = light_index == index
-        if not rows.any():
+        wholes.setdefault(light.part_of or index, []).append(index)
+    for members in wholes.values():
+        pc = int(np.isin(light_index, members).sum())  # |Pc|: the light's pixels that are VPLs
+        if not pc:
             continue
-        pc = int(rows.sum())  # |Pc|: this light's pixels that are VPLs
         nc = options.nc if options.nc is not None else SEED_NC_PIXELS / pc
-        intensity = seed_direct(light, vpls.position[rows], vpls.normal[rows], options.exp)
-        weight[rows] = intensity * vpls.albedo[rows] * nc
+        for index in members:
+            rows = light_index == index
+            intensity = seed_direct(lights[index], vpls.position[rows], vpls.normal[rows], options.exp)
+            weight[rows] = intensity * vpls.albedo[rows] * nc
     return weight
 
 

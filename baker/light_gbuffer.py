@@ -4,7 +4,8 @@ Views per light:
 - point: six cube faces;
 - spot: one perspective view over its outer cone, or cube faces (those the cone misses are
   skipped) when the cone is wider than 60° and one view would stretch its pixels;
-- directional: one orthographic view fitted to the scene's bounding sphere.
+- directional: one orthographic view fitted to the scene's bounding sphere (the sky's views
+  too: each a directional light, lights/sky_views.py).
 Every view has a guard band of a few pixels beyond its own domain, so shadow filtering near a
 view's edge reads real depths; guard pixels are no VPLs (they belong to another face).
 
@@ -27,6 +28,7 @@ from .kernels.light_raster import ORTHOGRAPHIC, PERSPECTIVE, rasterize_views
 from .kernels.falloff import PER_STERADIAN
 from .lights import Light
 from .options import BakeOptions
+from .sky_vpls import sampled_sky_views
 from .transforms import frame_around
 
 # Cube faces: (name, forward, up). Right = forward x up would flip handedness per face;
@@ -55,6 +57,8 @@ class LightView:
     half: float  # tan of the half field of view, or half width in world units (guard included)
     domain: float  # |u|, |v| at most this (plane units) for a pixel to count as a VPL
     near: float  # perspective near plane, world units
+    vpl_stride: int = 1  # one pixel in stride² is a VPL, standing for all of them (the sky's views)
+    vpl_phase: tuple = (0, 0)  # (row, col) offset of the pixels that are
 
 
 @dataclass(frozen=True)
@@ -153,6 +157,9 @@ def build_light_gbuffers(lights, soup: TriangleSoup, bounds: np.ndarray, options
         per_light[view.light]["pixels_hit"] += int((triangle[vi] >= 0).sum())
     vpls = None
     if with_vpls:
+        # The sky's many views see the same surfaces: each keeps one pixel in stride² as a VPL,
+        # and the gather merges them per cell (sky_vpls.py).
+        views = sampled_sky_views(views, lights, distance, triangle, soup.geometric_normals)
         parts = [_view_vpls(vi, view, lights[view.light], res, distance[vi], triangle[vi], bary[vi], soup)
                  for vi, view in enumerate(views)]
         for view, (not_vpls, _) in zip(views, parts):
@@ -192,8 +199,8 @@ def _views_for(index: int, light: Light, centre, radius, res, guard_pixels):
         forward = light.direction
         up, right = frame_around(forward)
         half = radius * guard
-        yield LightView(index, "sun", ORTHOGRAPHIC, centre - forward * radius * 1.01, right, up,
-                        forward, half, half, near)
+        yield LightView(index, "sky" if light.part_of == "sky" else "sun", ORTHOGRAPHIC,
+                        centre - forward * radius * 1.01, right, up, forward, half, half, near)
         return
     if light.kind == "spot" and light.outer_cone <= SINGLE_SPOT_VIEW_MAX_CONE:
         forward = light.direction
@@ -258,16 +265,18 @@ def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary,
     rows, cols = rows[hit], cols[hit]
     tri = triangle[rows, cols]
     d = distance[rows, cols]
+    stride = view.vpl_stride
+    sampled = ((rows + view.vpl_phase[0]) % stride == 0) & ((cols + view.vpl_phase[1]) % stride == 0)
     pixel = 2.0 * view.half / res
     a = (cols + 0.5) * pixel - view.half
     b = view.half - (rows + 0.5) * pixel
-    inside = (np.abs(a) <= view.domain) & (np.abs(b) <= view.domain)
+    inside = (np.abs(a) <= view.domain) & (np.abs(b) <= view.domain) & sampled
     geo = soup.geometric_normals[tri]
     if view.projection == ORTHOGRAPHIC:
         cos_patch = -(geo @ view.forward)
         weight = np.ones(len(rows))
-        omega_d2 = np.full(len(rows), pixel * pixel)  # the pixel's area across the beam
-        base = light.radiant[None, :] * (pixel * pixel)
+        omega_d2 = np.full(len(rows), pixel * pixel * stride * stride)  # the pixels' area across the beam
+        base = light.radiant[None, :] * (pixel * pixel * stride * stride)
     else:
         ray = view.forward[None, :] + a[:, None] * view.right + b[:, None] * view.up
         to_patch = ray / np.linalg.norm(ray, axis=1, keepdims=True)
@@ -279,7 +288,8 @@ def _view_vpls(vi, view: LightView, light: Light, res, distance, triangle, bary,
     facing = cos_patch > 0.0  # a back face casts shadow but reflects nothing forward
     ok = inside & facing & (weight > 0)
     not_vpls = {
-        "guard band (another view's directions)": int((~inside).sum()),
+        "guard band (another view's directions)": int((~inside & sampled).sum()),
+        "not one of the sky view's sampled pixels": int((~sampled).sum()),
         "back face seen by the light": int((inside & ~facing).sum()),
         "no flux (outside the spot cone or range)": int((inside & facing & ~(weight > 0)).sum()),
     }
