@@ -17,8 +17,20 @@ one sample of each per texel and round:
   find too rarely (its heavy tail left 9% noise at 256 samples on the Cornell box).
 
 Each strategy's sample of light l counts albedo(y) E_l(y) · p_A / (p_A + q_l), so each term is
-bounded where either density is large. No emission (punctual lights only) and nothing beyond
-the second bounce, as in the bake. Rounds run until the 95th percentile of the texels'
+bounded where either density is large.
+
+The sky (BakeResult.sky: its radiance L(ω), not the bake's views of it) is light that arrives
+from directions, so it is sampled where it arrives. Its direct light at a point,
+∫ L(ω) cos θ V(ω) dω: a cosine-weighted direction (density cos θ / pi) that escapes the scene
+picks up L(ω); for an environment image, whose light may come from a small sun that such
+directions rarely find, a direction drawn from the sky's own distribution (density p_s: its
+luminance over the image's pixels, mixed with a little uniform sphere) is tested with a
+shadow ray too, and both are combined by the balance heuristic, each counting
+L cos θ V / (cos θ / pi + p_s). (A uniform or gradient sky gains nothing from p_s, which
+would only add noise: there p_s = 0.) At a texel x the cosine sample is the hemisphere
+strategy's ray, which escapes or finds y; at y the sky's light is estimated the same way (one
+or two more rays) and bounced by albedo(y). No emission from surfaces and nothing beyond the second
+bounce, as in the bake. Rounds run until the 95th percentile of the texels'
 relative standard error is under `noise`, or `max_samples`; the standard error per texel is
 returned beside the estimate. Physical falloff only (seed mode has no radiometry).
 """
@@ -47,8 +59,8 @@ _DISK_RADIUS = 0.5 * 1.001  # directional photons start on a disk over the scene
 class Reference:
     rows: np.ndarray  # (N,) the result's texels estimated (all, or a random subset)
     irradiance: np.ndarray  # (N, 3) direct + one bounce
-    direct: np.ndarray  # (N, 3)
-    standard_error: np.ndarray  # (N,) of the channel sum (the direct part is exact: 0 there)
+    direct: np.ndarray  # (N, 3): the punctual lights' (exact) and the sky's (estimated)
+    standard_error: np.ndarray  # (N,) of the channel sum (the punctual lights' direct part is exact: 0 there)
     samples: int  # samples per texel (each one of both strategies)
     rounds: int  # of stratified samples, independent of each other
     rays: int
@@ -60,7 +72,8 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
               texels: int | None = None, strategies: tuple = ("hemisphere", "photon")) -> Reference:
     """Monte Carlo irradiance of a BakeResult's texels (see the module). `texels` estimates a
     random subset of that many (their error statistics estimate the whole lightmap's);
-    `strategies` drops one of the two for tests of the weighting."""
+    `strategies` drops one of the two for tests of the weighting (without a sky, whose
+    direct light takes its cosine half from the hemisphere strategy)."""
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
@@ -80,17 +93,21 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
     x = _Points(t.position[rows], t.normal[rows], t.geometric_normal[rows], t.texel_triangle[rows])
     lights = [light for light in result.scene.lights if light.radiant.sum() > 0]
     emitters = _Emitters(lights, size)
+    sky = _SkyLight(result.sky.sky) if getattr(result, "sky", None) is not None else None
     direct = _direct(tracer, emitters, x)
     lit = direct.sum(1)
     total = np.zeros((len(rows), 3))
     round_sq = np.zeros(len(rows))
     samples, rounds, history = 0, 0, []
+    sky_direct = np.zeros((len(rows), 3))  # the sky's direct light, summed over the samples
     error = np.zeros(len(rows))
     grid = math.isqrt(round_samples)
     step = min(round_samples, max(1, _BATCH_SAMPLES // max(len(rows), 1)))  # samples traced together
     tiled = x.take(np.tile(np.arange(len(rows)), step))  # numpy's overhead is per call: batch them
-    while samples < max_samples and lights:
-        this_round = _sample_round(tracer, emitters, tiled, len(rows), round_samples, step, grid, strategies, rng)
+    while samples < max_samples and (lights or sky is not None):
+        this_round, this_sky = _sample_round(tracer, emitters, sky, tiled, len(rows), round_samples, step, grid,
+                                             strategies, rng)
+        sky_direct += this_sky
         samples += round_samples
         rounds += 1
         total += this_round
@@ -105,30 +122,36 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
                         "noise_rms": float(np.sqrt(np.mean(relative**2))) if len(relative) else 0.0})
         if rounds >= _MIN_ROUNDS and (len(relative) == 0 or np.quantile(relative, 0.95) <= noise):
             break
-    return Reference(rows, direct + total / max(samples, 1), direct, error, samples, rounds, tracer.rays,
-                     time.perf_counter() - began, history)
+    return Reference(rows, direct + total / max(samples, 1), direct + sky_direct / max(samples, 1), error, samples,
+                     rounds, tracer.rays, time.perf_counter() - began, history)
 
 
-def _sample_round(tracer, emitters, tiled, n, round_samples, step, grid, strategies, rng) -> np.ndarray:
-    """The sum (n, 3) of one round's samples per texel. A round's samples are stratified over a
+def _sample_round(tracer, emitters, sky, tiled, n, round_samples, step, grid, strategies, rng):
+    """The sums (n, 3) of one round's samples per texel: all of it (the punctual lights' bounce,
+    the sky's direct light and its bounce), and the sky's direct light alone. A round's samples are stratified over a
     grid x grid of the unit square (each texel jittered on its own), so the round's mean is the
     unit of independence: the standard error comes from the spread of the round means.
     `tiled` holds the texels `step` times over: that many samples are traced together."""
     cells = rng.permutation(grid * grid) if grid * grid == round_samples else None
     flipped = None if cells is None else cells[::-1]
-    total = np.zeros((n, 3))
+    total, sky_total = np.zeros((n, 3)), np.zeros((n, 3))
     for first in range(0, round_samples, step):
         ks = range(first, min(first + step, round_samples))
         points = tiled if len(ks) == step else tiled.take(np.s_[:n * len(ks)])
-        sample = np.zeros((n * len(ks), 3))
+        sample, sky_sample = np.zeros((n * len(ks), 3)), np.zeros((n * len(ks), 3))
         if "hemisphere" in strategies:
-            sample += _hemisphere_sample(tracer, emitters, points, _unit_square(rng, n, cells, ks, grid),
-                                         weighted="photon" in strategies)
-        if "photon" in strategies:
+            bounce, escaped = _hemisphere_sample(tracer, emitters, sky, points, _unit_square(rng, n, cells, ks, grid),
+                                                 rng, weighted="photon" in strategies)
+            sample += bounce
+            sky_sample += escaped
+        if "photon" in strategies and emitters.lights:
             sample += _photon_sample(tracer, emitters, points, _unit_square(rng, n, flipped, ks, grid), rng,
                                      weighted="hemisphere" in strategies)
-        total += sample.reshape(len(ks), n, 3).sum(axis=0)
-    return total
+        if sky is not None:
+            sky_sample += sky.drawn(tracer, points, rng.random((len(points.position), 2)), rng)
+        total += (sample + sky_sample).reshape(len(ks), n, 3).sum(axis=0)
+        sky_total += sky_sample.reshape(len(ks), n, 3).sum(axis=0)
+    return total, sky_total
 
 
 def _unit_square(rng, n, cells, ks, grid):
@@ -259,6 +282,95 @@ class _Emitters:
 
 
 _KIND = {"point": paths.POINT, "spot": paths.SPOT, "directional": paths.DIRECTIONAL}
+_SKY_UNIFORM_SHARE = 0.05  # of the sky's samples drawn uniformly over the sphere
+
+
+class _SkyLight:
+    """The sky as the reference sees it (see the module): its radiance (Sky.radiance: the
+    formula, or the environment's pixels) and, for an environment, a density p_s over
+    directions to draw from, piecewise constant over its pixels in proportion to luminance
+    times solid angle, mixed with a uniform sphere."""
+
+    def __init__(self, sky):
+        from .lights.sky import luminance, row_solid_angles
+
+        self.sky = sky
+        self.draws = sky.image is not None
+        grid = luminance(sky.image) if self.draws else np.zeros((2, 4))
+        self.height, self.width = grid.shape
+        self.pixel_solid_angle = row_solid_angles(self.height, self.width)
+        power = (grid * self.pixel_solid_angle[:, None]).reshape(-1)
+        self.power_total = float(power.sum())
+        self.cdf = np.cumsum(power) / self.power_total if self.power_total > 0 else None
+        self.grid_density = (grid / self.power_total if self.power_total > 0 else np.zeros_like(grid))
+
+    def density(self, direction) -> np.ndarray:
+        """(n,) p_s of unit world directions (n, 3), per steradian (0: nothing is drawn)."""
+        if not self.draws:
+            return np.zeros(len(direction))
+        local = direction @ self.sky.world_from_sky
+        theta = np.arccos(np.clip(local[:, 1], -1.0, 1.0))
+        row = np.minimum((theta / math.pi * self.height).astype(np.int64), self.height - 1)
+        col = np.floor((np.arctan2(local[:, 2], local[:, 0]) / (2 * math.pi) + 0.5) * self.width).astype(np.int64)
+        grid = self.grid_density[row, col % self.width]
+        return (1 - _SKY_UNIFORM_SHARE) * grid + _SKY_UNIFORM_SHARE / (4 * math.pi)
+
+    def draw(self, u, rng) -> np.ndarray:
+        """(n, 3) unit world directions drawn from p_s, from uniform u (n, 2)."""
+        n = len(u)
+        z, phi = 1 - 2 * u[:, 0], 2 * math.pi * u[:, 1]  # the uniform share
+        if self.cdf is not None:
+            from_grid = rng.random(n) >= _SKY_UNIFORM_SHARE
+            pixel = np.minimum(np.searchsorted(self.cdf, rng.random(int(from_grid.sum())), side="right"),
+                               len(self.cdf) - 1)
+            row, col = pixel // self.width, pixel % self.width
+            top, bottom = np.cos(row * math.pi / self.height), np.cos((row + 1) * math.pi / self.height)
+            z[from_grid] = top + (bottom - top) * u[from_grid, 0]
+            phi[from_grid] = 2 * math.pi * ((col + u[from_grid, 1]) / self.width - 0.5)
+        r = np.sqrt(np.maximum(1 - z * z, 0.0))
+        local = np.stack([r * np.cos(phi), z, r * np.sin(phi)], axis=1)
+        return local @ self.sky.world_from_sky.T
+
+    def _weighted(self, points: _Points, direction, open_) -> np.ndarray:
+        """L cos θ / (cos θ / pi + p_s) where open_ (the ray reaches the sky) and the direction
+        is above both the shading and the facet's horizon; 0 elsewhere. (n, 3)"""
+        cos = np.einsum("nc,nc->n", points.normal, direction)
+        ok = open_ & (cos > 0) & (np.einsum("nc,nc->n", points.geometric, direction) > 0)
+        out = np.zeros((len(direction), 3))
+        rows = np.flatnonzero(ok)
+        if len(rows):
+            c = cos[rows]
+            out[rows] = self.sky.radiance(direction[rows]) * (c / (c / math.pi + self.density(direction[rows])))[:, None]
+        return out
+
+    def escaped(self, points: _Points, direction, missed) -> np.ndarray:
+        """The cosine half of the sky's direct light at points whose cosine-weighted rays
+        (direction (n, 3)) missed every triangle (missed (n,))."""
+        return self._weighted(points, direction, missed)
+
+    def drawn(self, tracer, points: _Points, u, rng) -> np.ndarray:
+        """The sky's half of its direct light at the points: a direction from p_s each, and its
+        shadow ray (nothing where nothing is drawn)."""
+        if not self.draws:
+            return np.zeros((len(points.position), 3))
+        direction = self.draw(u, rng)
+        return self._weighted(points, direction, ~self._blocked(tracer, points, direction))
+
+    def estimate(self, tracer, points: _Points, rng) -> np.ndarray:
+        """The sky's direct light at surface points, both halves: (n, 3), one or two rays each."""
+        n = len(points.position)
+        start, direction, _ = _rays(n)
+        paths.hemisphere_rays(rng.random((n, 2)), points.position, points.normal, points.geometric, points.triangle,
+                              tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, direction)
+        direction = direction.astype(np.float64)
+        cosine_half = self._weighted(points, direction, ~self._blocked(tracer, points, direction))
+        return cosine_half + self.drawn(tracer, points, rng.random((n, 2)), rng)
+
+    def _blocked(self, tracer, points: _Points, direction) -> np.ndarray:
+        start, unit, length = _rays(len(direction))
+        paths.escape_rays(points.position, points.geometric, points.triangle, np.ascontiguousarray(direction),
+                          tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, unit, length)
+        return tracer.occluded(start, unit, length)
 
 
 def _direct(tracer, emitters, points: _Points) -> np.ndarray:
@@ -266,15 +378,18 @@ def _direct(tracer, emitters, points: _Points) -> np.ndarray:
                np.zeros((len(points.position), 3)))
 
 
-def _hemisphere_sample(tracer, emitters, x: _Points, u, weighted) -> np.ndarray:
+def _hemisphere_sample(tracer, emitters, sky, x: _Points, u, rng, weighted):
     """A cosine-weighted direction per row (about the shading normal), its hit lit by every
-    light. A direction below the facet (where shading and facet normals differ) lands on the
-    facet itself, as a smooth surface would be seen there."""
+    light and by the sky, or where it escapes, the sky's light at x (its cosine half): the
+    bounce (n, 3) and the sky's direct light (n, 3). A direction below the facet (where shading
+    and facet normals differ) lands on the facet itself, as a smooth surface would be seen
+    there."""
     n = len(x.position)
     start, direction, _ = _rays(n)
     paths.hemisphere_rays(u, x.position, x.normal, x.geometric, x.triangle, tracer.centroids, tracer.centre,
                           tracer.size, _EPSILON, start, direction)
     triangle, bary, distance = tracer.closest(start, direction)
+    escaped = np.zeros((n, 3)) if sky is None else sky.escaped(x, direction.astype(np.float64), triangle < 0)
     p_area = np.zeros(n)
     paths.hemisphere_hits(triangle, distance, direction.astype(np.float64), x.normal, tracer.soup.geometric_normals[
         np.maximum(triangle, 0)], p_area)
@@ -287,7 +402,9 @@ def _hemisphere_sample(tracer, emitters, x: _Points, u, weighted) -> np.ndarray:
         lit = lit[~tracer.occluded(*(a[lit] for a in rays))]
         weight = p_area[rows[lit]] / (p_area[rows[lit]] + density[lit]) if weighted else 1.0
         out[rows[lit]] += albedo[lit] * irradiance[lit] * np.reshape(weight, (-1, 1))
-    return out
+    if sky is not None and len(rows):
+        out[rows] += albedo * sky.estimate(tracer, y, rng)
+    return out, escaped
 
 
 def _photon_sample(tracer, emitters, x: _Points, u, rng, weighted) -> np.ndarray:

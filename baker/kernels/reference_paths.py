@@ -193,3 +193,16 @@ def connections(x_position, x_normal, x_geometric, x_triangle, y_position, y_geo
         if s > 0.0:
             unit[i, 0], unit[i, 1], unit[i, 2] = sx / s, sy / s, sz / s
             length[i] = s
+
+
+@njit(parallel=True, cache=True)
+def escape_rays(position, geometric, triangle, direction, centroids, centre, size, eps, start, unit, length):
+    """Rays from surface points along unit world directions (n, 3) out of the scene (to the
+    sky): lifted starts, the directions, and a length beyond every triangle (local units)."""
+    for i in prange(position.shape[0]):
+        start[i, 0], start[i, 1], start[i, 2] = _lift(position[i, 0], position[i, 1], position[i, 2], geometric[i, 0],
+                                                      geometric[i, 1], geometric[i, 2], triangle[i], centroids, centre,
+                                                      size, eps)
+        for c in range(3):
+            unit[i, c] = direction[i, c]
+        length[i] = 4.0  # the scene lies within 0.5 of its centre
