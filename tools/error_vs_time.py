@@ -20,6 +20,16 @@ light images 64² to --light-resolution, each a point of baker's curve) face the
 own curve (its RMS noise against its time, scaled from the sampled texels to all of them):
 for each bake, how long the reference takes to reach the same error. Both curves are drawn
 in `reference.png`; `--no-reference` skips all of it.
+
+The sky (issue 17): scenes without lights, written into --out (a closed box with a hole in its
+roof and a block under it; a courtyard of walls, a table and boxes on a ground), baked under
+the uniform sky at every --sky-views K (whole default bakes, warm), each against the Monte
+Carlo reference of the sky itself (its rays that escape pick up the sky's radiance): error
+(noise removed) against seconds, beside the error of the direct sky light that the bake
+measures itself (its K views against 4096) and the sizes K sets: light G-buffer images,
+VPLs before and after the sky's merge, tree nodes, rays. One more row per scene bakes the
+largest K without the merge (sky views keeping every pixel as a VPL, one quad-tree per view),
+to show what the merge saves. `sky.md` and `sky.png`; `--no-sky` skips it.
 """
 
 from __future__ import annotations
@@ -80,7 +90,7 @@ def plain_rays_per_second(occluder, result, count=1 << 21):
 def measure(result, options, reference, occluder=None, ref=None):
     """Run one method on a bake's G-buffers: (seconds, metrics dict); with `ref` (a Monte
     Carlo reference) also the bake's error against it (direct + this indirect)."""
-    run = (result.texels, result.light_gbuffers, result.scene.lights, options, result.scene.bounds)
+    run = (result.texels, result.light_gbuffers, result.lights, options, result.scene.bounds)
     indirect_light(*run, occluder=occluder)  # warm
     start = time.perf_counter()
     second = indirect_light(*run, occluder=occluder)
@@ -176,6 +186,132 @@ def scaling(path, args, repeats=5):
              "tree_seconds": seconds, "exact_seconds": exact_seconds, "repeats": repeats,
              "rmse": measure(result, options, result.indirect)[1]["rmse"]}
             for (result, options, exact_seconds), seconds in zip(runs, best)]
+
+
+SKY_SCENES = ("roof_hole", "courtyard")
+
+
+def sky_scene(name, folder: Path) -> Path:
+    """A scene without lights for the sky case: `roof_hole`, a closed 2 m box (walls 0.7)
+    with a 1.2 m hole in its 0.1 m roof and a block under it; `courtyard`, a 12 m ground with an L of
+    3 m walls, a table (a slab on four legs) and two boxes."""
+    from baker.scene_builder import box, merge, part, quad, write_scene
+
+    if name == "roof_hole":
+        inside = (0.7, 0.7, 0.7)
+        facing_in = [((0, 0, 0), (0, 2, 0), (0, 0, 2)), ((2, 0, 2), (0, 2, 0), (0, 0, -2)),
+                     ((2, 0, 0), (0, 2, 0), (-2, 0, 0)), ((0, 0, 2), (0, 2, 0), (2, 0, 0)),
+                     ((0, 0, 0), (0, 0, 2), (2, 0, 0))]  # walls and floor
+        # The roof, a 0.1 m slab around the hole (a thin one would leave the walls' top texels
+        # slivers of sky at grazing angles, which no K here resolves).
+        roof = [box((0, 2, 0), (0.4, 2.1, 2)), box((1.6, 2, 0), (2, 2.1, 2)), box((0.4, 2, 0), (1.6, 2.1, 0.4)),
+                box((0.4, 2, 1.6), (1.6, 2.1, 2))]
+        parts = [part("room", merge([quad(*q) for q in facing_in]), inside), part("roof", merge(roof), inside),
+                 part("block", box((0.4, 0, 0.9), (1.0, 0.6, 1.5)), (0.6, 0.5, 0.4))]
+    else:
+        parts = [part("ground", quad((-6, 0, 6), (12, 0, 0), (0, 0, -12)), (0.5, 0.5, 0.5)),
+                 part("wall_a", box((-4, 0, -4), (4, 3, -3.6)), (0.7, 0.65, 0.6)),
+                 part("wall_b", box((-4, 0, -3.6), (-3.6, 3, 3)), (0.7, 0.65, 0.6)),
+                 part("table", merge([box((-0.8, 0.9, -0.8), (0.8, 1.0, 0.8))] +
+                                     [box((x, 0, z), (x + 0.1, 0.9, z + 0.1)) for x in (-0.7, 0.6) for z in (-0.7, 0.6)]),
+                      (0.6, 0.4, 0.25)),
+                 part("crate", box((1.5, 0, 1.5), (2.3, 0.8, 2.3)), (0.55, 0.55, 0.7)),
+                 part("crate_small", box((-3.5, 0, 1.0), (-2.9, 0.6, 1.6)), (0.7, 0.55, 0.5))]
+    return write_scene(folder / f"sky_{name}.glb", parts, [])
+
+
+def sky_case(name, args) -> dict:
+    """Whole bakes of a sky scene at every K of args.sky_views, warm, against one reference."""
+    import resource
+
+    import baker.gather
+    import baker.light_gbuffer
+
+    path = sky_scene(name, args.out)
+    options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution, sky="uniform")
+    first = baker.bake(path, dataclasses.replace(options, sky_views=min(args.sky_views)))  # compiles the kernels
+    ref = reference(first, noise=0.0, max_samples=args.reference_samples, texels=args.reference_texels)
+    rows = []
+
+    def run(views, label):
+        o = dataclasses.replace(options, sky_views=views)
+        start = time.perf_counter()
+        bake = baker.bake(path, o)
+        seconds = time.perf_counter() - start
+        comparison = compare(bake, ref)
+        second = bake.report["second_bounce"]
+        gbuffers = bake.light_gbuffers
+        row = {"scene": name, "views": views, "variant": label, "seconds": seconds,
+               "second_bounce_seconds": bake.report["timings_s"].get("indirect", 0.0),
+               "light_gbuffers_seconds": bake.report["timings_s"]["light_gbuffers"],
+               "direct_seconds": bake.report["timings_s"]["direct"],
+               "error": comparison["relative_rmse_noise_removed"], "error_p95": comparison["relative_error_p95"],
+               "direct_error_measured": bake.report["sky"]["error"]["texels"]["rmse_relative"],
+               "image_mib": (gbuffers.distance.nbytes + gbuffers.triangle.nbytes) / 2**20,
+               "vpls": int(len(gbuffers.vpls.view)), "vpls_merged": second.get("sky_vpls", {}).get("merged_into"),
+               "tree_nodes": second.get("tree", {}).get("nodes", 0), "rays": second.get("visibility", {}).get("rays", 0),
+               "method": second["method"], "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+        rows.append(row)
+        print(f"  sky {name:10s} K {views:4d} {label:9s} {seconds:7.2f} s (second bounce {row['second_bounce_seconds']:.2f} "
+              f"s), error {row['error']:.2e}, direct error {row['direct_error_measured']:.2e}, VPLs {row['vpls']} -> "
+              f"{row['vpls_merged']}, nodes {row['tree_nodes']}", file=sys.stderr, flush=True)
+
+    for views in args.sky_views:
+        run(views, "merged")
+    if not args.no_sky_unmerged:
+        # The same bake with every sky view's pixels as VPLs of its own quad-tree, as a punctual light's.
+        merge, sampled = baker.gather.merge_sky_vpls, baker.light_gbuffer.sampled_sky_views
+        baker.gather.merge_sky_vpls = lambda *arrays, **_: (arrays[:7], 0)
+        baker.light_gbuffer.sampled_sky_views = lambda views, *_: views
+        try:
+            run(max(args.sky_views), "per view")
+        finally:
+            baker.gather.merge_sky_vpls, baker.light_gbuffer.sampled_sky_views = merge, sampled
+    return {"scene": name, "texels": int(first.texels.count), "reference_texels": len(ref.rows),
+            "reference_samples": ref.samples, "reference_noise_rms": ref.history[-1]["noise_rms"], "rows": rows}
+
+
+def sky_markdown(cases, args) -> str:
+    lines = [f"sky: uniform, lightmap {args.resolution}², light images {args.light_resolution}²; whole default bakes "
+             "(warm); error: direct + indirect against the Monte Carlo reference of the sky itself, its noise removed; "
+             "direct error: the bake's own measure of its K views against 4096 (sky.error.texels)", "",
+             "| scene | K | VPLs | seconds | second bounce s | light G-buffers s | direct s | error | p95 | direct error | "
+             "images MiB | VPLs | merged | tree nodes | rays |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for case in cases:
+        for r in case["rows"]:
+            lines.append(f"| {r['scene']} | {r['views']} | {r['variant']} | {r['seconds']:.2f} | "
+                         f"{r['second_bounce_seconds']:.2f} | {r['light_gbuffers_seconds']:.2f} | "
+                         f"{r['direct_seconds']:.2f} | {r['error']:.2e} | {r['error_p95']:.2e} | "
+                         f"{r['direct_error_measured']:.2e} | {r['image_mib']:.0f} | {r['vpls']} | "
+                         f"{r['vpls_merged'] if r['vpls_merged'] is not None else '-'} | {r['tree_nodes']} | {r['rays']} |")
+        lines.append(f"| {case['scene']}: reference {case['reference_texels']} of {case['texels']} texels, "
+                     f"{case['reference_samples']} samples, RMS noise {case['reference_noise_rms']:.1e} |||||||||||||||")
+    return "\n".join(lines) + "\n"
+
+
+def plot_sky(cases, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(cases), figsize=(4.5 * len(cases), 4), squeeze=False)
+    for ax, case in zip(axes[0], cases):
+        rows = [r for r in case["rows"] if r["variant"] == "merged"]
+        ax.loglog([r["seconds"] for r in rows], [max(r["error"], 1e-9) for r in rows], "o-", label="vs reference")
+        ax.loglog([r["seconds"] for r in rows], [max(r["direct_error_measured"], 1e-9) for r in rows], "s--",
+                  label="direct sky, K vs 4096 views")
+        for r in rows:
+            ax.annotate(f"K={r['views']}", (r["seconds"], max(r["error"], 1e-9)), fontsize=7, xytext=(3, 3),
+                        textcoords="offset points")
+        ax.set_title(f"sky: {case['scene']}")
+        ax.set_xlabel("whole bake seconds")
+        ax.set_ylabel("relative RMSE")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
 
 
 def markdown(rows, sizes, scaling_rows, truths, args) -> str:
@@ -280,10 +416,23 @@ def main() -> None:
     parser.add_argument("--no-reference", action="store_true", help="skip the Monte Carlo reference and its curve")
     parser.add_argument("--reference-texels", type=int, default=4096)
     parser.add_argument("--reference-samples", type=int, default=4096)
+    parser.add_argument("--sky-views", type=int, nargs="*", default=[2, 4, 8, 16, 32, 64, 128, 256])
+    parser.add_argument("--sky-scenes", nargs="*", default=list(SKY_SCENES), choices=SKY_SCENES)
+    parser.add_argument("--no-sky", action="store_true", help="skip the sky case")
+    parser.add_argument("--no-sky-unmerged", action="store_true", help="skip the sky bake without the VPL merge")
+    parser.add_argument("--only-sky", action="store_true", help="the sky case alone")
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "error_vs_time")
     args = parser.parse_args()
     assets = [Path(a) for a in args.assets] if args.assets else sorted((ROOT / "assets").glob("*.glb"))
     args.out.mkdir(parents=True, exist_ok=True)
+    if not args.no_sky:
+        cases = [sky_case(name, args) for name in args.sky_scenes]
+        (args.out / "sky.md").write_text(sky_markdown(cases, args))
+        (args.out / "sky.json").write_text(json.dumps(cases, indent=2))
+        plot_sky(cases, args.out / "sky.png")
+        print(sky_markdown(cases, args))
+        if args.only_sky:
+            return
     rows, sizes, truths = [], {}, []
     for asset in assets:
         asset_rows, vpls, texels, truth = run_asset(asset, args)
