@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 _AXIS_BITS = 13  # cells per axis at most 2^13 (light images are at most 8192 pixels wide)
-CELL_PIXELS = 2  # a merged VPL's cell, in light-image pixels
+CELL_PIXELS = 1  # a merged VPL's cell, in light-image pixels: as dense as a directional light's VPLs
 SAMPLES_PER_CELL = 4  # VPLs of the sky's views that a surface cell gets on average, before merging
 
 
