@@ -15,7 +15,9 @@ What a view carries. The cell's light, ∫ L(ω) dω over its directions Ω_j, a
 of directions; the view stands for it as a directional light from d_j = V_j / |V_j| with
 illuminance E_j,c = d_j . V_j,c, V the cell's irradiance vector ∫_Ωj L(ω) ω dω (per channel;
 d from the luminance's). Any receiver that has the whole cell above its horizon gets exactly
-the cell's irradiance n . V from it (the cosine is linear in ω); DESIGN.md's E_j = ∫ L dω
+the cell's irradiance n . V from it (the cosine is linear in ω): in luminance, and in every
+channel whose light leans the luminance's way (a gradient's red, brighter at the horizon,
+errs by 1.4% on a plane at K = 64); DESIGN.md's E_j = ∫ L dω
 would make every such receiver brighter by 1 / |mean ω| (1.6% on an open plane at K = 64).
 Receivers whose horizon cuts a cell, and shadows, which each view casts from one direction,
 are where the K views err; the error falls as the cells shrink (tools/error_vs_time.py).
@@ -187,17 +189,15 @@ def sky_views(sky: Sky, count: int) -> SkyViews:
     else:
         light, vector, omega, patches = _image_light(sky, cells)
         kinds = ["cell"] * len(cells) + ["bright patch"] * patches
-    views, dark_upper, dark_lower = [], 0, 0
-    for g, kind in enumerate(kinds):
-        if not np.any(light[g] > 0):
-            if g >= len(cells) // 2:
-                dark_lower += 1
-            else:
-                dark_upper += 1
-            continue
-        axis = LUMINANCE @ vector[g] if np.any(LUMINANCE @ vector[g]) else vector[g].sum(axis=0)
-        d = axis / max(np.linalg.norm(axis), 1e-300)
-        views.append(SkyView(kind, sky.world_from_sky @ d, np.maximum(vector[g] @ d, 0.0), light[g], float(omega[g])))
+    lit = (light > 0).any(axis=1)
+    dark_upper, dark_lower = int((~lit[:len(cells) // 2]).sum()), int((~lit[len(cells) // 2:]).sum())
+    axis = np.einsum("c,gca->ga", LUMINANCE, vector)
+    grey = ~np.any(axis != 0, axis=1)  # no luminance vector (light that cancels out): the channels' sum
+    axis[grey] = vector[grey].sum(axis=1)
+    d = axis / np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-300)
+    world = d @ sky.world_from_sky.T
+    carried = np.maximum(np.einsum("gca,ga->gc", vector, d), 0.0)
+    views = [SkyView(kinds[g], world[g], carried[g], light[g], float(omega[g])) for g in np.flatnonzero(lit)]
     skipped = []
     if dark_lower:
         why = "the ground colour is black" if sky.ground_is_black else "no light from those directions"
