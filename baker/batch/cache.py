@@ -2,7 +2,8 @@
 is not baked again.
 
 Its key is a SHA-256 over the content of the glTF and of every file its buffers and images
-name, the lights (the --lights file's content, or the inline entries), every BakeOptions and
+name, the lights (the --lights file's content, or the inline entries), an environment sky
+image's content, every BakeOptions and
 OutputOptions field, and baker's version with a digest of its own source and the versions
 of the libraries that shape the outputs. Content, not time stamps: a checkout or a copy
 that only touches files keeps its cache, and a change of any byte bakes again.
@@ -25,6 +26,7 @@ from urllib.parse import unquote
 from .. import __version__
 from ..errors import SceneError
 from ..gltf_document import parse_gltf_json
+from ..options import SKIES
 from .jobs import AssetJob
 
 # The libraries whose version can change what a bake writes (the atlas, the kernels' code, the EXR).
@@ -36,6 +38,7 @@ def cache_record(job: AssetJob) -> dict:
     record = {
         "inputs": {name: _file_digest(path) for name, path in input_files(job.source).items()},
         "lights": _lights_digest(job),
+        "sky": _sky_digest(job),
         "options_digest": job.options.digest(),
         "output_options": job.outputs.as_dict(),
         **toolchain(),
@@ -106,6 +109,12 @@ def _file_digest(path: Path) -> str:
             return hashlib.file_digest(f, "sha256").hexdigest()
     except OSError:
         return "missing"
+
+
+def _sky_digest(job: AssetJob) -> str | None:
+    """An environment image's content (the options name its path alone)."""
+    sky = job.options.sky
+    return None if sky is None or sky in SKIES else _file_digest(Path(sky))
 
 
 def _lights_digest(job: AssetJob) -> str | None:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from ..errors import OptionsError
 from ..lights import lights_from_entries, load_lights_file
-from ..options import BakeOptions, OutputOptions
+from ..options import SKIES, BakeOptions, OutputOptions
 from ..pipeline import error_image_paths
 
 ASSET_SUFFIXES = (".glb", ".gltf")
@@ -159,17 +159,36 @@ def _checked_value(key, value, where, base):
             lights_from_entries(value, f"{where}: lights")
             return tuple(value)
         raise OptionsError(f"{where}: lights must be a lights file's path or a list of lights, got {value!r}")
+    if key == "sky":  # uniform, gradient, or an environment image: read from `base` like a lights file
+        if not isinstance(value, str):
+            raise OptionsError(f"{where}: sky must be uniform, gradient or an image's path, got {value!r}")
+        if value in SKIES:
+            return value
+        path = Path(value) if Path(value).is_absolute() else base / value
+        if not path.is_file():
+            raise OptionsError(f"{where}: sky {value}: no such file")
+        return str(path.resolve())
+    if kind_of(key) == "tuple":
+        if not (isinstance(value, (list, tuple)) and len(value) == 3 and all(_is_int(c) or isinstance(c, float)
+                                                                           for c in value)):
+            raise OptionsError(f"{where}: {key} must be three numbers R G B, got {value!r}")
+        return tuple(float(c) for c in value)
     if key == "split_texels":
         if not _is_int(value) or not 1 <= value <= MAX_SPLIT:
             raise OptionsError(f"{where}: split_texels must be an integer from 1 to {MAX_SPLIT}, got {value!r}")
         return value
-    kind = (_BAKE_FIELDS.get(key) or _OUTPUT_FIELDS[key]).type
+    kind = kind_of(key)
     ok = {"bool": isinstance(value, bool), "int": _is_int(value), "str": isinstance(value, str)}.get(
         kind, (_is_int(value) or isinstance(value, float)))  # float, float | None
     if not ok:
         wanted = {"bool": "true or false", "int": "an integer", "str": "a string"}.get(kind, "a number")
         raise OptionsError(f"{where}: {key} must be {wanted}, got {value!r}")
     return float(value) if kind.startswith("float") else value
+
+
+def kind_of(key: str) -> str:
+    """The type of an option field, as its annotation names it ("int", "float | None", "tuple", ...)."""
+    return (_BAKE_FIELDS.get(key) or _OUTPUT_FIELDS[key]).type
 
 
 def _is_int(value) -> bool:
