@@ -49,6 +49,20 @@ def box(lo, hi, inward: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return merge([quad(c, v, u) if inward else quad(c, u, v) for c, u, v in faces])
 
 
+def room_with_roof_hole(size: float = 2.0, hole: float = 1.2, roof: float = 0.1):
+    """A closed cubic room from (0, 0, 0) to (size, size, size), walls and floor facing in, under
+    a roof slab `roof` thick with a square hole `hole` wide in its middle: (room, roof) geometry.
+    The slab, not a plane, so that from the top of the walls no sliver of sky shows at a
+    grazing angle past the hole's edge (a real roof's thickness blocks it)."""
+    s, a, b = size, (size - hole) / 2, (size + hole) / 2
+    facing_in = [((0, 0, 0), (0, s, 0), (0, 0, s)), ((s, 0, s), (0, s, 0), (0, 0, -s)),
+                 ((s, 0, 0), (0, s, 0), (-s, 0, 0)), ((0, 0, s), (0, s, 0), (s, 0, 0)), ((0, 0, 0), (0, 0, s), (s, 0, 0))]
+    top = s + roof
+    slab = [box((0, s, 0), (a, top, s)), box((b, s, 0), (s, top, s)), box((a, s, 0), (b, top, a)),
+            box((a, s, b), (b, top, s))]
+    return merge([quad(*q) for q in facing_in]), merge(slab)
+
+
 def icosphere(radius: float, subdivisions: int = 3, inward: bool = False):
     """A sphere of 20 * 4^subdivisions triangles, vertex normals radial (inward for a room)."""
     t = (1 + 5**0.5) / 2

@@ -131,11 +131,10 @@ FORMS = ("lightmap", "basecolor")
 class BakedAsset:
     """One asset baked once, its outputs written in both forms beside one EXR."""
 
-    def __init__(self, name: str, source: Path, result, exr: Path, meshes: dict, reports: dict, lights_file):
+    def __init__(self, name: str, source: Path, result, exr: Path, meshes: dict, reports: dict):
         self.name, self.source, self.result, self.exr = name, source, result, exr
         self.meshes = meshes  # form -> baked .glb
         self.reports = reports  # form -> write_outputs' report
-        self.lights_file = lights_file  # the sun it was lit with, or None (its own lights)
 
     def __repr__(self):
         return self.name
@@ -154,33 +153,26 @@ def asset_sources() -> list[tuple[str, Path]]:
 
 @pytest.fixture(scope="session")
 def baked_assets(tmp_path_factory) -> list[BakedAsset]:
-    import json
+    """Every asset of asset_sources() baked at small sizes, those without a light under the
+    default sky (tests/test_sky.py looks at them)."""
     import warnings
 
     import baker
-    from baker.errors import SceneError
     from baker.options import OutputOptions
 
     folder = tmp_path_factory.mktemp("baked")
-    sun = folder / "sun.json"
-    sun.write_text(json.dumps({"lights": [{"type": "directional", "intensity": 1, "direction": [-0.3, -0.8, -0.5]}]}))
     baked = []
     for index, (name, source) in enumerate(asset_sources()):
         stem = f"{index:02d}_{source.stem.replace(' ', '_')}"
         options = baker.BakeOptions(resolution=LARGER.get(name, 128), light_resolution=64)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the assets' own quirks; tests/test_assets.py looks at them
-            try:
-                result, lights = baker.bake(source, options), None
-            except SceneError as exc:  # an asset without lights is lit by the sun
-                if "no light" not in str(exc):
-                    raise
-                result, lights = baker.bake(source, options, lights_file=sun), sun
+            warnings.simplefilter("ignore")  # the assets' own quirks (tests/test_assets.py), the default sky's notice
+            result = baker.bake(source, options)
             exr = folder / f"{stem}.exr"
             meshes = {form: folder / f"{stem}.{form}.glb" for form in FORMS}
             reports = {form: baker.write_outputs(result, exr, out_mesh=meshes[form],
                                                  output=OutputOptions(bake_into=form)) for form in FORMS}
-        baked.append(BakedAsset(name, source, result, exr, meshes, reports, lights))
+        baked.append(BakedAsset(name, source, result, exr, meshes, reports))
     return baked
 
 
@@ -268,4 +260,4 @@ def structured_asset(tmp_path_factory) -> BakedAsset:
     meshes = {form: folder / f"level.{form}.glb" for form in FORMS}
     reports = {form: baker.write_outputs(result, exr, out_mesh=meshes[form], output=OutputOptions(bake_into=form))
                for form in FORMS}
-    return BakedAsset("level.glb (tests/conftest.py)", source, result, exr, meshes, reports, None)
+    return BakedAsset("level.glb (tests/conftest.py)", source, result, exr, meshes, reports)

@@ -116,7 +116,7 @@ def main() -> None:
     options = baker.BakeOptions(resolution=64, light_resolution=256, bounces=2)
     result = baker.bake(ROOT / "assets" / "cornell_box.glb", options)
     gb, texels = result.light_gbuffers, result.texels
-    weight = vpl_weights(gb, result.scene.lights, options)
+    weight = vpl_weights(gb, result.lights, options)
     keep = weight.max(1) > 0
     bounds = result.scene.bounds
     centre, size = 0.5 * (bounds[0] + bounds[1]), result.scene.extent

@@ -195,18 +195,11 @@ def sky_scene(name, folder: Path) -> Path:
     """A scene without lights for the sky case: `roof_hole`, a closed 2 m box (walls 0.7)
     with a 1.2 m hole in its 0.1 m roof and a block under it; `courtyard`, a 12 m ground with an L of
     3 m walls, a table (a slab on four legs) and two boxes."""
-    from baker.scene_builder import box, merge, part, quad, write_scene
+    from baker.scene_builder import box, merge, part, quad, room_with_roof_hole, write_scene
 
     if name == "roof_hole":
-        inside = (0.7, 0.7, 0.7)
-        facing_in = [((0, 0, 0), (0, 2, 0), (0, 0, 2)), ((2, 0, 2), (0, 2, 0), (0, 0, -2)),
-                     ((2, 0, 0), (0, 2, 0), (-2, 0, 0)), ((0, 0, 2), (0, 2, 0), (2, 0, 0)),
-                     ((0, 0, 0), (0, 0, 2), (2, 0, 0))]  # walls and floor
-        # The roof, a 0.1 m slab around the hole (a thin one would leave the walls' top texels
-        # slivers of sky at grazing angles, which no K here resolves).
-        roof = [box((0, 2, 0), (0.4, 2.1, 2)), box((1.6, 2, 0), (2, 2.1, 2)), box((0.4, 2, 0), (1.6, 2.1, 0.4)),
-                box((0.4, 2, 1.6), (1.6, 2.1, 2))]
-        parts = [part("room", merge([quad(*q) for q in facing_in]), inside), part("roof", merge(roof), inside),
+        room, roof = room_with_roof_hole(2.0, 1.2, 0.1)
+        parts = [part("room", room, (0.7, 0.7, 0.7)), part("roof", roof, (0.7, 0.7, 0.7)),
                  part("block", box((0.4, 0, 0.9), (1.0, 0.6, 1.5)), (0.6, 0.5, 0.4))]
     else:
         parts = [part("ground", quad((-6, 0, 6), (12, 0, 0), (0, 0, -12)), (0.5, 0.5, 0.5)),
