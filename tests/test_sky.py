@@ -82,6 +82,9 @@ def test_an_environments_light_is_its_pixels_and_its_centre_column_looks_along_p
         environment_sky(_write_environment(tmp_path / "square.hdr", np.ones((16, 16, 3))))
     with pytest.raises(SceneError, match="no such file"):
         environment_sky(tmp_path / "nowhere.hdr")
+    (tmp_path / "broken.exr").write_bytes(b"not an image")
+    with pytest.raises(SceneError, match="cannot read"):
+        environment_sky(tmp_path / "broken.exr")
 
 
 def test_a_bright_patch_gets_a_view_of_its_own_pointing_at_it(tmp_path):

@@ -31,12 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..basecolor import LUMINANCE  # Rec. 709 / sRGB primaries
 from ..errors import SceneError
 
 SKY_KINDS = ("uniform", "gradient")
 ENVIRONMENT_SUFFIXES = (".hdr", ".exr")
 MAX_ROWS = 1024  # an environment with more rows is averaged down (by solid angle) to this many
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 / sRGB primaries
 
 
 @dataclass(frozen=True)
@@ -191,20 +191,16 @@ def environment_sky(path: str | Path, rotation: float = 0.0) -> Sky:
         raise SceneError(f"{where}: an environment must be an .hdr or .exr image")
     if not path.is_file():
         raise SceneError(f"{where}: no such file")
-    import OpenImageIO as oiio
+    from ..errors import ExportError
+    from ..export import read_exr
 
-    image_in = oiio.ImageInput.open(str(path))
-    if image_in is None:
-        raise SceneError(f"{where}: cannot read the image ({' '.join(oiio.geterror().split()) or 'unknown format'})")
     try:
-        spec = image_in.spec()
-        pixels = image_in.read_image("float")
-    finally:
-        image_in.close()
-    if pixels is None:
+        pixels, _ = read_exr(path)
+    except ExportError as error:
+        raise SceneError(f"--sky {' '.join(str(error).split())}") from None
+    if pixels is None or pixels.ndim != 3:
         raise SceneError(f"{where}: cannot read the image's pixels")
     pixels = np.asarray(pixels, dtype=np.float64)
-    pixels = pixels.reshape(spec.height, spec.width, -1)
     height, width = pixels.shape[:2]
     if width != 2 * height or height < 2:
         raise SceneError(f"{where}: an equirectangular environment is twice as wide as high, got {width}x{height}")
