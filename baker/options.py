@@ -18,6 +18,7 @@ VISIBILITIES = ("none", "embree", "auto")
 SHADOWS = ("auto", "shadowmap", "embree")
 LIGHTMAP_CONTENTS = ("all", "indirect")
 BAKE_INTO = ("lightmap", "basecolor")
+ATLAS_LAYOUTS = ("auto", "shared", "per-mesh")
 SKIES = ("uniform", "gradient")  # or an environment image's path
 SKY_IMAGE_SUFFIXES = (".hdr", ".exr")
 MAX_SKY_VIEWS = 4096
@@ -38,6 +39,13 @@ class BakeOptions:
     )
     padding: int = field(
         default=2, metadata={"help": "texels of padding around every chart"}
+    )
+    atlas: str = field(
+        default="auto",
+        metadata={"help": "lightmap layout: shared (one atlas for every mesh, in pages where --texel-density "
+                  "needs more than --max-resolution), per-mesh (a lightmap of its own for every placed mesh, "
+                  "named after it), or auto: per-mesh where the asset's own TEXCOORD_1 overlaps across meshes "
+                  "but not within one, shared otherwise", "choices": ATLAS_LAYOUTS},
     )
     unwrap: bool = field(
         default=False,
@@ -91,14 +99,12 @@ class BakeOptions:
     leaf_pixels: int = field(
         default=0,
         metadata={"help": "intensity / distance / tree: a light-tree leaf holds the VPLs of this many "
-                  "pixels squared of a light image; 0 picks 4, or 2 when rays are cast (a leaf's share "
-                  "of rays stands for all of its VPLs)"},
+                  "pixels squared of a light image; 0 picks 4"},
     )
     tile_texels: int = field(
         default=0,
         metadata={"help": "intensity / distance / tree: texels per tile, the receivers that share one "
-                  "traversal of the light trees (and, with embree, one set of probe rays); 0 picks "
-                  "128, or 32 when rays are cast (their shadows are resolved per tile)"},
+                  "traversal of the light trees (and, with embree, one set of probe rays); 0 picks 128"},
     )
     discard_threshold: float = field(
         default=1e-7,
@@ -116,6 +122,19 @@ class BakeOptions:
         metadata={"help": "second bounce with embree: where a tile's probe rays disagree about a cut "
                   "node, rays per texel to the node's VPLs at its weight quantiles; the share that "
                   "arrives scales the node's light, so a node half behind a wall counts half"},
+    )
+    visibility_angle: float = field(
+        default=0.4,
+        metadata={"help": "second bounce with embree: a tile's probes ask first of each cut node's highest "
+                  "ancestor it sees under at most this angular radius (radians), once for all the cut nodes "
+                  "under it, and of the nodes themselves only where their answers disagree; 0 probes every "
+                  "cut node"},
+    )
+    texel_rays_share: float = field(
+        default=0.001,
+        metadata={"help": "second bounce with embree: a node its tile's probes disagree on gets "
+                  "--visibility-samples rays per texel where it carries at least this share of the tile's "
+                  "light; a lighter one one ray per texel (0: --visibility-samples always)"},
     )
     direct_shadows: str = field(
         default="auto",
@@ -140,7 +159,8 @@ class BakeOptions:
     )
     max_resolution: int = field(
         default=8192,
-        metadata={"help": "largest lightmap side --texel-density may lead to"},
+        metadata={"help": "largest lightmap page side: at --texel-density, charts that need more go on "
+                  "several pages of this size"},
     )
     lightmap_content: str = field(
         default="all",
@@ -202,7 +222,7 @@ class BakeOptions:
         """Return self when every option is in range; raise OptionsError naming the first that is not."""
         _require(self.resolution >= 1, f"--resolution must be at least 1, got {self.resolution}")
         _require(
-            self.resolution <= self.max_resolution,
+            self.resolution <= self.max_resolution or self.texel_density is not None,
             f"--resolution {self.resolution} is above the limit of {self.max_resolution}",
         )
         if self.texel_density is not None:
@@ -211,6 +231,7 @@ class BakeOptions:
                 f"--texel-density must be a positive number, got {self.texel_density}",
             )
         _require(self.padding >= 0, f"--padding must be 0 or more, got {self.padding}")
+        _require(self.atlas in ATLAS_LAYOUTS, f"--atlas must be one of {', '.join(ATLAS_LAYOUTS)}, got {self.atlas!r}")
         _require(
             self.light_resolution >= 32,
             f"--light-resolution must be at least 32, got {self.light_resolution}",
@@ -242,6 +263,8 @@ class BakeOptions:
                  f"--leaf-pixels must be an integer from 0 (automatic) to 1024, got {self.leaf_pixels!r}")
         _require(isinstance(self.tile_texels, int) and 0 <= self.tile_texels <= 65536,
                  f"--tile-texels must be an integer from 0 (automatic) to 65536, got {self.tile_texels!r}")
+        _require(0 <= self.visibility_angle < 1.5, f"--visibility-angle must be 0 to 1.5 radians, got {self.visibility_angle}")
+        _require(0 <= self.texel_rays_share <= 1, f"--texel-rays-share must be 0 to 1, got {self.texel_rays_share}")
         _require(isinstance(self.visibility_samples, int) and 1 <= self.visibility_samples <= 64,
                  f"--visibility-samples must be an integer from 1 to 64, got {self.visibility_samples!r}")
         _require(self.indirect_visibility != "embree" or self.gather in ("tree", "auto"),

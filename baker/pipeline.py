@@ -22,11 +22,13 @@ from .basecolor import auto_exposure, baked_basecolor, outgoing_radiance
 from .dilate import dilate
 from .direct import direct_light
 from .direct_sky import FINE_VIEWS, sky_direct, view_error
+from .asset_warnings import back_lit_warnings, layout_warnings, scene_warnings, warning, warning_line
 from .atomic import atomic_path
 from .errors import BakeError, BakeWarning, ExportError, OptionsError, SceneError, UnwrapError
 from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
                      write_preview_png, write_report)
-from .gather import IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light, plan_indirect
+from .gather import (IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light, plan_indirect,
+                     with_measured_approximation)
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
 from .gltf_export import CONTENTS, BakedLight, baked_gltf
@@ -36,7 +38,7 @@ from .lights.sky_views import SkyViews, sky_views
 from .lightmap_png import decode_rgbe, read_png_rgba, relative_error, rgbe_png_bytes
 from .options import BakeOptions, OutputOptions
 from .scene import Scene, load_scene
-from .unwrap import Atlas, unwrap
+from .unwrap import Atlas, AtlasPage, unwrap
 from .visibility import Occluder, embree_missing
 
 # progress(stage, fraction of the whole bake done, message)
@@ -133,6 +135,8 @@ class PreparedBake:
     timings: dict  # seconds per stage so far
     plan: IndirectPlan | None = None
     sky: SkyViews | None = None
+    back_direct: tuple = ()  # (rows (n,), (n,) direct irradiance on the back of the double-sided texels)
+    warnings: tuple = ()  # what the stages so far left out or approximated (asset_warnings.warning entries)
 
     @property
     def lights(self) -> tuple:
@@ -161,7 +165,7 @@ def finish_bake(prepared: PreparedBake, parts: list[IndirectPart], seconds: floa
     timer.timings.update(prepared.timings)
     second = _no_second_bounce(prepared)
     if prepared.plan is not None:
-        second = assemble_indirect(prepared.plan, parts)
+        second = with_measured_approximation(prepared.plan, assemble_indirect(prepared.plan, parts))
         second.info["evaluated_in_parts"] = len(parts)
         timer.timings["indirect"] = round(timer.timings["indirect"] + seconds, 4)
     return _finished(prepared, second, timer)
@@ -172,7 +176,7 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
     the second bounce."""
     with timer.stage("load"):
         scene = load_scene(path, lights_file, extra_lights)
-        sky = _sky(scene, options)
+        sky, sky_notes = _sky(scene, options)
     lights = scene.lights + (sky.lights if sky is not None else ())
     with timer.stage("unwrap"):
         atlas = unwrap(scene, options)
@@ -187,15 +191,11 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
     second_bounce = options.bounces == 2
     with timer.stage("light_gbuffers"):
         light_gbuffers = build_light_gbuffers(lights, soup, scene.bounds, options, with_vpls=second_bounce)
-    occluder, occluder_missing = _occluder(soup, scene, options, second_bounce)
+    occluder, occluder_missing, notes = _occluder(soup, scene, options, second_bounce)
     with timer.stage("direct"):
         rays = occluder is not None and options.direct_shadows != "shadowmap"
-        if sky is not None and rays:  # the sky's views in batches of their own (direct_sky.py)
-            direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
-            direct += sky_direct(texels.position, texels.normal, texels.geometric_normal, texels.texel_triangle,
-                                 *sky.directions_and_illuminance(), occluder)
-        else:
-            direct = direct_light(texels, lights, light_gbuffers, options, scene.extent, occluder)
+        direct = _direct(texels, scene, sky, light_gbuffers, options, occluder, rays)
+        back_direct = _back_direct(texels, soup, scene, sky, light_gbuffers, options, occluder, rays)
     if sky is not None:
         fine = sky_views(sky.sky, max(FINE_VIEWS, 4 * options.sky_views))
         sky = dataclasses.replace(sky, error=view_error(sky, fine, texels, occluder if rays else None))
@@ -204,25 +204,50 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
+    found = sky_notes + notes + scene_warnings(scene) + layout_warnings(scene, atlas, texels, options.padding)
     prepared = PreparedBake(path, options, scene, atlas, texels, light_gbuffers, direct, shadows,
-                            dict(timer.timings), sky=sky)
+                            dict(timer.timings), sky=sky, back_direct=back_direct, warnings=tuple(found))
     return prepared, occluder, occluder_missing
 
 
-def _sky(scene: Scene, options: BakeOptions) -> SkyViews | None:
+def _sky(scene: Scene, options: BakeOptions) -> tuple[SkyViews | None, list[dict]]:
     """The sky's views: the one --sky names, or for an asset with no light at all the default
-    sky (--sky uniform, said in a warning) unless --no-default-sky; None for no sky."""
+    sky (--sky uniform, said in a warning) unless --no-default-sky; None for no sky. And the
+    warnings that go with it."""
     sky = sky_from_options(options)
-    if sky is None and not scene.lights:
-        if not options.default_sky:
-            raise SceneError(f"{scene.source.name}: the asset has no light (KHR_lights_punctual); add some with "
-                             "--lights FILE or --sky, or leave out --no-default-sky to bake under a uniform sky")
-        sky = uniform_sky(options.sky_radiance, options.sky_rotation)
-        radiance = " ".join(f"{c:g}" for c in options.sky_radiance)
-        sky.description["default"] = (f"{scene.source.name} has no light: baked under the default sky, --sky uniform "
-                                      f"of radiance {radiance} W/m^2/sr (--no-default-sky makes this an error)")
-        warnings.warn(sky.description["default"], BakeWarning, stacklevel=3)
-    return None if sky is None else sky_views(sky, options.sky_views)
+    if sky is not None or scene.lights:
+        return (None if sky is None else sky_views(sky, options.sky_views)), []
+    if not options.default_sky:
+        raise SceneError(f"{scene.source.name}: the asset has no light (KHR_lights_punctual); add some with "
+                         "--lights FILE or --sky, or leave out --no-default-sky to bake under a uniform sky")
+    sky = uniform_sky(options.sky_radiance, options.sky_rotation)
+    radiance = " ".join(f"{c:g}" for c in options.sky_radiance)
+    sky.description["default"] = (f"{scene.source.name} has no light: baked under the default sky, --sky uniform "
+                                  f"of radiance {radiance} W/m^2/sr (--no-default-sky makes this an error)")
+    return sky_views(sky, options.sky_views), [warning("default_sky", sky.description["default"])]
+
+
+def _direct(texels, scene, sky, light_gbuffers, options, occluder, rays) -> np.ndarray:
+    """(N, 3) direct irradiance of the scene's lights and the sky's views at `texels`; with
+    rays the sky's views are cast in batches of their own (direct_sky.py)."""
+    if sky is None or not rays:
+        lights = scene.lights + (sky.lights if sky is not None else ())
+        return direct_light(texels, lights, light_gbuffers, options, scene.extent, occluder)
+    direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
+    return direct + sky_direct(texels.position, texels.normal, texels.geometric_normal, texels.texel_triangle,
+                               *sky.directions_and_illuminance(), occluder)
+
+
+def _back_direct(texels, soup, scene, sky, light_gbuffers, options, occluder, rays) -> tuple:
+    """(rows, (n,) channel sum of the direct light on the back face) of the double-sided
+    texels, whose lightmap stores their front: the report warns where the back gets more."""
+    rows = np.flatnonzero(soup.double_sided[texels.texel_triangle])
+    if not len(rows):
+        return ()
+    backs = dataclasses.replace(texels, texel_index=texels.texel_index[rows], position=texels.position[rows],
+                                normal=-texels.normal[rows], geometric_normal=-texels.geometric_normal[rows],
+                                albedo=texels.albedo[rows], instance=texels.instance[rows])
+    return rows, _direct(backs, scene, sky, light_gbuffers, options, occluder, rays).sum(axis=1)
 
 
 def _no_second_bounce(prepared) -> SecondBounce:
@@ -242,31 +267,67 @@ def _finished(prepared, second: SecondBounce, timer) -> BakeResult:
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
     stored = indirect if options.lightmap_content == "indirect" else total
     with timer.stage("dilate"):
-        lightmap, dilated = dilate(texels.to_image(stored), texels.covered)
+        lightmap, dilated = _dilate_pages(texels.to_image(stored), texels.covered, prepared.atlas)
     if options.bounces == 2:
         gather_info["error"] = error_report(second)
     report = _report(prepared.path, options, scene, prepared.atlas, texels, prepared.light_gbuffers, direct,
                      indirect, gather_info, dilated, timer.timings, prepared.sky)
     report["direct_light"] = prepared.shadows
     report["lightmap"]["content"] = CONTENTS[options.lightmap_content]
+    found = list(prepared.atlas.notes) + list(prepared.warnings)
+    if prepared.back_direct:
+        rows, back = prepared.back_direct
+        back_lit, report["double_sided"] = back_lit_warnings(scene, texels, rows, back, total[rows].sum(axis=1))
+        found += back_lit
+    report["warnings"] = found
+    for entry in found:
+        warnings.warn(warning_line(entry), BakeWarning, stacklevel=3)
     return BakeResult(scene, prepared.atlas, texels, prepared.light_gbuffers, direct, indirect, second.bound,
                       second.unoccluded, second.visibility_error, lightmap, report, prepared.sky)
 
 
+def _dilate_pages(image: np.ndarray, covered: np.ndarray, atlas: Atlas) -> tuple[np.ndarray, int]:
+    """The canvas with every page dilated on its own (no texel takes a neighbouring page's
+    light), the gaps between pages left black; and how many texels were filled."""
+    if not atlas.pages:
+        return dilate(image, covered)
+    out, filled = np.zeros_like(image), 0
+    for page in atlas.pages:
+        rows = slice(page.row, page.row + page.height)
+        out[rows, :page.width], count = dilate(image[rows, :page.width], covered[rows, :page.width])
+        filled += count
+    return out, filled
+
+
+def page_images(result: BakeResult) -> list[tuple[AtlasPage, np.ndarray, np.ndarray]]:
+    """(page, (H, W, 3) lightmap, (H, W) covered) of every page of a bake's atlas."""
+    return [(page, result.lightmap[page.row:page.row + page.height, :page.width],
+             result.texels.covered[page.row:page.row + page.height, :page.width])
+            for page in result.atlas.page_list]
+
+
+def page_path(out: str | Path, page: AtlasPage, pages: int) -> Path:
+    """Where a page's EXR goes: `out` itself for an atlas of one page, else
+    `<out stem>.<page name>.exr` beside it."""
+    out = Path(out)
+    return out if pages == 1 else out.with_name(f"{out.stem}.{page.name}{out.suffix}")
+
+
 def _occluder(soup, scene, options, second_bounce):
     """An Embree scene of every triangle where a stage may cast rays: (occluder or None, why
-    there is none). Asking for embree without embreex is an error; auto only warns."""
+    there is none, warnings). Asking for embree without embreex is an error; auto only warns."""
     wanted = options.direct_shadows != "shadowmap" or (second_bounce and options.indirect_visibility != "none")
     if not wanted:
-        return None, "no stage casts rays"
+        return None, "no stage casts rays", []
     missing = embree_missing()
     if missing is None:
-        return Occluder.build(soup.positions, 0.5 * (scene.bounds[0] + scene.bounds[1]),
-                              max(scene.extent, 1e-300)), None
+        see_through = soup.see_through if soup.opacity is not None else None
+        return Occluder.build(soup.positions, 0.5 * (scene.bounds[0] + scene.bounds[1]), max(scene.extent, 1e-300),
+                              see_through, soup.opacity), None, []
     if options.direct_shadows == "embree" or options.indirect_visibility == "embree":
         raise OptionsError(f"embree was asked for but {missing}")
-    warnings.warn(f"{missing}: baking with shadow maps and without indirect visibility", BakeWarning, stacklevel=2)
-    return None, missing
+    return None, missing, [warning("embree_missing", f"{missing}: baking with shadow maps and without indirect "
+                                                     "visibility")]
 
 
 def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | None = None,
@@ -293,18 +354,26 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
     pixel_format, why = choose_exr_format(result.lightmap, result.texels.covered, not output.float)
     attributes = dict(EXR_ATTRIBUTES, **{"baker:version": __version__, "baker:asset": result.scene.source.name,
                                          EXR_CONTENT: CONTENTS[content]})
-    written = {"lightmap": str(out), "lightmap_format": pixel_format, "lightmap_format_reason": why}
+    pages = page_images(result)
+    paths = [page_path(out, page, len(pages)) for page, _, _ in pages]
+    written = {"lightmap": str(paths[0]), "lightmap_format": pixel_format, "lightmap_format_reason": why,
+               "lightmaps": [{"page": page.name, "path": str(path), "width": page.width, "height": page.height}
+                             for (page, _, _), path in zip(pages, paths)]}
     full = dict(result.report, outputs=written)
     with contextlib.ExitStack() as outputs:
-        write_exr(outputs.enter_context(atomic_path(out)), result.lightmap, pixel_format, attributes)
+        for (page, image, _), path in zip(pages, paths):
+            write_exr(outputs.enter_context(atomic_path(path)), image, pixel_format,
+                      dict(attributes, **({"baker:page": page.name} if len(pages) > 1 else {})))
         if out_mesh is not None:
             out_mesh = Path(out_mesh)
-            uri = os.path.relpath(out.resolve(), out_mesh.resolve().parent).replace(os.sep, "/")
-            light = _baked_light(result, uri, pixel_format, content, output)
+            uris = [os.path.relpath(path.resolve(), out_mesh.resolve().parent).replace(os.sep, "/") for path in paths]
+            light = _baked_light(result, uris, pixel_format, content, output)
             builder, summary = baked_gltf(result.scene, result.atlas, light)
             builder.write(outputs.enter_context(atomic_path(out_mesh)))
-            for warning in summary["warnings"]:  # also in the report, under mesh_light
-                warnings.warn(warning, BakeWarning, stacklevel=2)
+            for message in summary["warnings"]:  # also in the report, under mesh_light
+                entry = warning("baked_glb", message)
+                full["warnings"] = full.get("warnings", []) + [entry]
+                warnings.warn(warning_line(entry), BakeWarning, stacklevel=2)
             written["mesh"] = str(out_mesh)
             written["mesh_light"] = dict(summary, exposure=light.exposure, encoding_error=light.encoding_error)
         if preview is not None:
@@ -332,21 +401,30 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
     return full
 
 
-def _baked_light(result: BakeResult, master: str, pixel_format: str, content: str,
+def _baked_light(result: BakeResult, masters: list[str], pixel_format: str, content: str,
                  output: OutputOptions) -> BakedLight:
-    """The light the baked GLB carries: the lightmap as RGBE8 (encoded from the values the
-    EXR holds, with its decoded error against them), or the basecolor atlas."""
+    """The light the baked GLB carries, a PNG per atlas page: the lightmap as RGBE8 (encoded
+    from the values the EXRs hold, with its decoded error against them), or the basecolor atlas."""
     texels = result.texels
     rows, cols = texels.texel_index.T
     exposure = output.exposure or auto_exposure(outgoing_radiance(texels.albedo, result.lightmap[rows, cols]))
-    common = dict(form=output.bake_into, content=content, master=master, exposure=exposure,
-                  keep_lights=output.keep_lights)
+    pages = result.atlas.page_list
+    common = dict(form=output.bake_into, content=content, masters=tuple(masters), exposure=exposure,
+                  keep_lights=output.keep_lights, page_names=tuple(page.name for page in pages))
+
+    def page_of(image, page):
+        return image[page.row:page.row + page.height, :page.width]
+
     if output.bake_into == "basecolor":
-        return BakedLight(basecolor_png=png_bytes(baked_basecolor(texels, result.lightmap, exposure)), **common)
+        canvas = baked_basecolor(texels, result.lightmap, exposure)
+        return BakedLight(pngs=tuple(png_bytes(page_of(canvas, page)) for page in pages), **common)
     stored = result.lightmap.astype(np.float16 if pixel_format == "half" else np.float32).astype(np.float64)
-    png = rgbe_png_bytes(stored)
-    error = relative_error(decode_rgbe(read_png_rgba(png)), stored, texels.covered)
-    return BakedLight(lightmap_png=png, encoding_error=error, **common)
+    pngs = tuple(rgbe_png_bytes(page_of(stored, page)) for page in pages)
+    decoded = np.zeros_like(stored)
+    for page, png in zip(pages, pngs):
+        decoded[page.row:page.row + page.height, :page.width] = decode_rgbe(read_png_rgba(png))
+    error = relative_error(decoded, stored, texels.covered)
+    return BakedLight(pngs=pngs, encoding_error=error, **common)
 
 
 def error_image_paths(out: str | Path) -> tuple[Path, Path, Path]:
@@ -418,6 +496,18 @@ def error_report(second: SecondBounce) -> dict:
     return report
 
 
+def _pages_report(scene, atlas, texels) -> list[dict]:
+    """Every page of the atlas: its name, size, covered texels and the primitives (mesh
+    instances, by name) that read it."""
+    readers: dict[int, list[str]] = {}
+    for inst, chart in zip(scene.instances, atlas.instances):
+        for page in (np.unique(chart.page) if chart.page is not None else [0]):
+            readers.setdefault(int(page), []).append(inst.name)
+    return [{"name": page.name, "width": page.width, "height": page.height,
+             "texels_covered": int(texels.covered[page.row:page.row + page.height, :page.width].sum()),
+             "primitives": readers.get(k, [])} for k, page in enumerate(atlas.page_list)]
+
+
 def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
             dilated, timings, sky=None) -> dict:
     total = direct + indirect
@@ -454,6 +544,7 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
             "triangles": scene.triangle_count,
             "triangles_read": scene.stats["triangles_read"],
             "degenerate_triangles_skipped": scene.stats["degenerate_triangles_skipped"],
+            "non_finite_triangles_skipped": scene.stats["non_finite_triangles_skipped"],
             "primitives_skipped": scene.stats["primitives_skipped"],
             "mesh_instances": len(scene.instances),
             "materials": len(scene.materials),
@@ -464,6 +555,8 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
             "height": atlas.height,
             "uv_source": atlas.source,
             "uv_source_reason": atlas.reason,
+            "layout": atlas.layout,
+            "pages": _pages_report(scene, atlas, texels),
             "charts": atlas.chart_count,
             "texels_per_unit": atlas.texels_per_unit,
             "texels_covered": texels.count,
@@ -472,6 +565,7 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
             "texels_dilated": dilated,
             "texels_unlit": int((~lit).sum()),
             "degenerate_uv_triangles": texels.degenerate_uv_triangles,
+            "texels_cut_out": texels.cut_out,
         },
         "lights": [dict(info) for info in light_gbuffers.per_light[:len(scene.lights)]],
         "sky": None if sky is None else sky.report(light_gbuffers.per_light[len(scene.lights):]),

@@ -355,7 +355,7 @@ def test_every_real_asset_without_lights_bakes_under_the_default_sky(baked_asset
                  if not asset.name.startswith("assets/") and asset.result.report["sky"] is not None]
     if not lightless:
         pytest.skip("shared real assets are not beside this checkout")
-    assert len(lightless) == 37  # of the 42: 3 carry lights, 2 cannot bake (conftest.NOT_BAKING)
+    assert len(lightless) == 38  # of the 42: 3 carry lights, 1 cannot bake (conftest.NOT_BAKING)
     compared = []
     for asset in lightless:
         result = asset.result

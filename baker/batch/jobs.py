@@ -168,16 +168,16 @@ def _checked_value(key, value, where, base):
         if not path.is_file():
             raise OptionsError(f"{where}: sky {value}: no such file")
         return str(path.resolve())
-    if kind_of(key) == "tuple":
-        if not (isinstance(value, (list, tuple)) and len(value) == 3 and all(_is_int(c) or isinstance(c, float)
-                                                                           for c in value)):
-            raise OptionsError(f"{where}: {key} must be three numbers R G B, got {value!r}")
-        return tuple(float(c) for c in value)
     if key == "split_texels":
         if not _is_int(value) or not 1 <= value <= MAX_SPLIT:
             raise OptionsError(f"{where}: split_texels must be an integer from 1 to {MAX_SPLIT}, got {value!r}")
         return value
-    kind = kind_of(key)
+    kind = _kind_of(key)
+    if kind == "tuple":
+        if not (isinstance(value, (list, tuple)) and len(value) == 3 and all(_is_int(c) or isinstance(c, float)
+                                                                           for c in value)):
+            raise OptionsError(f"{where}: {key} must be three numbers R G B, got {value!r}")
+        return tuple(float(c) for c in value)
     ok = {"bool": isinstance(value, bool), "int": _is_int(value), "str": isinstance(value, str)}.get(
         kind, (_is_int(value) or isinstance(value, float)))  # float, float | None
     if not ok:
@@ -186,7 +186,7 @@ def _checked_value(key, value, where, base):
     return float(value) if kind.startswith("float") else value
 
 
-def kind_of(key: str) -> str:
+def _kind_of(key: str) -> str:
     """The type of an option field, as its annotation names it ("int", "float | None", "tuple", ...)."""
     return (_BAKE_FIELDS.get(key) or _OUTPUT_FIELDS[key]).type
 
