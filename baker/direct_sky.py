@@ -3,7 +3,8 @@
 Each view j is a directional light (lights/sky_views.py) of illuminance E_j from the direction
 d_j: E = Σ_j E_j max(0, cos θp) V(p, d_j), one Embree ray per texel and view above its horizon
 (its shading and its facet normal both facing d_j, as direct.py has it for a directional
-light). direct.py casts a light's rays at a time; a sky's tens or hundreds of views are better
+light); V is the share of light the ray carries, 0 behind an opaque surface and 1 - opacity
+through see-through ones, as direct.py's rays. direct.py casts a light's rays at a time; a sky's tens or hundreds of views are better
 cast together (at 256 views, one call per view spent 5 ms each in launching kernels).
 """
 
@@ -30,9 +31,9 @@ def sky_direct(position, normal, geometric_normal, triangle, direction, illumina
         texel, view = np.nonzero(lit)
         if len(texel) == 0:
             continue
-        blocked = occluder.blocked_towards(position[a + texel], geometric_normal[a + texel], direction[view],
-                                           triangle[a + texel])
-        weight = np.where(blocked, 0.0, cos[texel, view])
+        passed = occluder.transmittance_towards(position[a + texel], geometric_normal[a + texel], direction[view],
+                                                triangle[a + texel])  # 1 - opacity of what lies in between
+        weight = passed * cos[texel, view]
         for c in range(3):
             out[a:b, c] = np.bincount(texel, weight * illuminance[view, c], b - a)
     return out

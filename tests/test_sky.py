@@ -166,7 +166,7 @@ def test_the_error_falls_as_the_views_grow(tmp_path):
         result = _bake(path, resolution=256, light_resolution=128, sky="uniform", sky_views=count, bounces=1)
         rmse.append(float(np.sqrt(np.mean(_wall_errors(result)[1] ** 2))))
         measured.append(result.report["sky"]["error"]["texels"]["rmse_relative"])
-    assert rmse[0] > 2 * rmse[1] > 4 * rmse[2], rmse  # measured: 8.3%, 3.1%, 0.8%
+    assert rmse[0] > 2 * rmse[1] > 4 * rmse[2], rmse  # measured: 7.7%, 3.0%, 0.76%
     assert measured[0] > measured[1] > measured[2], measured  # the report's own figure follows
 
 
@@ -211,6 +211,43 @@ def test_the_reference_sees_pi_l_on_an_open_plane_and_an_environments_sun(tmp_pa
     mean = ref.irradiance.mean(axis=0)
     np.testing.assert_allclose(mean, expected, rtol=0.01)
     np.testing.assert_allclose(result.direct.mean(axis=0), expected, rtol=1e-6)  # the bake: exact on a plane
+
+
+def _rectangle_form_factor(x, z, x0, x1, z0, z1, height):
+    """(n,) the share of a point's cosine-weighted hemisphere (facing +y, at (x, 0, z)) that a
+    rectangle [x0, x1] x [z0, z1] at `height` above it, parallel to the floor, fills: the corner
+    formula F(A, B) = (A / a atan(B / a) + B / b atan(A / b)) / 2 pi, a = sqrt(1 + A²),
+    b = sqrt(1 + B²) (odd in A and B), summed over the corners with their signs."""
+    def corner(u, v):
+        a, b = u / height, v / height
+        ra, rb = np.sqrt(1 + a * a), np.sqrt(1 + b * b)
+        return (a / ra * np.arctan(b / ra) + b / rb * np.arctan(a / rb)) / (2 * math.pi)
+
+    return corner(x1 - x, z1 - z) - corner(x0 - x, z1 - z) - corner(x1 - x, z0 - z) + corner(x0 - x, z0 - z)
+
+
+@pytest.mark.parametrize("shadows", ["embree", "shadowmap"])
+def test_the_skys_light_passes_see_through_panels_at_their_opacity(tmp_path, shadows):
+    """tools/make_assets.py's half-transparent panels (BLEND alpha 0.5, transmission 0.5, 1 m
+    over a floor) under a uniform sky: the floor below gets pi L less half the share of its
+    hemisphere each panel fills (the asset's own sun, baked alone, taken away)."""
+    from tools import make_assets
+
+    path = make_assets.half_transparent(tmp_path / "half_transparent.glb")
+    options = dict(resolution=96, light_resolution=128, bounces=1, direct_shadows=shadows)
+    sun_alone = _bake(path, **options)
+    both = _bake(path, sky="uniform", sky_views=256, **options)
+    sky = (both.direct - sun_alone.direct).mean(axis=1)
+    p = both.texels.position
+    floor = (p[:, 1] < 0.5) & (np.abs(p[:, 2] - 1) < 0.6) & (p[:, 0] > 0.3) & (p[:, 0] < 3.7)
+    x, z = p[floor, 0], p[floor, 2]
+    blocked = sum(_rectangle_form_factor(x, z, x0, x0 + 1, 0.5, 1.5, 1.0) for x0 in (0.5, 2.5))
+    expected = math.pi * (1 - 0.5 * blocked)
+    assert floor.sum() > 300 and blocked.max() > 0.2  # texels under the panels and between them
+    error = np.abs(sky[floor] / expected - 1)
+    # Measured at K = 256: RMSE 0.74% (embree), 0.54% (shadow maps), max 2.9% and 2.0%, at the
+    # panels' shadow edges; rays that took a see-through panel for opaque erred by 10.7%.
+    assert np.sqrt(np.mean(error**2)) < 0.015 and error.max() < 0.05, (np.sqrt(np.mean(error**2)), error.max())
 
 
 # Environments in the bake.
