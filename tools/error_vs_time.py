@@ -29,7 +29,9 @@ Carlo reference of the sky itself (its rays that escape pick up the sky's radian
 measures itself (its K views against 4096) and the sizes K sets: light G-buffer images,
 VPLs before and after the sky's merge, tree nodes, rays. One more row per scene bakes the
 largest K without the merge (sky views keeping every pixel as a VPL, one quad-tree per view),
-to show what the merge saves. `sky.md` and `sky.png`; `--no-sky` skips it.
+to show what the merge saves. `--sky-assets a.glb ...` adds assets of one's own (without
+lights, as the default sky bakes them) after the scenes. `sky.md` and `sky.png`; `--no-sky`
+skips it.
 """
 
 from __future__ import annotations
@@ -213,14 +215,15 @@ def sky_scene(name, folder: Path) -> Path:
     return write_scene(folder / f"sky_{name}.glb", parts, [])
 
 
-def sky_case(name, args) -> dict:
-    """Whole bakes of a sky scene at every K of args.sky_views, warm, against one reference."""
+def sky_case(name, args, path: Path | None = None) -> dict:
+    """Whole bakes of a sky scene (or of the asset at `path`, named `name`) at every K of
+    args.sky_views, warm, against one reference."""
     import resource
 
     import baker.gather
     import baker.light_gbuffer
 
-    path = sky_scene(name, args.out)
+    path = path or sky_scene(name, args.out)
     options = baker.BakeOptions(resolution=args.resolution, light_resolution=args.light_resolution, sky="uniform")
     first = baker.bake(path, dataclasses.replace(options, sky_views=min(args.sky_views)))  # compiles the kernels
     ref = reference(first, noise=0.0, max_samples=args.reference_samples, texels=args.reference_texels)
@@ -268,7 +271,7 @@ def sky_markdown(cases, args) -> str:
     lines = [f"sky: uniform, lightmap {args.resolution}², light images {args.light_resolution}²; whole default bakes "
              "(warm); error: direct + indirect against the Monte Carlo reference of the sky itself, its noise removed; "
              "direct error: the bake's own measure of its K views against 4096 (sky.error.texels)", "",
-             "| scene | K | VPLs | seconds | second bounce s | light G-buffers s | direct s | error | p95 | direct error | "
+             "| scene | K | sky VPLs | seconds | second bounce s | light G-buffers s | direct s | error | p95 | direct error | "
              "images MiB | VPLs | merged | tree nodes | rays |",
              "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for case in cases:
@@ -411,6 +414,8 @@ def main() -> None:
     parser.add_argument("--reference-samples", type=int, default=4096)
     parser.add_argument("--sky-views", type=int, nargs="*", default=[2, 4, 8, 16, 32, 64, 128, 256])
     parser.add_argument("--sky-scenes", nargs="*", default=list(SKY_SCENES), choices=SKY_SCENES)
+    parser.add_argument("--sky-assets", nargs="*", type=Path, default=[],
+                        help="assets (without lights) baked in the sky case too, after the scenes")
     parser.add_argument("--no-sky", action="store_true", help="skip the sky case")
     parser.add_argument("--no-sky-unmerged", action="store_true", help="skip the sky bake without the VPL merge")
     parser.add_argument("--only-sky", action="store_true", help="the sky case alone")
@@ -420,6 +425,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.no_sky:
         cases = [sky_case(name, args) for name in args.sky_scenes]
+        cases += [sky_case(path.stem, args, path) for path in args.sky_assets]
         (args.out / "sky.md").write_text(sky_markdown(cases, args))
         (args.out / "sky.json").write_text(json.dumps(cases, indent=2))
         plot_sky(cases, args.out / "sky.png")
