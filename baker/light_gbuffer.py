@@ -25,7 +25,7 @@ from functools import lru_cache
 import numpy as np
 
 from .geometry import TriangleSoup, no_opacity, opacity_at, surface_at
-from .kernels.light_raster import ORTHOGRAPHIC, PERSPECTIVE, rasterize_views
+from .kernels.light_raster import ORTHOGRAPHIC, PERSPECTIVE, bands_per_view, rasterize_views
 from .kernels.falloff import PER_STERADIAN
 from .lights import Light
 from .options import BakeOptions
@@ -334,7 +334,8 @@ def _rasterize_layers(views, soup: TriangleSoup, res: int):
         distance = np.full((count, res, res), np.inf)
         triangle = np.full((count, res, res), -1, dtype=np.int32)
         bary = np.zeros((count, res, res, 2))
-        rasterize_views(positions, *_view_fields(layer_views), beyond, see_through, arrays, distance, triangle, bary)
+        rasterize_views(positions, *_view_fields(layer_views), beyond, see_through, arrays, distance, triangle, bary,
+                        bands_per_view(count))
         opacity = np.ones((count, res, res))
         hit = triangle >= 0
         if see_through.any():

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from baker.basecolor import auto_exposure, tone_map_srgb8  # noqa: E402
 from baker.export import png_bytes, read_exr  # noqa: E402
 from baker.geometry import build_soup, no_opacity, surface_at  # noqa: E402
-from baker.kernels.light_raster import PERSPECTIVE, rasterize_views  # noqa: E402
+from baker.kernels.light_raster import PERSPECTIVE, bands_per_view, rasterize_views  # noqa: E402
 from baker.options import BakeOptions  # noqa: E402
 from baker.scene import load_scene  # noqa: E402
 from baker.unwrap import unwrap  # noqa: E402
@@ -63,7 +63,8 @@ def render(asset, lightmap_path, eye, target, size=512, fov_degrees=60.0):
     # Cut-out texels are passed through, as a renderer's alpha test would.
     rasterize_views(soup.positions, np.array([PERSPECTIVE]), eye[None], right[None], up[None], forward[None],
                     np.array([half]), np.array([1e-6]), np.full((1, size, size), -np.inf),
-                    soup.see_through & _cut_out_only(soup), soup.opacity or no_opacity(), distance, triangle, bary)
+                    soup.see_through & _cut_out_only(soup), soup.opacity or no_opacity(), distance, triangle, bary,
+                    bands_per_view(1))
     hit = triangle[0] >= 0
     tri = triangle[0][hit]
     b = bary[0][hit]

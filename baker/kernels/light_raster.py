@@ -13,7 +13,8 @@ from .opacity import opacity_at
 
 PERSPECTIVE = 0
 ORTHOGRAPHIC = 1
-BANDS_PER_VIEW = 16
+MAX_BANDS_PER_VIEW = 16
+RASTER_TASKS = 64  # (view, band) tasks to aim for: enough to keep every core busy
 # Edges are widened by this much (in barycentrics), so a ray through an edge that two
 # triangles share hits at least one of them whatever the rounding: no cracks between them.
 _EDGE_EPS = 1e-9
@@ -97,9 +98,16 @@ def _intersect(ox, oy, oz, dx, dy, dz, tri):
     return t, u, v
 
 
+def bands_per_view(views: int) -> int:
+    """Bands of rows each of `views` views is split into: every task tests every triangle
+    against its band, so bands are only as many as the cores need (a sky's 64 views: one each;
+    16 a view spent 8x as long on the same images of a 64k-triangle room)."""
+    return min(MAX_BANDS_PER_VIEW, max(1, -(-RASTER_TASKS // max(views, 1))))
+
+
 @njit(parallel=True, cache=True)
 def rasterize_views(triangles, projection, origin, right, up, forward, half, near, beyond, see_through,
-                    opacity, out_distance, out_triangle, out_bary):
+                    opacity, out_distance, out_triangle, out_bary, bands):
     """Nearest hit per pixel of every view that is farther than beyond[v, row, col] and not
     cut out: a hit on a see-through triangle (see_through (T,) bool) whose opacity there
     (opacity: kernels.opacity.OpacityArrays) is 0 is passed through.
@@ -109,13 +117,14 @@ def rasterize_views(triangles, projection, origin, right, up, forward, half, nea
     or half width in world units), near[v]. beyond (V, R, R) float64: -inf for the nearest
     surface, a distance for the one behind it, inf for none. Outputs (V, R, R): out_distance
     float64 = inf (distance from the light, or from the image plane for orthographic views),
-    out_triangle int32 = -1, out_bary (V, R, R, 2) float64.
+    out_triangle int32 = -1, out_bary (V, R, R, 2) float64. bands: tasks per view (bands of
+    rows; bands_per_view).
     """
     views, res = out_distance.shape[0], out_distance.shape[1]
-    band_rows = (res + BANDS_PER_VIEW - 1) // BANDS_PER_VIEW
-    for task in prange(views * BANDS_PER_VIEW):
-        v = task // BANDS_PER_VIEW
-        band0 = (task % BANDS_PER_VIEW) * band_rows
+    band_rows = (res + bands - 1) // bands
+    for task in prange(views * bands):
+        v = task // bands
+        band0 = (task % bands) * band_rows
         band1 = min(res - 1, band0 + band_rows - 1)
         o, r, u_, f = origin[v], right[v], up[v], forward[v]
         pixel = 2.0 * half[v] / res
