@@ -214,17 +214,23 @@ def _sky(scene: Scene, options: BakeOptions) -> tuple[SkyViews | None, list[dict
     """The sky's views: the one --sky names, or for an asset with no light at all the default
     sky (--sky uniform, said in a warning) unless --no-default-sky; None for no sky. And the
     warnings that go with it."""
-    sky = sky_from_options(options)
-    if sky is not None or scene.lights:
-        return (None if sky is None else sky_views(sky, options.sky_views)), []
-    if not options.default_sky:
-        raise SceneError(f"{scene.source.name}: the asset has no light (KHR_lights_punctual); add some with "
-                         "--lights FILE or --sky, or leave out --no-default-sky to bake under a uniform sky")
-    sky = uniform_sky(options.sky_radiance, options.sky_rotation)
-    radiance = " ".join(f"{c:g}" for c in options.sky_radiance)
-    sky.description["default"] = (f"{scene.source.name} has no light: baked under the default sky, --sky uniform "
-                                  f"of radiance {radiance} W/m^2/sr (--no-default-sky makes this an error)")
-    return sky_views(sky, options.sky_views), [warning("default_sky", sky.description["default"])]
+    sky, notes = sky_from_options(options), []
+    if sky is None and scene.lights:
+        return None, notes
+    if sky is None:
+        if not options.default_sky:
+            raise SceneError(f"{scene.source.name}: the asset has no light (KHR_lights_punctual); add some with "
+                             "--lights FILE or --sky, or leave out --no-default-sky to bake under a uniform sky")
+        sky = uniform_sky(options.sky_radiance, options.sky_rotation)
+        radiance = " ".join(f"{c:g}" for c in options.sky_radiance)
+        sky.description["default"] = (f"{scene.source.name} has no light: baked under the default sky, --sky "
+                                      f"uniform of radiance {radiance} W/m^2/sr (--no-default-sky makes this an error)")
+        notes.append(warning("default_sky", sky.description["default"]))
+    if options.lightmap_content == "indirect":  # glTF has no sky to hand the engine
+        notes.append(warning("sky_direct_not_baked", "--lightmap-content indirect: the sky's direct light is not in "
+                             "the lightmap and the baked glTF carries no sky; light the asset by the same sky in the "
+                             "engine"))
+    return sky_views(sky, options.sky_views), notes
 
 
 def _direct(texels, scene, sky, light_gbuffers, options, occluder, rays) -> np.ndarray:

@@ -322,6 +322,10 @@ def test_a_sky_adds_to_the_assets_lights(tmp_path):
     both = _bake(path, sky="uniform", sky_radiance=RADIANCE, **options)
     np.testing.assert_allclose(both.direct, alone.direct + math.pi * np.array(RADIANCE), rtol=1e-6)
     assert [light["name"] for light in both.report["lights"]] == [light["name"] for light in alone.report["lights"]]
+    assert both.report["warnings"] == []
+    # A lightmap of the second bounce alone leaves the sky's direct light to an engine that has no sky from glTF.
+    indirect = _bake(path, sky="uniform", lightmap_content="indirect", **options)
+    assert [w["name"] for w in indirect.report["warnings"]] == ["sky_direct_not_baked"]
 
 
 def test_seed_mode_normalizes_the_sky_as_one_light(tmp_path):
