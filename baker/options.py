@@ -204,7 +204,8 @@ class BakeOptions:
         default=64,
         metadata={"help": "directional light views the sky is split into (even: half of them a hemisphere, "
                   "cells of equal solid angle; an environment's bright patches, a sun, get one more each); "
-                  "more views, less error in sky shadows and in light on tilted surfaces, more time"},
+                  "more views, less error in sky shadows and in light on tilted surfaces, more time (README, "
+                  "The sky: the error-against-time curve the default comes from)"},
     )
     default_sky: bool = field(
         default=True,
