@@ -264,8 +264,13 @@ def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> Sec
                source.area, plan.options, plan.frame, exact)
         value = exact.sum(axis=1)
         lit = value > 0
-        relative = np.abs(unoccluded[rows][lit] - value[lit]) / value[lit]
+        # Relative to the tree's tolerance floor where a texel is darker (the tree holds those
+        # to the floor, not to their own value: a texel at 1e-12 would say nothing else).
+        floor = second.info.get("tolerance_floor_irradiance", 0.0)
+        relative = np.abs(unoccluded[rows][lit] - value[lit]) / np.maximum(value[lit], floor)
         measured = {"texels": int(lit.sum()), "against": "the exact sum over every VPL, without visibility",
+                    "relative_to": "each texel's exact sum, or the tree's tolerance floor where that is larger",
+                    "texels_below_floor": int((value[lit] < floor).sum()),
                     "rmse_relative": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
                     "max_relative": float(relative.max()) if lit.any() else 0.0}
     second.info["approximation_measured"] = measured

@@ -433,13 +433,15 @@ def error_report(second: SecondBounce) -> dict:
     visible = second.irradiance.sum(axis=1)
     seen = visible > 0
     if second.info.get("visibility", {}).get("mode") == "embree":
-        relative = second.visibility_error[seen] / visible[seen]
+        relative = second.visibility_error[seen] / np.maximum(visible[seen], floor)
         report["visibility_estimate"] = {
             "covers": "the visibility rays' error, estimated (not certified): where a tile's probe rays agree "
                       "on a node, the share of its light they may misjudge, from how many of the tile's nodes its "
                       "texels see in different shares; where they disagree, the expected squared error of each "
                       "texel's share of rays; both scaled to what a traced sample of the bake measured",
-            "relative_to": "each texel's second bounce (with visibility)",
+            "relative_to": "each texel's second bounce (with visibility), or the tree's tolerance floor where "
+                           "that is larger",
+            "texels_below_floor": int((seen & (visible < floor)).sum()),
             "mean_relative": float(relative.mean()) if relative.size else 0.0,
             "p95_relative": float(np.quantile(relative, 0.95)) if relative.size else 0.0,
             "texels_fully_blocked": int(((unoccluded > 0) & ~seen).sum()),

@@ -262,3 +262,22 @@ def test_the_visibility_estimate_holds_against_one_ray_per_vpl(asset):
     assert info["approximation_measured"]["rmse_relative"] <= info["certified"]["mean_relative"]
     assert info["approximation_measured"]["rmse_relative"] < 0.01  # --tolerance 0.01
     assert info["visibility_estimate"]["mean_relative"] < 0.05
+
+
+def test_the_error_report_holds_texels_darker_than_the_floor_to_the_floor():
+    # Two lit texels, one at 1e-12 of the floor: their errors are relative to their value or
+    # to the floor, whichever is larger, and the dark one is counted apart.
+    from baker.gather import SecondBounce
+    from baker.pipeline import error_report
+
+    floor = 1e-3
+    irradiance = np.array([[1.0, 0.0, 0.0], [1e-15, 0.0, 0.0]])
+    second = SecondBounce(irradiance=irradiance, bound=np.array([0.01, 1e-4]), unoccluded=np.array([1.0, 1e-15]),
+                          visibility_error=np.array([0.02, 1e-4]),
+                          info={"tolerance_floor_irradiance": floor, "visibility": {"mode": "embree"}})
+    report = error_report(second)
+    estimate = report["visibility_estimate"]
+    assert estimate["texels_below_floor"] == 1
+    assert estimate["mean_relative"] == pytest.approx((0.02 + 1e-4 / floor) / 2)
+    assert report["certified"]["texels_below_floor"] == 1
+    assert report["certified"]["mean_relative"] == pytest.approx(0.01)

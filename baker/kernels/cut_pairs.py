@@ -14,29 +14,11 @@ def _offsets(counts):
     return out
 
 
-@njit(parallel=True, cache=True)
-def probe_pairs(cut_nodes, cut_count, group, probes):
-    """Every cut node of every tile in `group`, once per probe texel of the tile: (texel,
-    node, probe column) per ray, row g's nodes in cut order, probe by probe."""
-    first = _offsets(cut_count)
-    n_probes = probes.shape[1]
-    n = first[-1] * n_probes
-    texel, node, column = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
-    for g in prange(group.shape[0]):
-        for k in range(cut_count[g]):
-            base = (first[g] + k) * n_probes
-            for p in range(n_probes):
-                texel[base + p] = probes[group[g], p]
-                node[base + p] = cut_nodes[g, k]
-                column[base + p] = p
-    return texel, node, column
-
-
 @njit(cache=True)
 def probe_verdicts(share, cut_count, visible):
-    """From the probes' answers (pairs x probes, in probe_pairs' order): visible[g, k] = the
+    """From the probes' answers (cut nodes x probes, row g's nodes in cut order): visible[g, k] = the
     share all of tile g's probes agree on for its cut node k, or -1 where they differ.
-    Returns (the pairs that differ, numbered as probe_pairs numbers cut nodes; the row of
+    Returns (the pairs that differ, numbered as the cut nodes in that order; the row of
     each; the first of each row's in that list, (G + 1,); how many agree on 0)."""
     n_probes = share.shape[1]
     mixed, mixed_row = np.empty(share.shape[0], np.int64), np.empty(share.shape[0], np.int64)
@@ -136,27 +118,6 @@ def visibility_ancestors(pair_tile, pair_node, tile_centre, tile_radius, parent,
                 break
             m = p
         out[i] = m
-
-
-@njit(parallel=True, cache=True)
-def nearest_probes(position, order, tile_start, probes, tiles, longest):
-    """(len(tiles), longest) int64: for texel j of tile tiles[e] (in tile order), which of its
-    probe texels (columns of probes) lies nearest it."""
-    out = np.zeros((tiles.shape[0], longest), np.int64)
-    n_probes = probes.shape[1]
-    for e in prange(tiles.shape[0]):
-        t = tiles[e]
-        for j in range(tile_start[t + 1] - tile_start[t]):
-            i = order[tile_start[t] + j]
-            best, best_d2 = 0, np.inf
-            for p in range(n_probes):
-                q = probes[t, p]
-                dx, dy, dz = position[i, 0] - position[q, 0], position[i, 1] - position[q, 1], position[i, 2] - position[q, 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 < best_d2:
-                    best, best_d2 = p, d2
-            out[e, j] = best
-    return out
 
 
 @njit(cache=True)
