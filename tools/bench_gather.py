@@ -129,7 +129,7 @@ def main() -> None:
 
         def call():
             out[:] = 0
-            _naive(texels, gb, weight, options, out)
+            _naive(texels.position, texels.normal, gb, weight, options, out)
 
         t = best_time(call, 1)
         exact_world = exact_out / size**2

@@ -59,9 +59,12 @@ def seed_term(px, py, pz, pxl, pyl, pzl, nx, ny, nz, qx, qy, qz, qxl, qyl, qzl, 
     return cp * cc / ((d2 + np.float32(1e-30)) * (np.float32(1.0) + d2**half_exp))
 
 
-def _make_gather(term, physical):
-    """A blocked gather kernel over `term`. Each thread takes two texels at a time, so every VPL
-    read from memory serves both (the kernel is bound by memory traffic, not arithmetic)."""
+def _make_gather(physical):
+    """A blocked gather kernel over physical_term or seed_term. Each thread takes two texels at
+    a time, so every VPL read from memory serves both (the kernel is bound by memory traffic,
+    not arithmetic). The term is chosen by a bool, not passed as a function: numba's cache
+    keys a closure by its free variables, and a function's changes from process to process
+    (each bake compiled the kernel again, 1.5 s)."""
 
     @njit(parallel=True, fastmath=True, cache=True)
     def kernel(rx, ry, rz, rxl, ryl, rzl, rnx, rny, rnz, vx, vy, vz, vxl, vyl, vzl, vnx, vny, vnz,
@@ -93,10 +96,16 @@ def _make_gather(term, physical):
                 for jj in range(BLOCK):  # a constant trip count: LLVM vectorizes this loop
                     j = base + jj
                     e = extra[j] if physical else extra[0]
-                    ta = term(ax, ay, az, axl, ayl, azl, anx, any_, anz, vx[j], vy[j], vz[j], vxl[j], vyl[j],
-                              vzl[j], vnx[j], vny[j], vnz[j], e)
-                    tb = term(bx, by, bz, bxl, byl, bzl, bnx, bny, bnz, vx[j], vy[j], vz[j], vxl[j], vyl[j],
-                              vzl[j], vnx[j], vny[j], vnz[j], e)
+                    if physical:  # a constant of the kernel: numba prunes the other branch
+                        ta = physical_term(ax, ay, az, axl, ayl, azl, anx, any_, anz, vx[j], vy[j], vz[j], vxl[j],
+                                           vyl[j], vzl[j], vnx[j], vny[j], vnz[j], e)
+                        tb = physical_term(bx, by, bz, bxl, byl, bzl, bnx, bny, bnz, vx[j], vy[j], vz[j], vxl[j],
+                                           vyl[j], vzl[j], vnx[j], vny[j], vnz[j], e)
+                    else:
+                        ta = seed_term(ax, ay, az, axl, ayl, azl, anx, any_, anz, vx[j], vy[j], vz[j], vxl[j], vyl[j],
+                                       vzl[j], vnx[j], vny[j], vnz[j], e)
+                        tb = seed_term(bx, by, bz, bxl, byl, bzl, bnx, bny, bnz, vx[j], vy[j], vz[j], vxl[j], vyl[j],
+                                       vzl[j], vnx[j], vny[j], vnz[j], e)
                     s0 += wr[j] * ta
                     s1 += wg[j] * ta
                     s2 += wb[j] * ta
@@ -122,9 +131,9 @@ def _make_gather(term, physical):
 
 
 # Physical: extra = the disk term a (K,) float32, a = A / (pi L²) in local units; out gains E L² per texel.
-gather_physical = _make_gather(physical_term, True)
+gather_physical = _make_gather(True)
 # Seed: extra = [exp / 2] (1,) float32, coordinates in scene units.
-gather_seed = _make_gather(seed_term, False)
+gather_seed = _make_gather(False)
 
 
 @njit(parallel=True, cache=True)
