@@ -66,7 +66,7 @@ _MINORITY_GIVEN_AGREED = 1.0 / 110.0
 # and their root scaled by this much (measured against one ray per VPL on the bundled assets:
 # see tests/test_visibility.py).
 VISIBILITY_Z = 2.0
-# The model's calibration: pairs sampled per group of tiles, of mixed nodes and of agreed ones
+# The model's calibration: pairs sampled per run of tiles resolved at once, of mixed nodes and of agreed ones
 # each, and the rays that trace each sampled pair again.
 _CHECKS_PER_GROUP = 256
 CHECK_RAYS = 16
@@ -75,6 +75,8 @@ _GROUP_TILES = 512  # tiles whose cuts are held (and rays cast) at once, with vi
 _GROUP_PAIRS = 1 << 16  # and about as many cut nodes of theirs as this
 _FIRST_GROUP_TILES = 16  # before a group has told how long the cuts are
 _CUT_CAPACITY = 4096  # cut nodes a tile's row holds at first; longer cuts run again
+_CUT_ENTRIES = 1 << 22  # a group's rows of cut nodes hold at most this many (9 bytes each)
+_MASK_ENTRIES = 1 << 20  # (texel, mixed node) pairs whose rays are cast at once
 
 
 def traverse(texels, position, tree, tiles, frame, options, method, out, error_bound, unoccluded=None,
@@ -181,6 +183,38 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     parent = _parents(tree)
     capacity = _CUT_CAPACITY
     calibration = _Calibration()
+
+    def resolve(group, cut_nodes, cut_exact, cut_count, tile_error):
+        """Rays for these tiles' recorded cuts, then their evaluation with what the rays saw."""
+        # One ray from each probe texel of the tile (its centre and its extremes), each to a
+        # VPL at its own weight quantile of the node: where all arrive, or none, the whole tile
+        # sees all of the node, or none of it. Asked of the nodes' coarse ancestors first.
+        pair_row = np.repeat(np.arange(len(group)), cut_count)
+        pair_node = cut_nodes[pair_row, np.arange(len(pair_row)) - np.repeat(np.cumsum(cut_count) - cut_count,
+                                                                             cut_count)].astype(np.int64)
+        share = _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent, options, occluder,
+                              texels, targets, probe_quantiles, counts)
+        visible = np.empty(cut_nodes.shape, dtype=np.float32)
+        mixed, mixed_row, mixed_start, blocked = probe_verdicts(share, cut_count, visible)
+        # Where they differ (-1, mixed), every texel of the tile finds its own share with
+        # --visibility-samples rays where the node carries --texel-rays-share of the tile's
+        # light or more; with one ray, to the node's median VPL, where it carries less.
+        heavy = _carries_share(group, mixed_row, pair_node[mixed], pair_row, pair_node, tile_arrays, tree,
+                               options.texel_rays_share)
+        texel_masks, texel_square_error = _texel_masks(
+            texels, order, tile_start, group, mixed_row, mixed_start, pair_node[mixed], targets, texel_quantiles,
+            median_vpls, occluder, longest, heavy, calibration)
+        kind = np.where(heavy, 0, 1).astype(np.uint8)  # the estimate's column: rays of its own, or one
+        agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), cut_count)
+        evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
+                     visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
+                     estimates)
+        calibration.add_agreed(group, cut_nodes, cut_count, visible, agreed_share, order, tile_start)
+        counts["mixed_with_texel_rays"] += int(heavy.sum())
+        counts["cut_nodes"] += int(cut_count.sum())
+        counts["blocked"] += int(blocked)
+        counts["mixed"] += len(mixed)
+
     first, group_tiles = 0, _FIRST_GROUP_TILES
     while first < n_tiles:
         group = np.arange(first, min(first + group_tiles, n_tiles), dtype=np.int64)
@@ -195,41 +229,32 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             if cut_count.max(initial=0) <= capacity:
                 break
             capacity = int(cut_count.max())
-        # One ray from each probe texel of the tile (its centre and its extremes), each to a
-        # VPL at its own weight quantile of the node: where all arrive, or none, the whole tile
-        # sees all of the node, or none of it. Asked of the nodes' coarse ancestors first.
-        pair_row = np.repeat(np.arange(len(group)), cut_count)
-        pair_node = cut_nodes[pair_row, np.arange(len(pair_row)) - np.repeat(np.cumsum(cut_count) - cut_count,
-                                                                             cut_count)].astype(np.int64)
-        share = _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent, options, occluder,
-                              texels, targets, probe_quantiles, counts)
-        visible = np.empty((len(group), capacity), dtype=np.float32)
-        mixed, mixed_row, mixed_start, blocked = probe_verdicts(share, cut_count, visible)
-        # Where they differ (-1, mixed), every texel of the tile finds its own share with
-        # --visibility-samples rays where the node carries --texel-rays-share of the tile's
-        # light or more; with one ray, to the node's median VPL, where it carries less.
-        heavy = _carries_share(group, mixed_row, pair_node[mixed], pair_row, pair_node, tile_arrays, tree,
-                               options.texel_rays_share)
-        texel_masks, texel_square_error, mixed_pairs_of_group = _texel_masks(
-            texels, order, tile_start, group, mixed_row, pair_node[mixed], targets, texel_quantiles, median_vpls,
-            occluder, longest, heavy)
-        kind = np.where(heavy, 0, 1).astype(np.uint8)  # the estimate's column: rays of its own, or one
-        agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), cut_count)
-        evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
-                     visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
-                     estimates)
-        calibration.add_mixed(*mixed_pairs_of_group)
-        counts["mixed_with_texel_rays"] += int(heavy.sum())
-        calibration.add_agreed(group, cut_nodes, cut_count, visible, agreed_share, order, tile_start)
-        counts["cut_nodes"] += int(cut_count.sum())
-        # The next group holds about _GROUP_PAIRS cut nodes, as this one's tiles had them: a
-        # group's arrays (its rays, its mixed texels) grow with its cut nodes, not its tiles.
-        group_tiles = int(np.clip(_GROUP_PAIRS * len(group) / max(cut_count.sum(), 1), 8, _GROUP_TILES))
-        counts["blocked"] += int(blocked)
-        counts["mixed"] += len(mixed)
+        # A group's rays and mixed texels grow with its cut nodes, not its tiles: its tiles are
+        # resolved in runs of about _GROUP_PAIRS cut nodes (a run of tiles with long cuts, the
+        # wheels of a truck after its flat sides, took a group of them to 3.2 GB).
+        for a, b in _runs(cut_count, _GROUP_PAIRS):
+            resolve(group[a:b], cut_nodes[a:b], cut_exact[a:b], cut_count[a:b], tile_error[a:b])
+        # The next group: about _GROUP_PAIRS cut nodes, as this one's tiles had them, in rows as
+        # long as its longest cut, and no more of them than _CUT_ENTRIES holds.
+        capacity = max(_CUT_CAPACITY, int(cut_count.max(initial=0)))
+        group_tiles = int(np.clip(min(_GROUP_PAIRS * len(group) / max(cut_count.sum(), 1), _CUT_ENTRIES / capacity),
+                                  1, _GROUP_TILES))
     factors = calibration.factors(occluder, texels, targets, tree)
     return {**counts, "probes_per_tile": int(probes.shape[1]), "rays_per_texel_where_mixed": samples,
             "estimate_calibration": factors}
+
+
+def _runs(counts: np.ndarray, most: int) -> list[tuple[int, int]]:
+    """Consecutive runs [a, b) of rows whose counts add up to at most `most` (a row of more, alone)."""
+    runs, a, total = [], 0, 0
+    for i, count in enumerate(counts.tolist()):
+        if i > a and total + count > most:
+            runs.append((a, i))
+            a, total = i, 0
+        total += count
+    if a < len(counts):
+        runs.append((a, len(counts)))
+    return runs
 
 
 def _parents(tree) -> np.ndarray:
@@ -299,8 +324,8 @@ def _carries_share(group, mixed_row, mixed_node, pair_row, pair_node, tile_array
     return light(group[mixed_row], mixed_node) >= least * total[mixed_row]
 
 
-def _texel_masks(texels, order, tile_start, group, mixed_row, nodes, targets, quantiles, median, occluder, longest,
-                 heavy):
+def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes, targets, quantiles, median, occluder,
+                 longest, heavy, calibration):
     """For each mixed (tile, node) pair (tile group[mixed_row], node `nodes`): (longest,)
     float32 the share of the node each texel of the tile sees, and (alike, float64) the
     model's expected squared error of that share (see the module). A heavy pair's texels cast
@@ -314,27 +339,32 @@ def _texel_masks(texels, order, tile_start, group, mixed_row, nodes, targets, qu
     one ray each, to the node's median VPL (`median` (M, 1); one VPL for all, so that
     neighbouring texels agree where they see alike): its answer misses the texel's share f by
     p (1 - p) squared in expectation, p the share of the tile's texels whose ray arrives. Also
-    the pairs themselves, for the estimate's calibration: (texel, node, share, model squared
+    the pairs themselves go to the estimate's calibration: (texel, node, share, model squared
     error, kind: 0 heavy, 2 light) per texel and node."""
     masks = np.zeros((len(mixed_row), longest), dtype=np.float32)
     square_error = np.zeros((len(mixed_row), longest))
-    if len(mixed_row) == 0:
-        empty = np.zeros(0, np.int64)
-        return masks, square_error, (empty, empty, np.zeros(0), np.zeros(0), empty)
-    texel, node, entry, slot = mixed_pairs(group[mixed_row], nodes, order, tile_start)
     light = ~heavy
-    rays = np.ones(len(texel), dtype=np.int64)
-    share = np.empty(len(texel), dtype=np.float32)
-    many = np.flatnonzero(heavy[entry])
-    counted = np.empty(len(many), dtype=np.int64)
-    share[many] = occluder.visible_share(texel[many], node[many], texels, targets, quantiles, rays=counted)
-    rays[many] = counted
-    one = np.flatnonzero(light[entry])
-    share[one] = occluder.visible_share(texel[one], node[one], texels, targets, median,
-                                        column=np.zeros(len(one), dtype=np.int64))
-    model = share_models(entry, slot, share, rays, light, mixed_row, len(group), quantiles.shape[1], masks,
-                         square_error)
-    return masks, square_error, (texel, node, share.astype(np.float64), model, np.where(light[entry], 2, 0))
+    # Whole tiles at a time (the model counts over a tile's pairs), about _MASK_ENTRIES texel
+    # pairs each: their rays and indices take ~80 bytes a pair.
+    entries = np.bincount(mixed_row, weights=np.diff(tile_start)[group[mixed_row]], minlength=len(group))
+    for a, b in _runs(entries.astype(np.int64), _MASK_ENTRIES):
+        pairs = slice(mixed_start[a], mixed_start[b])
+        if pairs.start == pairs.stop:
+            continue
+        texel, node, entry, slot = mixed_pairs(group[mixed_row[pairs]], nodes[pairs], order, tile_start)
+        rays = np.ones(len(texel), dtype=np.int64)
+        share = np.empty(len(texel), dtype=np.float32)
+        many = np.flatnonzero(heavy[pairs][entry])
+        counted = np.empty(len(many), dtype=np.int64)
+        share[many] = occluder.visible_share(texel[many], node[many], texels, targets, quantiles, rays=counted)
+        rays[many] = counted
+        one = np.flatnonzero(light[pairs][entry])
+        share[one] = occluder.visible_share(texel[one], node[one], texels, targets, median,
+                                            column=np.zeros(len(one), dtype=np.int64))
+        model = share_models(entry, slot, share, rays, light[pairs], mixed_row[pairs], len(group), quantiles.shape[1],
+                             masks[pairs], square_error[pairs])
+        calibration.add_mixed(texel, node, share.astype(np.float64), model, np.where(light[pairs][entry], 2, 0))
+    return masks, square_error
 
 
 class _Calibration:
