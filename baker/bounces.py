@@ -253,13 +253,15 @@ def error_report(second: SecondBounce) -> dict:
     visible = second.irradiance.sum(axis=1)
     seen = visible > 0
     if second.info.get("visibility", {}).get("mode") == "embree":
-        relative = second.visibility_error[seen] / visible[seen]
+        relative = second.visibility_error[seen] / np.maximum(visible[seen], floor)
         report["visibility_estimate"] = {
             "covers": "the visibility rays' error, estimated (not certified): where a tile's probe rays agree "
                       "on a node, the share of its light they may misjudge, from how many of the tile's nodes its "
                       "texels see in different shares; where they disagree, the expected squared error of each "
                       "texel's share of rays; both scaled to what a traced sample of the bake measured",
-            "relative_to": "each texel's light of the gather (with visibility)",
+            "relative_to": "each texel's light of the gather (with visibility), or the tree's tolerance floor where "
+                           "that is larger",
+            "texels_below_floor": int((seen & (visible < floor)).sum()),
             **_spread(relative, ("mean", "p95")),
             "texels_fully_blocked": int(((unoccluded > 0) & ~seen).sum()),
             "calibration": second.info["visibility"].get("estimate_calibration")}

@@ -8,7 +8,7 @@ Each lit pixel of every light image is a virtual point light (light_gbuffer.py).
 Seed mode (the report's equation 1.2): E_p = Σ_l nc_l Σ_pc I_pc cos θp cos θc pc_color /
 (1 + d^exp), with I_pc the light arriving at the pixel by equation 1.1 and nc_l = 200 / |Pc_l|
 (|Pc_l| the pixels of light l's images that become VPLs: not the guard band, not back
-faces, not pixels without flux) unless --nc gives it.
+faces, not pixels without flux) unless --nc gives it; the sky's views are one light there.
 
 Methods: `exact` sums precomputed VPL arrays, culled of VPLs that reflect nothing, in a blocked
 float32 kernel; `naive` is the report's straightforward double loop over every pixel of every
@@ -33,6 +33,7 @@ from .kernels.tree_build import VplArrays
 from .light_gbuffer import LightGBuffers
 from .light_tree import LEAF_PIXELS, TILE_TEXELS, build_light_tree, build_texel_tiles
 from .options import BakeOptions
+from .sky_vpls import CELL_PIXELS, merge_sky_vpls, sky_vpl_mask
 from .traversal import choose_method, traverse
 from .visibility import decide_indirect_visibility
 
@@ -167,6 +168,17 @@ def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, o
     light = VplSet(vpls.position, vpls.normal, weight, vpls.area, vpls.view.astype(np.int64),
                    vpls.pixel.astype(np.int64), triangle.astype(np.int64))
     light = light if reflects.all() else light.take(keep)  # in most scenes every VPL reflects
+    sky = sky_vpl_mask(light_gbuffers, lights)
+    if sky.any() and options.gather != "naive":  # naive sums every pixel of every light image
+        sky_views = [light_gbuffers.views[v] for v in np.flatnonzero(sky)]
+        cell = CELL_PIXELS * 2 * sky_views[0].half / light_gbuffers.resolution
+        others = int((~sky[light.view]).sum())
+        merged, count = merge_sky_vpls(light.position, light.normal, light.weight, light.area, light.view, light.pixel,
+                                       light.triangle, sky[light.view], cell, bounds[0] - cell)
+        light = VplSet(*(np.asarray(a) for a in merged))
+        info["sky_vpls"] = {"views": len(sky_views), "vpls": count, "merged_into": len(light) - others,
+                            "cell": cell, "how": "the VPLs of every sky view in one cell of this size and facing one "
+                                                 "way are one VPL (sky_vpls.py)"}
     naive = (light_gbuffers, all_weight)
     if surface_vpls is not None:
         reflecting = _reflecting(surface_vpls.weight)
@@ -339,8 +351,13 @@ def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> Sec
                source.area, plan.options, plan.frame, exact)
         value = exact.sum(axis=1)
         lit = value > 0
-        relative = np.abs(unoccluded[rows][lit] - value[lit]) / value[lit]
+        # Relative to the tree's tolerance floor where a texel is darker (the tree holds those
+        # to the floor, not to their own value: a texel at 1e-12 would say nothing else).
+        floor = second.info.get("tolerance_floor_irradiance", 0.0)
+        relative = np.abs(unoccluded[rows][lit] - value[lit]) / np.maximum(value[lit], floor)
         measured = {"texels": int(lit.sum()), "against": "the exact sum over every VPL, without visibility",
+                    "relative_to": "each texel's exact sum, or the tree's tolerance floor where that is larger",
+                    "texels_below_floor": int((value[lit] < floor).sum()),
                     "rmse_relative": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
                     "max_relative": float(relative.max()) if lit.any() else 0.0}
     second.info["approximation_measured"] = measured
@@ -387,16 +404,20 @@ def vpl_weights(light_gbuffers: LightGBuffers, lights, options: BakeOptions) -> 
     light_of_view = np.array([view.light for view in light_gbuffers.views], dtype=np.int64)
     light_index = light_of_view[vpls.view] if len(vpls.view) else np.zeros(0, np.int64)
     weight = np.zeros((len(vpls.view), 3))
+    wholes: dict = {}  # a light, or the whole its views make up (the sky): normalized once
     for index, light in enumerate(lights):
-        rows = light_index == index
-        if not rows.any():
+        wholes.setdefault(light.part_of or index, []).append(index)
+    for members in wholes.values():
+        pc = int(np.isin(light_index, members).sum())  # |Pc|: the light's pixels that are VPLs
+        if not pc:
             continue
-        pc = int(rows.sum())  # |Pc|: this light's pixels that are VPLs
         nc = options.nc if options.nc is not None else SEED_NC_PIXELS / pc
-        intensity = seed_direct(light, vpls.position[rows], vpls.normal[rows], options.exp)
-        if vpls.transmitted is not None:  # through the see-through surfaces in front of it
-            intensity *= vpls.transmitted[rows, None]
-        weight[rows] = intensity * vpls.albedo[rows] * nc
+        for index in members:
+            rows = light_index == index
+            intensity = seed_direct(lights[index], vpls.position[rows], vpls.normal[rows], options.exp)
+            if vpls.transmitted is not None:  # through the see-through surfaces in front of it
+                intensity *= vpls.transmitted[rows, None]
+            weight[rows] = intensity * vpls.albedo[rows] * nc
     return weight
 
 

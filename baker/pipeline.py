@@ -21,6 +21,7 @@ from . import __version__
 from .basecolor import auto_exposure, baked_basecolor, outgoing_radiance
 from .dilate import dilate
 from .direct import direct_light
+from .direct_sky import FINE_VIEWS, sky_direct, view_error
 from .asset_warnings import (back_lit_warnings, front_only_warnings, layout_warnings, scene_warnings, warning,
                              warning_line)
 from .atomic import atomic_path
@@ -34,6 +35,8 @@ from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
 from .gltf_export import CONTENTS, BakedLight, baked_gltf
 from .light_gbuffer import LightGBuffers, build_light_gbuffers
+from .lights.sky import sky_from_options, uniform_sky
+from .lights.sky_views import SkyViews, sky_views
 from .lightmap_png import decode_rgbe, read_png_rgba, relative_error, rgbe_png_bytes
 from .options import BakeOptions, OutputOptions
 from .scene import Scene, load_scene
@@ -60,6 +63,12 @@ class BakeResult:
     #                      options' lightmap_content), dilated into the padding
     report: dict = field(default_factory=dict)
     bounces: tuple[BounceLight, ...] = ()  # the light bounce by bounce (bounces.py), direct first
+    sky: SkyViews | None = None  # the sky and its views, where one lit the bake
+
+    @property
+    def lights(self) -> tuple:
+        """Every light the bake baked: the scene's, then the sky's views (light_gbuffers.per_light's order)."""
+        return self.scene.lights + (self.sky.lights if self.sky is not None else ())
 
 
 # Share of the bake's run time each stage usually takes, for the progress fraction.
@@ -116,7 +125,7 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
     second = None
     if options.bounces != 1:
         with timer.stage("indirect") as stage_progress:
-            second = indirect_light(prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options,
+            second = indirect_light(prepared.texels, prepared.light_gbuffers, prepared.lights, options,
                                     prepared.scene.bounds, progress=stage_progress, occluder=occluder,
                                     occluder_missing=occluder_missing, surface_vpls=_emitted_texel_vpls(prepared))
     return _finished(prepared, second, timer, occluder, occluder_missing)
@@ -144,12 +153,18 @@ class PreparedBake:
     shadows: dict  # the report's direct_light entry
     timings: dict  # seconds per stage so far
     plan: IndirectPlan | None = None
+    sky: SkyViews | None = None
     back_direct: tuple = ()  # (rows (n,), (n,) direct irradiance on the back of the double-sided texels)
     warnings: tuple = ()  # what the stages so far left out or approximated (asset_warnings.warning entries)
     emission: SecondBounce | None = None  # bounce 1 of the emitting surfaces' light; None: nothing emits
     emitters: dict | None = None  # the report's count of emitter VPLs; None where none were made
     occluder: object = None  # the visibility.Occluder the bounces after the second cast rays through, or None
     occluder_missing: str | None = None  # why there is none
+
+    @property
+    def lights(self) -> tuple:
+        """The scene's lights, then the sky's views."""
+        return self.scene.lights + (self.sky.lights if self.sky is not None else ())
 
 
 def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: str | Path | None = None,
@@ -161,7 +176,7 @@ def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_
     if options.bounces == 1:
         return prepared
     with timer.stage("indirect"):
-        plan = plan_indirect(prepared.texels, prepared.light_gbuffers, prepared.scene.lights, options,
+        plan = plan_indirect(prepared.texels, prepared.light_gbuffers, prepared.lights, options,
                              prepared.scene.bounds, occluder, occluder_missing, _emitted_texel_vpls(prepared))
     return dataclasses.replace(prepared, plan=plan, timings=dict(timer.timings))
 
@@ -192,10 +207,9 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
     the second bounce, the emitting surfaces' light included."""
     with timer.stage("load"):
         scene = load_scene(path, lights_file, extra_lights)
+        sky, sky_notes = _sky(scene, options)
+    lights = scene.lights + (sky.lights if sky is not None else ())
     emission_off = emission_left_out(scene, options)
-    if not scene.lights and (emission_off or not emits(scene)):
-        raise SceneError(f"{scene.source.name}: the asset has no light (KHR_lights_punctual, or emissive materials "
-                         "with --emissive on); add some with --lights FILE")
     with timer.stage("unwrap"):
         atlas = unwrap(scene, options)
         soup = build_soup(scene, atlas)
@@ -208,16 +222,20 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
         raise UnwrapError(f"{scene.source.name}: no lightmap texel is covered by any triangle (degenerate UVs)")
     emitters, emitter_counts = (None, None) if emission_off else emitter_vpls(soup, texels)
     emitter_counts = emitter_counts if emitters is not None else None
-    if not scene.lights and emitters is None:
+    if not lights and emitters is None:
         raise SceneError(f"{scene.source.name}: the asset has no light: no KHR_lights_punctual light, and its "
-                         "emissive materials cover no area; add some with --lights FILE")
+                         "emissive materials cover no area; add some with --lights FILE or --sky")
     second_bounce = options.bounces != 1
     with timer.stage("light_gbuffers"):
-        light_gbuffers = build_light_gbuffers(scene.lights, soup, scene.bounds, options, with_vpls=second_bounce)
+        light_gbuffers = build_light_gbuffers(lights, soup, scene.bounds, options, with_vpls=second_bounce)
     occluder, occluder_missing, notes = _occluder(soup, scene, options, second_bounce or emitters is not None)
     with timer.stage("direct"):
-        direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
-        back_direct = _back_direct(texels, soup, scene, light_gbuffers, options, occluder)
+        rays = occluder is not None and options.direct_shadows != "shadowmap"
+        direct = _direct(texels, scene, sky, light_gbuffers, options, occluder, rays)
+        back_direct = _back_direct(texels, soup, scene, sky, light_gbuffers, options, occluder, rays)
+    if sky is not None:
+        fine = sky_views(sky.sky, max(FINE_VIEWS, 4 * options.sky_views))
+        sky = dataclasses.replace(sky, error=view_error(sky, fine, texels, occluder if rays else None))
     emission = None
     if emitters is None:
         timer.skip("emission")
@@ -230,15 +248,51 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
                "rays": occluder.rays if occluder is not None else 0,
                "ray_seconds": round(occluder.seconds, 4) if occluder is not None else 0.0,
                "embree": "available" if occluder is not None else occluder_missing}
-    found = (notes + scene_warnings(scene, emission_off) + layout_warnings(scene, atlas, texels, options.padding)
-             + front_only_warnings(scene, options.bounces))
+    found = (sky_notes + notes + scene_warnings(scene, emission_off)
+             + layout_warnings(scene, atlas, texels, options.padding) + front_only_warnings(scene, options.bounces))
     prepared = PreparedBake(path, options, scene, atlas, texels, light_gbuffers, direct, shadows,
-                            dict(timer.timings), back_direct=back_direct, warnings=tuple(found), emission=emission,
-                            emitters=emitter_counts, occluder=occluder, occluder_missing=occluder_missing)
+                            dict(timer.timings), sky=sky, back_direct=back_direct, warnings=tuple(found),
+                            emission=emission, emitters=emitter_counts, occluder=occluder,
+                            occluder_missing=occluder_missing)
     return prepared, occluder, occluder_missing
 
 
-def _back_direct(texels, soup, scene, light_gbuffers, options, occluder) -> tuple:
+def _sky(scene: Scene, options: BakeOptions) -> tuple[SkyViews | None, list[dict]]:
+    """The sky's views: the one --sky names, or for an asset with no light at all the default
+    sky (--sky uniform, said in a warning) unless --no-default-sky; None for no sky. And the
+    warnings that go with it."""
+    sky, notes = sky_from_options(options), []
+    if sky is None and (scene.lights or (emits(scene) and not emission_left_out(scene, options))):
+        return None, notes  # lit by its lights, or by its emitting surfaces
+    if sky is None:
+        if not options.default_sky:
+            raise SceneError(f"{scene.source.name}: the asset has no light (KHR_lights_punctual, or emissive "
+                             "materials with --emissive on); add some with --lights FILE or --sky, or leave out "
+                             "--no-default-sky to bake under a uniform sky")
+        sky = uniform_sky(options.sky_radiance, options.sky_rotation)
+        radiance = " ".join(f"{c:g}" for c in options.sky_radiance)
+        sky.description["default"] = (f"{scene.source.name} has no light: baked under the default sky, --sky "
+                                      f"uniform of radiance {radiance} W/m^2/sr (--no-default-sky makes this an error)")
+        notes.append(warning("default_sky", sky.description["default"]))
+    if options.lightmap_content == "indirect":  # glTF has no sky to hand the engine
+        notes.append(warning("sky_direct_not_baked", "--lightmap-content indirect: the sky's direct light is not in "
+                             "the lightmap and the baked glTF carries no sky; light the asset by the same sky in the "
+                             "engine"))
+    return sky_views(sky, options.sky_views), notes
+
+
+def _direct(texels, scene, sky, light_gbuffers, options, occluder, rays) -> np.ndarray:
+    """(N, 3) direct irradiance of the scene's lights and the sky's views at `texels`; with
+    rays the sky's views are cast in batches of their own (direct_sky.py)."""
+    if sky is None or not rays:
+        lights = scene.lights + (sky.lights if sky is not None else ())
+        return direct_light(texels, lights, light_gbuffers, options, scene.extent, occluder)
+    direct = direct_light(texels, scene.lights, light_gbuffers, options, scene.extent, occluder)
+    return direct + sky_direct(texels.position, texels.normal, texels.geometric_normal, texels.texel_triangle,
+                               *sky.directions_and_illuminance(), occluder)
+
+
+def _back_direct(texels, soup, scene, sky, light_gbuffers, options, occluder, rays) -> tuple:
     """(rows, (n,) channel sum of the direct light on the back face) of the double-sided
     texels, whose lightmap stores their front: the report warns where the back gets more."""
     rows = np.flatnonzero(soup.double_sided[texels.texel_triangle])
@@ -246,7 +300,7 @@ def _back_direct(texels, soup, scene, light_gbuffers, options, occluder) -> tupl
         return ()
     picked = texels.rows(rows)
     backs = dataclasses.replace(picked, normal=-picked.normal, geometric_normal=-picked.geometric_normal)
-    return rows, direct_light(backs, scene.lights, light_gbuffers, options, scene.extent, occluder).sum(axis=1)
+    return rows, _direct(backs, scene, sky, light_gbuffers, options, occluder, rays).sum(axis=1)
 
 
 def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_missing) -> BakeResult:
@@ -271,7 +325,7 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
         gather_info = second.info
         gather_info["error"] = error_report(second)
     report = _report(prepared.path, options, scene, prepared.atlas, texels, prepared.light_gbuffers, direct,
-                     indirect, gather_info, dilated, timer.timings, bounces.info)
+                     indirect, gather_info, dilated, timer.timings, bounces.info, prepared.sky)
     report["direct_light"] = prepared.shadows
     report["lightmap"]["content"] = CONTENTS[options.lightmap_content]
     found = list(prepared.atlas.notes) + list(prepared.warnings)
@@ -283,13 +337,14 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
         found.append(warning("bounces_capped", bounces.info["stopped"]))
     if not total.any():
         found.append(warning("lightmap_black", (
-            f"no texel receives any light: {'its lights' if scene.lights else 'its emitting surfaces'} reach no "
+            f"no texel receives any light: {'its lights' if prepared.lights else 'its emitting surfaces'} reach no "
             "surface the lightmap holds; add lights with --lights FILE")))
     report["warnings"] = found
     for entry in found:
         warnings.warn(warning_line(entry), BakeWarning, stacklevel=3)
     return BakeResult(scene, prepared.atlas, texels, prepared.light_gbuffers, direct, indirect, bounces.total.bound,
-                      bounces.total.unoccluded, bounces.total.visibility_error, lightmap, report, bounces.light)
+                      bounces.total.unoccluded, bounces.total.visibility_error, lightmap, report, bounces.light,
+                      prepared.sky)
 
 
 def _dilate_pages(image: np.ndarray, covered: np.ndarray, atlas: Atlas) -> tuple[np.ndarray, int]:
@@ -472,7 +527,7 @@ def _pages_report(scene, atlas, texels) -> list[dict]:
 
 
 def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirect, gather_info,
-            dilated, timings, bounces: dict) -> dict:
+            dilated, timings, bounces: dict, sky=None) -> dict:
     total = direct + indirect
     lit = total.max(axis=1) > 0
     skipped = []
@@ -490,11 +545,13 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
     for why, count in gather_info.get("pixels_not_vpls", {}).items():
         if count:
             skipped.append({"what": f"{count} light-image pixels that see a surface", "why": f"no VPL: {why}"})
-    for info in light_gbuffers.per_light:
+    for info in light_gbuffers.per_light[:len(scene.lights)]:
         if "skipped" in info:
             skipped.append({"what": f"light {info['name']}", "why": info["skipped"]})
         for face, why in info["skipped_views"].items():
             skipped.append({"what": f"light {info['name']} view {face}", "why": why})
+    if sky is not None:
+        skipped += sky.skipped_report(light_gbuffers.per_light[len(scene.lights):])
     if scene.stats["degenerate_triangles_skipped"]:
         skipped.append({"what": f"{scene.stats['degenerate_triangles_skipped']} degenerate triangles",
                         "why": "zero area: no normal, nothing to light"})
@@ -534,7 +591,8 @@ def _report(path, options, scene, atlas, texels, light_gbuffers, direct, indirec
             "degenerate_uv_triangles": texels.degenerate_uv_triangles,
             "texels_cut_out": texels.cut_out,
         },
-        "lights": [dict(info) for info in light_gbuffers.per_light],
+        "lights": [dict(info) for info in light_gbuffers.per_light[:len(scene.lights)]],
+        "sky": None if sky is None else sky.report(light_gbuffers.per_light[len(scene.lights):]),
         "light_resolution": light_gbuffers.resolution,
         "vpls": int(len(light_gbuffers.vpls.view)) if light_gbuffers.vpls is not None else 0,
         "irradiance": {

@@ -20,6 +20,18 @@ one sample of each per texel and round:
 Each strategy's sample of light l counts albedo(y) E_l(y) · p_A / (p_A + q_l), so each term is
 bounded where either density is large.
 
+The sky (BakeResult.sky: its radiance L(ω), not the bake's views of it) is light that arrives
+from directions, so it is sampled where it arrives. Its direct light at a point,
+∫ L(ω) cos θ V(ω) dω: a cosine-weighted direction (density cos θ / pi) that escapes the scene
+picks up L(ω); for an environment image, whose light may come from a small sun that such
+directions rarely find, a direction drawn from the sky's own distribution (density p_s: its
+luminance over the image's pixels, mixed with a little uniform sphere) is tested with a
+shadow ray too, and both are combined by the balance heuristic, each counting
+L cos θ V / (cos θ / pi + p_s). (A uniform or gradient sky gains nothing from p_s, which
+would only add noise: there p_s = 0.) At a texel x the cosine sample is the hemisphere
+strategy's ray, which escapes or finds y; at y the sky's light is estimated the same way (one
+or two more rays) and bounced by albedo(y).
+
 Emitting surfaces (where the bake baked them): each emitting triangle is a one-sided
 Lambertian emitter of radiance L_e (geometry.emission_at), facing its geometric normal. The
 light they send a point z, ∫ L_e cos θz cos θe / d² V dA, is estimated by two strategies and
@@ -30,9 +42,9 @@ counting π L_e p_A / (p_A + p_e) (p_A the cosine strategy's area density).
 
 More bounces: the light of bounce 3 and on is a path. At its hit y, the hemisphere sample
 estimates what reaches y as it does at the texel (the second bounce at y by both strategies,
-with a photon of its own, the emitted light by both of its own), times albedo(y), and so on
-from each vertex to the bake's last bounce: the photons keep a hot spot under a light
-bounded at every depth, not only the first. Rounds run until the 95th
+with a photon of its own, the sky's light and the emitted light by both of their own), times
+albedo(y), and so on from each vertex to the bake's last bounce: the photons keep a hot spot
+under a light bounded at every depth, not only the first. Rounds run until the 95th
 percentile of the texels' relative standard error is under `noise`, or `max_samples`; the
 standard error per texel is returned beside the estimate. Physical falloff only (seed mode has
 no radiometry).
@@ -61,9 +73,9 @@ _DISK_RADIUS = 0.5 * 1.001  # directional photons start on a disk over the scene
 @dataclass(frozen=True)
 class Reference:
     rows: np.ndarray  # (N,) the result's texels estimated (all, or a random subset)
-    irradiance: np.ndarray  # (N, 3) every bounce the bake baked (`bounces`), emitted light included
-    direct: np.ndarray  # (N, 3)
-    standard_error: np.ndarray  # (N,) of the channel sum (the direct part is exact: 0 there)
+    irradiance: np.ndarray  # (N, 3) every bounce the bake baked (`bounces`), the sky's and emitted light included
+    direct: np.ndarray  # (N, 3): the punctual lights' (exact) and the sky's (estimated)
+    standard_error: np.ndarray  # (N,) of the channel sum (the punctual lights' direct part is exact: 0 there)
     samples: int  # samples per texel (each one of both strategies)
     rounds: int  # of stratified samples, independent of each other
     rays: int
@@ -77,9 +89,9 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
               emission: bool | None = None) -> Reference:
     """Monte Carlo irradiance of a BakeResult's texels (see the module). `texels` estimates a
     random subset of that many (their error statistics estimate the whole lightmap's);
-    `strategies` drops one of the two for tests of the weighting. bounces (default: as many as
-    the bake baked) and emission (default: where the bake baked the emitting surfaces' light)
-    say what to estimate."""
+    `strategies` drops one of the two for tests of the weighting (of the punctual lights'
+    second bounce). bounces (default: as many as the bake baked) and emission (default: where
+    the bake baked the emitting surfaces' light) say what to estimate."""
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
@@ -99,21 +111,24 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
     x = _Points(t.position[rows], t.normal[rows], t.geometric_normal[rows], t.texel_triangle[rows])
     lights = [light for light in result.scene.lights if light.radiant.sum() > 0]
     emitters = _Emitters(lights, size)
+    sky = _SkyLight(result.sky.sky) if getattr(result, "sky", None) is not None else None
     bounces = _baked_bounces(result) if bounces is None else bounces
     emission = "emitters" in result.report.get("bounces", {}) if emission is None else emission
     surfaces = _EmittingSurfaces(soup) if emission else None
-    paths_of = _Paths(tracer, emitters, surfaces, bounces)
+    paths_of = _Paths(tracer, emitters, surfaces, sky, bounces)
     direct = _direct(tracer, emitters, x)
     lit = direct.sum(1)
     total = np.zeros((len(rows), 3))
     round_sq = np.zeros(len(rows))
     samples, rounds, history = 0, 0, []
+    sky_direct = np.zeros((len(rows), 3))  # the sky's direct light, summed over the samples
     error = np.zeros(len(rows))
     grid = math.isqrt(round_samples)
     step = min(round_samples, max(1, _BATCH_SAMPLES // max(len(rows), 1)))  # samples traced together
     tiled = x.take(np.tile(np.arange(len(rows)), step))  # numpy's overhead is per call: batch them
-    while samples < max_samples and ((lights and bounces >= 2) or surfaces):
-        this_round = _sample_round(paths_of, tiled, len(rows), round_samples, step, grid, strategies, rng)
+    while samples < max_samples and ((lights and bounces >= 2) or surfaces is not None or sky is not None):
+        this_round, this_sky = _sample_round(paths_of, tiled, len(rows), round_samples, step, grid, strategies, rng)
+        sky_direct += this_sky
         samples += round_samples
         rounds += 1
         total += this_round
@@ -128,8 +143,8 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
                         "noise_rms": float(np.sqrt(np.mean(relative**2))) if len(relative) else 0.0})
         if rounds >= _MIN_ROUNDS and (len(relative) == 0 or np.quantile(relative, 0.95) <= noise):
             break
-    return Reference(rows, direct + total / max(samples, 1), direct, error, samples, rounds, tracer.rays,
-                     time.perf_counter() - began, history, bounces)
+    return Reference(rows, direct + total / max(samples, 1), direct + sky_direct / max(samples, 1), error, samples,
+                     rounds, tracer.rays, time.perf_counter() - began, history, bounces)
 
 
 def _baked_bounces(result) -> int:
@@ -137,21 +152,26 @@ def _baked_bounces(result) -> int:
     return max((light.bounce for light in getattr(result, "bounces", ())), default=2)
 
 
-def _sample_round(paths_of, tiled, n, round_samples, step, grid, strategies, rng) -> np.ndarray:
-    """The sum (n, 3) of one round's samples per texel. A round's samples are stratified over a
-    grid x grid of the unit square (each texel jittered on its own), so the round's mean is the
+def _sample_round(paths_of, tiled, n, round_samples, step, grid, strategies, rng):
+    """The sums (n, 3) of one round's samples per texel: all of it (every bounce, the sky's
+    direct light and the emitted light included), and the sky's direct light alone. A round's
+    samples are stratified over a grid x grid of the unit square (each texel jittered on its own), so the round's mean is the
     unit of independence: the standard error comes from the spread of the round means.
     `tiled` holds the texels `step` times over: that many samples are traced together."""
     cells = rng.permutation(grid * grid) if grid * grid == round_samples else None
     flipped = None if cells is None else cells[::-1]
-    total = np.zeros((n, 3))
+    total, sky_total = np.zeros((n, 3)), np.zeros((n, 3))
     for first in range(0, round_samples, step):
         ks = range(first, min(first + step, round_samples))
         points = tiled if len(ks) == step else tiled.take(np.s_[:n * len(ks)])
         u = (_unit_square(rng, n, cells, ks, grid), _unit_square(rng, n, flipped, ks, grid))
-        sample = paths_of.arriving(points, paths_of.bounces, rng, u, strategies)
-        total += sample.reshape(len(ks), n, 3).sum(axis=0)
-    return total
+        sample, sky_sample = paths_of.arriving(points, paths_of.bounces, rng, u, strategies, first=True)
+        if paths_of.sky is not None:
+            sky_sample = sky_sample + paths_of.sky.drawn(paths_of.tracer, points,
+                                                         rng.random((len(points.position), 2)), rng)
+        total += (sample + sky_sample).reshape(len(ks), n, 3).sum(axis=0)
+        sky_total += sky_sample.reshape(len(ks), n, 3).sum(axis=0)
+    return total, sky_total
 
 
 def _unit_square(rng, n, cells, ks, grid):
@@ -282,6 +302,95 @@ class _Emitters:
 
 
 _KIND = {"point": paths.POINT, "spot": paths.SPOT, "directional": paths.DIRECTIONAL}
+_SKY_UNIFORM_SHARE = 0.05  # of the sky's samples drawn uniformly over the sphere
+
+
+class _SkyLight:
+    """The sky as the reference sees it (see the module): its radiance (Sky.radiance: the
+    formula, or the environment's pixels) and, for an environment, a density p_s over
+    directions to draw from, piecewise constant over its pixels in proportion to luminance
+    times solid angle, mixed with a uniform sphere."""
+
+    def __init__(self, sky):
+        from .lights.sky import luminance, row_solid_angles
+
+        self.sky = sky
+        self.draws = sky.image is not None
+        grid = luminance(sky.image) if self.draws else np.zeros((2, 4))
+        self.height, self.width = grid.shape
+        self.pixel_solid_angle = row_solid_angles(self.height, self.width)
+        power = (grid * self.pixel_solid_angle[:, None]).reshape(-1)
+        self.power_total = float(power.sum())
+        self.cdf = np.cumsum(power) / self.power_total if self.power_total > 0 else None
+        self.grid_density = (grid / self.power_total if self.power_total > 0 else np.zeros_like(grid))
+
+    def density(self, direction) -> np.ndarray:
+        """(n,) p_s of unit world directions (n, 3), per steradian (0: nothing is drawn)."""
+        if not self.draws:
+            return np.zeros(len(direction))
+        local = direction @ self.sky.world_from_sky
+        theta = np.arccos(np.clip(local[:, 1], -1.0, 1.0))
+        row = np.minimum((theta / math.pi * self.height).astype(np.int64), self.height - 1)
+        col = np.floor((np.arctan2(local[:, 2], local[:, 0]) / (2 * math.pi) + 0.5) * self.width).astype(np.int64)
+        grid = self.grid_density[row, col % self.width]
+        return (1 - _SKY_UNIFORM_SHARE) * grid + _SKY_UNIFORM_SHARE / (4 * math.pi)
+
+    def draw(self, u, rng) -> np.ndarray:
+        """(n, 3) unit world directions drawn from p_s, from uniform u (n, 2)."""
+        n = len(u)
+        z, phi = 1 - 2 * u[:, 0], 2 * math.pi * u[:, 1]  # the uniform share
+        if self.cdf is not None:
+            from_grid = rng.random(n) >= _SKY_UNIFORM_SHARE
+            pixel = np.minimum(np.searchsorted(self.cdf, rng.random(int(from_grid.sum())), side="right"),
+                               len(self.cdf) - 1)
+            row, col = pixel // self.width, pixel % self.width
+            top, bottom = np.cos(row * math.pi / self.height), np.cos((row + 1) * math.pi / self.height)
+            z[from_grid] = top + (bottom - top) * u[from_grid, 0]
+            phi[from_grid] = 2 * math.pi * ((col + u[from_grid, 1]) / self.width - 0.5)
+        r = np.sqrt(np.maximum(1 - z * z, 0.0))
+        local = np.stack([r * np.cos(phi), z, r * np.sin(phi)], axis=1)
+        return local @ self.sky.world_from_sky.T
+
+    def _weighted(self, points: _Points, direction, open_) -> np.ndarray:
+        """L cos θ / (cos θ / pi + p_s) where open_ (the ray reaches the sky) and the direction
+        is above both the shading and the facet's horizon; 0 elsewhere. (n, 3)"""
+        cos = np.einsum("nc,nc->n", points.normal, direction)
+        ok = open_ & (cos > 0) & (np.einsum("nc,nc->n", points.geometric, direction) > 0)
+        out = np.zeros((len(direction), 3))
+        rows = np.flatnonzero(ok)
+        if len(rows):
+            c = cos[rows]
+            out[rows] = self.sky.radiance(direction[rows]) * (c / (c / math.pi + self.density(direction[rows])))[:, None]
+        return out
+
+    def escaped(self, points: _Points, direction, missed) -> np.ndarray:
+        """The cosine half of the sky's direct light at points whose cosine-weighted rays
+        (direction (n, 3)) missed every triangle (missed (n,))."""
+        return self._weighted(points, direction, missed)
+
+    def drawn(self, tracer, points: _Points, u, rng) -> np.ndarray:
+        """The sky's half of its direct light at the points: a direction from p_s each, and its
+        shadow ray (nothing where nothing is drawn)."""
+        if not self.draws:
+            return np.zeros((len(points.position), 3))
+        direction = self.draw(u, rng)
+        return self._weighted(points, direction, ~self._blocked(tracer, points, direction))
+
+    def estimate(self, tracer, points: _Points, rng) -> np.ndarray:
+        """The sky's direct light at surface points, both halves: (n, 3), one or two rays each."""
+        n = len(points.position)
+        start, direction, _ = _rays(n)
+        paths.hemisphere_rays(rng.random((n, 2)), points.position, points.normal, points.geometric, points.triangle,
+                              tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, direction)
+        direction = direction.astype(np.float64)
+        cosine_half = self._weighted(points, direction, ~self._blocked(tracer, points, direction))
+        return cosine_half + self.drawn(tracer, points, rng.random((n, 2)), rng)
+
+    def _blocked(self, tracer, points: _Points, direction) -> np.ndarray:
+        start, unit, length = _rays(len(direction))
+        paths.escape_rays(points.position, points.geometric, points.triangle, np.ascontiguousarray(direction),
+                          tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, unit, length)
+        return tracer.occluded(start, unit, length)
 
 
 def _direct(tracer, emitters, points: _Points) -> np.ndarray:
@@ -426,33 +535,40 @@ class _EmittingSurfaces:
 
 class _Paths:
     """What the reference traces from a surface point (see the module): the scene's tracer, its
-    punctual lights and emitting surfaces, and how many bounces the estimate holds."""
+    punctual lights, emitting surfaces and sky, and how many bounces the estimate holds."""
 
-    def __init__(self, tracer, emitters, surfaces, bounces):
-        self.tracer, self.emitters, self.surfaces, self.bounces = tracer, emitters, surfaces, bounces
+    def __init__(self, tracer, emitters, surfaces, sky, bounces):
+        self.tracer, self.emitters, self.surfaces, self.sky, self.bounces = tracer, emitters, surfaces, sky, bounces
 
-    def arriving(self, points: _Points, bounces: int, rng, u=None, strategies=("hemisphere", "photon")) -> np.ndarray:
-        """(n, 3) the light that reaches surface points within `bounces` bounces (1: straight
-        from its source), but for the punctual lights' direct light there (the caller's: exact at
-        a texel, the vertex before's second bounce deeper): the emitted light (both halves); the
-        second bounce, the cosine-weighted ray's hit y lit by every light and a photon's hit
-        connected (both `strategies`, weighed by the balance heuristic); and the same again from
-        y, one bounce fewer, times y's albedo. u: the two strategies' uniform (n, 2) samples
-        (drawn here where not given)."""
+    def arriving(self, points: _Points, bounces: int, rng, u=None, strategies=("hemisphere", "photon"),
+                 first: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """((n, 3) the light that reaches surface points within `bounces` bounces (1: straight
+        from its source), (n, 3) the cosine half of the sky's direct light there where `first`,
+        else zeros). The first leaves out the punctual lights' direct light at the points (the
+        caller's: exact at a texel, the vertex before's second bounce deeper) and the sky's
+        (the cosine half returned apart, its drawn half the caller's; the vertex before's
+        deeper); it holds the emitted light (both halves); the second bounce, the
+        cosine-weighted ray's hit y lit by every light and the sky, and a photon's hit connected
+        (both `strategies`, weighed by the balance heuristic); and the same again from y, one
+        bounce fewer, times y's albedo. u: the two strategies' uniform (n, 2) samples (drawn
+        here where not given)."""
         n = len(points.position)
-        out = np.zeros((n, 3))
+        out, escaped = np.zeros((n, 3)), np.zeros((n, 3))
         if bounces < 1 or not n:
-            return out
-        tracer, emitters, surfaces = self.tracer, self.emitters, self.surfaces
+            return out, escaped
+        tracer, emitters, surfaces, sky = self.tracer, self.emitters, self.surfaces, self.sky
         u_hemisphere, u_photon = (rng.random((n, 2)), rng.random((n, 2))) if u is None else u
         hemisphere, photon = "hemisphere" in strategies, "photon" in strategies
         if surfaces is not None:
             out += surfaces.sampled(tracer, points, rng)
-        if surfaces is not None or bounces >= 3 or (bounces >= 2 and hemisphere):
+        if (surfaces is not None or bounces >= 3 or (bounces >= 2 and (hemisphere or sky is not None))
+                or (first and sky is not None)):
             start, direction, _ = _rays(n)
             paths.hemisphere_rays(u_hemisphere, points.position, points.normal, points.geometric, points.triangle,
                                   tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, direction)
             triangle, bary, distance = tracer.closest(start, direction)
+            if first and sky is not None:
+                escaped = sky.escaped(points, direction.astype(np.float64), triangle < 0)
             p_area = np.zeros(n)
             paths.hemisphere_hits(triangle, distance, direction.astype(np.float64), points.normal,
                                   tracer.soup.geometric_normals[np.maximum(triangle, 0)], p_area)
@@ -463,8 +579,10 @@ class _Paths:
                 y, albedo = tracer.surface(triangle[rows], bary[rows])
                 if hemisphere:
                     out[rows] += _lit(emitters, tracer, y, albedo, p_area[rows], weighted=photon)
+                if sky is not None and len(rows):
+                    out[rows] += albedo * sky.estimate(tracer, y, rng)
                 if bounces >= 3 or surfaces is not None:
-                    out[rows] += albedo * self.arriving(y, bounces - 1, rng)
+                    out[rows] += albedo * self.arriving(y, bounces - 1, rng)[0]
         if bounces >= 2 and photon and emitters.lights:
             out += _photon_sample(tracer, emitters, points, u_photon, rng, weighted=hemisphere)
-        return out
+        return out, escaped

@@ -119,7 +119,7 @@ def scaled_asset(source: Path, target: Path, scale: float, intensity_factor: flo
     return target
 
 
-# Every bundled asset, and every shared real asset but the two that cannot bake, baked once for
+# Every bundled asset, and every shared real asset but the one that cannot bake, baked once for
 # the tests of the baked glTF (tests/test_gltf_output.py, tests/test_viewer.py) in both forms.
 NOT_BAKING = {"assimp_BadBoxes/BoxWithInfinites.glb": "every vertex at x = +-inf: nothing finite to bake"}
 # Assets whose charts need more room than the 128² the others bake at.
@@ -130,11 +130,10 @@ FORMS = ("lightmap", "basecolor")
 class BakedAsset:
     """One asset baked once, its outputs written in both forms beside one EXR."""
 
-    def __init__(self, name: str, source: Path, result, exr: Path, meshes: dict, reports: dict, lights_file):
+    def __init__(self, name: str, source: Path, result, exr: Path, meshes: dict, reports: dict):
         self.name, self.source, self.result, self.exr = name, source, result, exr
         self.meshes = meshes  # form -> baked .glb
         self.reports = reports  # form -> write_outputs' report
-        self.lights_file = lights_file  # the sun it was lit with, or None (its own lights)
 
     def __repr__(self):
         return self.name
@@ -153,35 +152,29 @@ def asset_sources() -> list[tuple[str, Path]]:
 
 @pytest.fixture(scope="session")
 def baked_assets(tmp_path_factory) -> list[BakedAsset]:
-    import json
+    """Every asset of asset_sources() baked at small sizes, those without a light under the
+    default sky (tests/test_sky.py looks at them)."""
+    import dataclasses
     import warnings
 
     import baker
-    from baker.errors import SceneError
     from baker.options import OutputOptions
 
     folder = tmp_path_factory.mktemp("baked")
-    sun = folder / "sun.json"
-    sun.write_text(json.dumps({"lights": [{"type": "directional", "intensity": 1, "direction": [-0.3, -0.8, -0.5]}]}))
     baked = []
     for index, (name, source) in enumerate(asset_sources()):
         stem = f"{index:02d}_{source.stem.replace(' ', '_')}"
         options = baker.BakeOptions(resolution=LARGER.get(name, 128), light_resolution=64)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the assets' own quirks; tests/test_assets.py looks at them
-            try:
-                result, lights = baker.bake(source, options), None
-            except SceneError as exc:  # an asset without lights is lit by the sun
-                if "no light" not in str(exc):
-                    raise
-                result = None
-            if result is None or not result.lightmap.any():  # or whose own emission reaches nothing
-                result, lights = baker.bake(source, options, lights_file=sun), sun
+            warnings.simplefilter("ignore")  # the assets' own quirks (tests/test_assets.py), the default sky's notice
+            result = baker.bake(source, options)
+            if not result.lightmap.any():  # lit by its own emission alone, which reaches nothing: as if unlit
+                result = baker.bake(source, dataclasses.replace(options, emissive="off"))
             exr = folder / f"{stem}.exr"
             meshes = {form: folder / f"{stem}.{form}.glb" for form in FORMS}
             reports = {form: baker.write_outputs(result, exr, out_mesh=meshes[form],
                                                  output=OutputOptions(bake_into=form)) for form in FORMS}
-        baked.append(BakedAsset(name, source, result, exr, meshes, reports, lights))
+        baked.append(BakedAsset(name, source, result, exr, meshes, reports))
     return baked
 
 
@@ -269,4 +262,4 @@ def structured_asset(tmp_path_factory) -> BakedAsset:
     meshes = {form: folder / f"level.{form}.glb" for form in FORMS}
     reports = {form: baker.write_outputs(result, exr, out_mesh=meshes[form], output=OutputOptions(bake_into=form))
                for form in FORMS}
-    return BakedAsset("level.glb (tests/conftest.py)", source, result, exr, meshes, reports, None)
+    return BakedAsset("level.glb (tests/conftest.py)", source, result, exr, meshes, reports)

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SceneError
-from .kernels.falloff import INVERSE_SQUARE, falloffs
-from .transforms import node_local_matrix
+from ..errors import SceneError
+from ..kernels.falloff import INVERSE_SQUARE, falloffs
+from ..transforms import node_local_matrix
 
 KINDS = ("point", "spot", "directional")
 
@@ -31,6 +31,7 @@ class Light:
     range: float  # scene units; inf where the asset gives none
     inner_cone: float  # radians, spot only
     outer_cone: float  # radians, spot only
+    part_of: str = ""  # what the light is a part of: "sky" for the sky's views (lights/sky_views.py)
 
     @property
     def radiant(self) -> np.ndarray:
