@@ -1,7 +1,8 @@
-"""The light beyond the punctual lights' direct light, bounce by bounce, every bounce through
+"""The light beyond the lights' direct light, bounce by bounce, every bounce through
 the second bounce's gather (gather.py: the same trees, texel tiles and visibility rays).
 
-- Bounce 1 is the light straight from its sources: the punctual lights' (direct.py) and the
+- Bounce 1 is the light straight from its sources: the lights' (punctual lights and the sky's
+  views, direct.py) and the
   emitting surfaces' (their emitter VPLs gathered, surface_vpls.py).
 - Bounce 2 is the second bounce: the light images' VPLs (gather.indirect_light), joined by
   the texel VPLs of the emitted light's bounce 1.
@@ -51,14 +52,14 @@ class BounceLight:
     """The light of one bounce, from one kind of source, at every covered texel."""
 
     bounce: int  # 1: straight from the sources; k: after k - 1 reflections
-    source: str  # "punctual lights", "emitting surfaces", or "reflected" for bounce 2 on
+    source: str  # "lights" (punctual and the sky's views), "emitting surfaces", or "reflected" for bounce 2 on
     irradiance: np.ndarray  # (N, 3) float64
     seconds: float
 
 
 @dataclass(frozen=True)
 class Bounces:
-    """Every bounce's light but the punctual lights' direct light, and their sum."""
+    """Every bounce's light but the lights' direct light, and their sum."""
 
     total: SecondBounce  # the sum (N, 3), its bound and visibility estimate covering every bounce
     light: tuple[BounceLight, ...]  # bounce by bounce, the direct light first
@@ -80,7 +81,7 @@ def run_bounces(texels: TexelGBuffer, direct: np.ndarray, emission: SecondBounce
     time and error, and their sum with emission and the second bounce (see the module).
     seconds: the times of the "direct", "emission" and "second" bounce stages; emitters: the
     emitter VPLs' counts (surface_vpls.emitter_vpls), or None where none were made."""
-    light = [BounceLight(1, "punctual lights", direct, seconds.get("direct", 0.0))]
+    light = [BounceLight(1, "lights", direct, seconds.get("direct", 0.0))]
     gathered: list[tuple[BounceLight, SecondBounce, tuple]] = []  # every gather: its light, itself, its carried part
     zero = np.zeros(texels.count)
     if emission is not None:
@@ -175,7 +176,7 @@ def _total(texels: TexelGBuffer, gathered) -> SecondBounce:
 def _report(light, gathered, total: SecondBounce, stop: str, options: BakeOptions, emitters: dict | None) -> dict:
     """The report's `bounces`: each bounce's share of the light, time and error; why they stopped."""
     every = sum(float(entry.irradiance.sum()) for entry in light)
-    rows = [{"bounce": 1, "source": "punctual lights", "share": _share(light[0].irradiance, every),
+    rows = [{"bounce": 1, "source": "lights", "share": _share(light[0].irradiance, every),
              "seconds": round(light[0].seconds, 4)}]
     for entry, own, (carried_bound, carried_estimate, carried_seconds) in gathered:
         row = {"bounce": entry.bounce, "source": entry.source,

@@ -54,7 +54,7 @@ class BakeResult:
     atlas: Atlas
     texels: TexelGBuffer
     light_gbuffers: LightGBuffers
-    direct: np.ndarray  # (N, 3) float64 the punctual lights' direct irradiance per covered texel
+    direct: np.ndarray  # (N, 3) float64 the lights' (punctual, the sky's views) direct irradiance per covered texel
     indirect: np.ndarray  # (N, 3) float64 the rest per covered texel: emitting surfaces' light and every bounce
     indirect_bound: np.ndarray  # (N,) float64 certified bound of the tree's approximation (channel sum), every bounce
     indirect_unoccluded: np.ndarray  # (N,) float64 the unoccluded light that bound is about (channel sum)

@@ -229,3 +229,24 @@ def test_the_cornell_box_with_four_bounces_agrees_with_the_reference():
     assert len(shares) == 4 and shares[0] > shares[1] > shares[2] > shares[3] > 0
     ref, _ = _agrees(result, texels=400)
     assert ref.bounces == 4
+
+
+def test_sky_emission_and_three_bounces_together_agree_with_the_reference(tmp_path):
+    # A box with a hole in its roof under the uniform sky (K = 1024, as tests/test_sky.py's),
+    # an emissive panel on a wall inside, three bounces of both. Measured on 400 texels: 4.9%
+    # with the reference's noise removed (its noise 3.6% RMS at 2048 samples); 6.6% at K = 256.
+    from baker.scene_builder import room_with_roof_hole
+
+    room, roof = room_with_roof_hole(2.0, 1.2, 0.1)
+    panel = {"pbrMetallicRoughness": {"baseColorFactor": [0.7, 0.7, 0.7, 1.0]}, "emissiveFactor": [1.0, 0.5, 0.2],
+             "extensions": {"KHR_materials_emissive_strength": {"emissiveStrength": 2.0}}}
+    parts = [part("room", room, (0.7, 0.7, 0.7)), part("roof", roof, (0.7, 0.7, 0.7)),
+             part("panel", quad((0.01, 0.5, 1.4), (0, 0, -0.8), (0, 0.6, 0)), material=panel)]
+    path = write_scene(tmp_path / "sky_panel.glb", parts, [], extensions_used=("KHR_materials_emissive_strength",))
+    result = baker.bake(path, dataclasses.replace(SMALL, sky="uniform", sky_views=1024, bounces=3))
+    _physical(result)
+    sources = [(row["bounce"], row["source"]) for row in result.report["bounces"]["per_bounce"]]
+    assert sources == [(1, "lights"), (1, "emitting surfaces"), (2, "reflected"), (3, "reflected")]
+    assert result.sky is not None and not result.scene.lights
+    ref, _ = _agrees(result, texels=400)
+    assert ref.bounces == 3

@@ -221,10 +221,9 @@ def bounce_rows(path, args) -> dict:
     for n in range(1, args.max_bounces + 1):
         light = sum((entry.irradiance for entry in result.bounces if entry.bounce <= n), np.zeros_like(result.direct))
         mine = [row for row in per_bounce if row["bounce"] == n]
-        took = sum(row["seconds"] + row.get("carried_seconds", 0.0) for row in mine if row["source"] != "punctual "
-                   "lights")
+        took = sum(row["seconds"] + row.get("carried_seconds", 0.0) for row in mine if row["source"] != "lights")
         elapsed += took
-        gathers = [row for row in mine if row["source"] != "punctual lights"]
+        gathers = [row for row in mine if row["source"] != "lights"]
         measured = [(_gather_error(result, row) or {}) for row in gathers]
         rows.append({"bounces": n, "bounce_seconds": took, "seconds": elapsed,
                      "share": sum(row["share"] for row in mine),
