@@ -155,8 +155,9 @@ def _baked_bounces(result) -> int:
 def _sample_round(paths_of, tiled, n, round_samples, step, grid, strategies, rng):
     """The sums (n, 3) of one round's samples per texel: all of it (every bounce, the sky's
     direct light and the emitted light included), and the sky's direct light alone. A round's
-    samples are stratified over a grid x grid of the unit square (each texel jittered on its own), so the round's mean is the
-    unit of independence: the standard error comes from the spread of the round means.
+    samples are stratified over a grid x grid of the unit square (each texel jittered on its
+    own), so the round's mean is the unit of independence: the standard error comes from the
+    spread of the round means.
     `tiled` holds the texels `step` times over: that many samples are traced together."""
     cells = rng.permutation(grid * grid) if grid * grid == round_samples else None
     flipped = None if cells is None else cells[::-1]

@@ -211,9 +211,9 @@ def bounce_rows(path, args) -> dict:
     auto = baker.bake(path, auto_options)
     auto_seconds = time.perf_counter() - start
     most = max(args.max_bounces, auto.report["bounces"]["done"])
+    counts = sorted({*range(1, args.max_bounces + 1), most})
     refs = {n: reference(result, noise=0.0, max_samples=args.bounce_reference_samples,
-                         texels=args.bounce_reference_texels, bounces=n) for n in sorted({*range(1, args.max_bounces + 1),
-                                                                                          most})}
+                         texels=args.bounce_reference_texels, bounces=n) for n in counts}
     per_bounce = result.report["bounces"]["per_bounce"]
     stages = {k: v for k, v in result.report["timings_s"].items() if k not in ("emission", "indirect", "bounces")}
     before = sum(stages.values())  # every stage but the bounces' gathers (load, unwrap, G-buffers, direct, dilate)
@@ -261,9 +261,9 @@ def bounce_markdown(tables) -> str:
         lines += ["", f"{t['asset']}: bounces ({t['texels']} texels; one bake of {len(t['rows'])} bounces, "
                   f"{t['whole_seconds']:.1f} s warm, holds the bakes of fewer; reference: {t['reference_texels']} "
                   f"texels, {t['reference_samples']} samples, errors with its noise removed)", "",
-                  f"| bounces N | bounce N seconds | bake seconds | bounce N share (of {len(t['rows'])}) | its gather vs "
-                  "exact (RMSE) | its certified bound (mean) | vs reference of N | its noise (RMS) | vs reference of "
-                  + str(t["most"]) + " |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  f"| bounces N | bounce N seconds | bake seconds | bounce N share (of {len(t['rows'])}) | its "
+                  "gather vs exact (RMSE) | its certified bound (mean) | vs reference of N | its noise (RMS) | vs "
+                  f"reference of {t['most']} |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in t["rows"]:
             lines.append(f"| {r['bounces']} | {r['bounce_seconds']:.2f} | {r['seconds']:.2f} | {r['share']:.3f} | "
                          f"{r['gather_rmse']:.2e} | {r['bound_mean']:.2f} | {r['vs_reference']:.2e} | "
