@@ -5,7 +5,8 @@ Names: animations_at_rest_pose, skins_at_rest_pose, morph_targets_ignored,
 transmission_approximated, diffuse_extension_ignored, emission_not_baked, unlit_baked_as_lit,
 primitives_not_baked, non_finite_triangles_dropped, other_scenes_not_baked,
 lightmap_uvs_replaced, few_texels_per_chart, atlas_mostly_unused, double_sided_back_lit (and,
-from other stages, embree_missing, baked_glb).
+from other stages, embree_missing, baked_glb, double_sided_bounces_front_only, bounces_capped,
+lightmap_black).
 """
 
 from __future__ import annotations
@@ -51,8 +52,9 @@ def _names(items, most: int = 4) -> str:
     return shown + (f" and {len(items) - most} more" if len(items) > most else "")
 
 
-def scene_warnings(scene) -> list[dict]:
-    """Warnings about the asset itself: what baker does not read, or reads approximately."""
+def scene_warnings(scene, emission_off: str | None = None) -> list[dict]:
+    """Warnings about the asset itself: what baker does not read, or reads approximately;
+    emission_off: why this bake leaves the emitting materials' light out (None: it bakes it)."""
     gltf = scene.document.gltf
     out = []
     animations = gltf.get("animations", [])
@@ -91,10 +93,10 @@ def scene_warnings(scene) -> list[dict]:
             out.append(warning("diffuse_extension_ignored", (
                 f"{name} of material(s) {_names(users)} not read ({why}): baker bakes baseColor x COLOR_0 alone")))
     emissive = [m.name for m in materials if m.emissive]
-    if emissive:
+    if emissive and emission_off:
         out.append(warning("emission_not_baked", (
-            f"material(s) {_names(emissive)} emit light (emissiveFactor / emissiveTexture), which baker does not bake: "
-            "their light is not in the lightmap")))
+            f"material(s) {_names(emissive)} emit light (emissiveFactor / emissiveTexture), which this bake leaves out "
+            f"({emission_off}): their light is not in the lightmap")))
     unlit = [m.name for m in materials if "KHR_materials_unlit" in m.extensions]
     if unlit:
         out.append(warning("unlit_baked_as_lit", (
@@ -115,6 +117,21 @@ def scene_warnings(scene) -> list[dict]:
         out.append(warning("other_scenes_not_baked", (
             f"the asset has {len(scenes)} scenes: only the default one (scene {gltf.get('scene', 0)}) is baked")))
     return out
+
+
+def front_only_warnings(scene, bounces) -> list[dict]:
+    """After the second bounce the texels' light bounces on from their front faces alone (the
+    lightmap holds the front): a warning where double-sided surfaces lose their backs' share."""
+    if bounces in (1, 2):
+        return []
+    sided = [scene.materials[m].name for m in sorted({inst.material for inst in scene.instances})
+             if scene.materials[m].double_sided]
+    if not sided:
+        return []
+    return [warning("double_sided_bounces_front_only", (
+        f"double-sided material(s) {_names(sided)}: after the second bounce the light their texels reflect on is "
+        "their front face's alone (the lightmap holds the front), so their backs' share of the later bounces is "
+        "left out"))]
 
 
 def layout_warnings(scene, atlas, texels, padding: int = 2) -> list[dict]:

@@ -1,4 +1,5 @@
-"""A converged reference: two-bounce irradiance at covered texels by Monte Carlo with Embree.
+"""A converged reference: irradiance at covered texels by Monte Carlo with Embree, over as many
+bounces as the bake baked, emitting surfaces included.
 
 Independent of the bake's method on purpose (it shares only the scene, the triangle soup and
 the texels' sample points). The direct term is exact for punctual lights: each light with one
@@ -29,10 +30,24 @@ shadow ray too, and both are combined by the balance heuristic, each counting
 L cos θ V / (cos θ / pi + p_s). (A uniform or gradient sky gains nothing from p_s, which
 would only add noise: there p_s = 0.) At a texel x the cosine sample is the hemisphere
 strategy's ray, which escapes or finds y; at y the sky's light is estimated the same way (one
-or two more rays) and bounced by albedo(y). No emission from surfaces and nothing beyond the second
-bounce, as in the bake. Rounds run until the 95th percentile of the texels'
-relative standard error is under `noise`, or `max_samples`; the standard error per texel is
-returned beside the estimate. Physical falloff only (seed mode has no radiometry).
+or two more rays) and bounced by albedo(y).
+
+Emitting surfaces (where the bake baked them): each emitting triangle is a one-sided
+Lambertian emitter of radiance L_e (geometry.emission_at), facing its geometric normal. The
+light they send a point z, ∫ L_e cos θz cos θe / d² V dA, is estimated by two strategies and
+the balance heuristic: a point drawn on the emitters (area density p_e: triangles in
+proportion to area x their factor's largest channel, a point uniform on one) and its shadow
+ray, counting L_e π p_A / (p_e + p_A); and z's cosine-weighted ray, where it hits an emitter,
+counting π L_e p_A / (p_A + p_e) (p_A the cosine strategy's area density).
+
+More bounces: the light of bounce 3 and on is a path. At its hit y, the hemisphere sample
+estimates what reaches y as it does at the texel (the second bounce at y by both strategies,
+with a photon of its own, the sky's light and the emitted light by both of their own), times
+albedo(y), and so on from each vertex to the bake's last bounce: the photons keep a hot spot
+under a light bounded at every depth, not only the first. Rounds run until the 95th
+percentile of the texels' relative standard error is under `noise`, or `max_samples`; the
+standard error per texel is returned beside the estimate. Physical falloff only (seed mode has
+no radiometry).
 """
 
 from __future__ import annotations
@@ -45,7 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import albedo_at
+from .geometry import albedo_at, emission_at
 from .kernels import reference_paths as paths
 
 _EPSILON = 1e-5  # ray offsets, of the scene's size
@@ -58,7 +73,7 @@ _DISK_RADIUS = 0.5 * 1.001  # directional photons start on a disk over the scene
 @dataclass(frozen=True)
 class Reference:
     rows: np.ndarray  # (N,) the result's texels estimated (all, or a random subset)
-    irradiance: np.ndarray  # (N, 3) direct + one bounce
+    irradiance: np.ndarray  # (N, 3) every bounce the bake baked (`bounces`), the sky's and emitted light included
     direct: np.ndarray  # (N, 3): the punctual lights' (exact) and the sky's (estimated)
     standard_error: np.ndarray  # (N,) of the channel sum (the punctual lights' direct part is exact: 0 there)
     samples: int  # samples per texel (each one of both strategies)
@@ -66,14 +81,17 @@ class Reference:
     rays: int
     seconds: float
     history: list  # per round: samples, seconds, rays, median and RMS relative standard error (compared texels)
+    bounces: int = 2  # the bounces it estimates (1: the light straight from the lights and emitters)
 
 
 def reference(result, noise: float = 0.005, max_samples: int = 1024, round_samples: int = 16, seed: int = 0,
-              texels: int | None = None, strategies: tuple = ("hemisphere", "photon")) -> Reference:
+              texels: int | None = None, strategies: tuple = ("hemisphere", "photon"), bounces: int | None = None,
+              emission: bool | None = None) -> Reference:
     """Monte Carlo irradiance of a BakeResult's texels (see the module). `texels` estimates a
     random subset of that many (their error statistics estimate the whole lightmap's);
-    `strategies` drops one of the two for tests of the weighting (without a sky, whose
-    direct light takes its cosine half from the hemisphere strategy)."""
+    `strategies` drops one of the two for tests of the weighting (of the punctual lights'
+    second bounce). bounces (default: as many as the bake baked) and emission (default: where
+    the bake baked the emitting surfaces' light) say what to estimate."""
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
@@ -94,6 +112,10 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
     lights = [light for light in result.scene.lights if light.radiant.sum() > 0]
     emitters = _Emitters(lights, size)
     sky = _SkyLight(result.sky.sky) if getattr(result, "sky", None) is not None else None
+    bounces = _baked_bounces(result) if bounces is None else bounces
+    emission = "emitters" in result.report.get("bounces", {}) if emission is None else emission
+    surfaces = _EmittingSurfaces(soup) if emission else None
+    paths_of = _Paths(tracer, emitters, surfaces, sky, bounces)
     direct = _direct(tracer, emitters, x)
     lit = direct.sum(1)
     total = np.zeros((len(rows), 3))
@@ -104,9 +126,8 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
     grid = math.isqrt(round_samples)
     step = min(round_samples, max(1, _BATCH_SAMPLES // max(len(rows), 1)))  # samples traced together
     tiled = x.take(np.tile(np.arange(len(rows)), step))  # numpy's overhead is per call: batch them
-    while samples < max_samples and (lights or sky is not None):
-        this_round, this_sky = _sample_round(tracer, emitters, sky, tiled, len(rows), round_samples, step, grid,
-                                             strategies, rng)
+    while samples < max_samples and ((lights and bounces >= 2) or surfaces is not None or sky is not None):
+        this_round, this_sky = _sample_round(paths_of, tiled, len(rows), round_samples, step, grid, strategies, rng)
         sky_direct += this_sky
         samples += round_samples
         rounds += 1
@@ -123,13 +144,18 @@ def reference(result, noise: float = 0.005, max_samples: int = 1024, round_sampl
         if rounds >= _MIN_ROUNDS and (len(relative) == 0 or np.quantile(relative, 0.95) <= noise):
             break
     return Reference(rows, direct + total / max(samples, 1), direct + sky_direct / max(samples, 1), error, samples,
-                     rounds, tracer.rays, time.perf_counter() - began, history)
+                     rounds, tracer.rays, time.perf_counter() - began, history, bounces)
 
 
-def _sample_round(tracer, emitters, sky, tiled, n, round_samples, step, grid, strategies, rng):
-    """The sums (n, 3) of one round's samples per texel: all of it (the punctual lights' bounce,
-    the sky's direct light and its bounce), and the sky's direct light alone. A round's samples are stratified over a
-    grid x grid of the unit square (each texel jittered on its own), so the round's mean is the
+def _baked_bounces(result) -> int:
+    """How many bounces a BakeResult baked."""
+    return max((light.bounce for light in getattr(result, "bounces", ())), default=2)
+
+
+def _sample_round(paths_of, tiled, n, round_samples, step, grid, strategies, rng):
+    """The sums (n, 3) of one round's samples per texel: all of it (every bounce, the sky's
+    direct light and the emitted light included), and the sky's direct light alone. A round's
+    samples are stratified over a grid x grid of the unit square (each texel jittered on its own), so the round's mean is the
     unit of independence: the standard error comes from the spread of the round means.
     `tiled` holds the texels `step` times over: that many samples are traced together."""
     cells = rng.permutation(grid * grid) if grid * grid == round_samples else None
@@ -138,17 +164,11 @@ def _sample_round(tracer, emitters, sky, tiled, n, round_samples, step, grid, st
     for first in range(0, round_samples, step):
         ks = range(first, min(first + step, round_samples))
         points = tiled if len(ks) == step else tiled.take(np.s_[:n * len(ks)])
-        sample, sky_sample = np.zeros((n * len(ks), 3)), np.zeros((n * len(ks), 3))
-        if "hemisphere" in strategies:
-            bounce, escaped = _hemisphere_sample(tracer, emitters, sky, points, _unit_square(rng, n, cells, ks, grid),
-                                                 rng, weighted="photon" in strategies)
-            sample += bounce
-            sky_sample += escaped
-        if "photon" in strategies and emitters.lights:
-            sample += _photon_sample(tracer, emitters, points, _unit_square(rng, n, flipped, ks, grid), rng,
-                                     weighted="hemisphere" in strategies)
-        if sky is not None:
-            sky_sample += sky.drawn(tracer, points, rng.random((len(points.position), 2)), rng)
+        u = (_unit_square(rng, n, cells, ks, grid), _unit_square(rng, n, flipped, ks, grid))
+        sample, sky_sample = paths_of.arriving(points, paths_of.bounces, rng, u, strategies, first=True)
+        if paths_of.sky is not None:
+            sky_sample = sky_sample + paths_of.sky.drawn(paths_of.tracer, points,
+                                                         rng.random((len(points.position), 2)), rng)
         total += (sample + sky_sample).reshape(len(ks), n, 3).sum(axis=0)
         sky_total += sky_sample.reshape(len(ks), n, 3).sum(axis=0)
     return total, sky_total
@@ -378,33 +398,18 @@ def _direct(tracer, emitters, points: _Points) -> np.ndarray:
                np.zeros((len(points.position), 3)))
 
 
-def _hemisphere_sample(tracer, emitters, sky, x: _Points, u, rng, weighted):
-    """A cosine-weighted direction per row (about the shading normal), its hit lit by every
-    light and by the sky, or where it escapes, the sky's light at x (its cosine half): the
-    bounce (n, 3) and the sky's direct light (n, 3). A direction below the facet (where shading
-    and facet normals differ) lands on the facet itself, as a smooth surface would be seen
-    there."""
-    n = len(x.position)
-    start, direction, _ = _rays(n)
-    paths.hemisphere_rays(u, x.position, x.normal, x.geometric, x.triangle, tracer.centroids, tracer.centre,
-                          tracer.size, _EPSILON, start, direction)
-    triangle, bary, distance = tracer.closest(start, direction)
-    escaped = np.zeros((n, 3)) if sky is None else sky.escaped(x, direction.astype(np.float64), triangle < 0)
-    p_area = np.zeros(n)
-    paths.hemisphere_hits(triangle, distance, direction.astype(np.float64), x.normal, tracer.soup.geometric_normals[
-        np.maximum(triangle, 0)], p_area)
-    rows = np.flatnonzero(p_area > 0)
-    y, albedo = tracer.surface(triangle[rows], bary[rows])
-    out = np.zeros((n, 3))
+def _lit(emitters, tracer, y: _Points, albedo, p_area, weighted) -> np.ndarray:
+    """The hemisphere strategy's half of the second bounce (n, 3): points y that cosine-weighted
+    rays found (with area density p_area (n,)) lit by every light, times their albedo, each
+    light's share weighed against its photons' density (balance heuristic) where `weighted`."""
+    out = np.zeros((len(y.position), 3))
     for index in range(len(emitters.lights)):
         irradiance, density, rays = emitters.terms(index, y, tracer)
         lit = np.flatnonzero(irradiance.sum(1) > 0)
         lit = lit[~tracer.occluded(*(a[lit] for a in rays))]
-        weight = p_area[rows[lit]] / (p_area[rows[lit]] + density[lit]) if weighted else 1.0
-        out[rows[lit]] += albedo[lit] * irradiance[lit] * np.reshape(weight, (-1, 1))
-    if sky is not None and len(rows):
-        out[rows] += albedo * sky.estimate(tracer, y, rng)
-    return out, escaped
+        weight = p_area[lit] / (p_area[lit] + density[lit]) if weighted else 1.0
+        out[lit] += albedo[lit] * irradiance[lit] * np.reshape(weight, (-1, 1))
+    return out
 
 
 def _photon_sample(tracer, emitters, x: _Points, u, rng, weighted) -> np.ndarray:
@@ -452,7 +457,7 @@ def compare(result, ref: Reference, irradiance: np.ndarray | None = None) -> dic
     truth = ref.irradiance.sum(axis=1)
     lit = _compared(truth)
     mean = float(truth.mean()) if len(truth) else 0.0
-    out = {"texels_compared": int(lit.sum()), "texels_dark": int((~lit).sum()),
+    out = {"bounces": ref.bounces, "texels_compared": int(lit.sum()), "texels_dark": int((~lit).sum()),
            "texels_in_lightmap": int(result.texels.count), "samples_per_texel": ref.samples, "rays": ref.rays,
            "seconds": round(ref.seconds, 3),
            # Light the bake puts where the reference finds (almost) none, relative to the mean.
@@ -472,3 +477,112 @@ def compare(result, ref: Reference, irradiance: np.ndarray | None = None) -> dic
         "reference_noise_rms": float(np.sqrt(np.mean(noise**2))),
         "reference_noise_p95": float(np.quantile(noise, 0.95)),
     }
+
+
+class _EmittingSurfaces:
+    """The emitting triangles as the reference sees them (see the module): one-sided emitters
+    of radiance L_e facing their geometric normal, drawn in proportion to area x their
+    factor's largest channel (a bound of L_e over a texture, so the estimate is unbiased
+    whatever the texture), a point uniform on one: area density p_e = P(t) / A_t."""
+
+    def __init__(self, soup):
+        corners = soup.positions
+        area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+        factor = np.array([m.emissive_factor.max() for m in soup.materials]).reshape(-1)[soup.material]
+        power = np.where(soup.emissive & (area > 0), area * factor, 0.0)
+        self.soup = soup
+        self.triangles = np.flatnonzero(power > 0)
+        total = float(power.sum())
+        self.cdf = np.cumsum(power[self.triangles]) / total if total > 0 else np.zeros(0)
+        self.density = np.divide(power / total if total > 0 else power, area, out=np.zeros_like(area),
+                                 where=power > 0)  # (T,) p_e on each triangle
+
+    def sampled(self, tracer, points: _Points, rng) -> np.ndarray:
+        """The emitter-drawn half of the emitted light arriving at the points (n, 3): a point on
+        an emitter each and its shadow ray, L_e π p_A / (p_e + p_A)."""
+        n = len(points.position)
+        out = np.zeros((n, 3))
+        if not len(self.triangles) or not n:
+            return out
+        pick = self.triangles[np.minimum(np.searchsorted(self.cdf, rng.random(n) * self.cdf[-1]),
+                                         len(self.triangles) - 1)]
+        u = rng.random((n, 2))
+        root = np.sqrt(u[:, 0])
+        bary = np.stack([root * (1 - u[:, 1]), root * u[:, 1]], axis=1)  # uniform on the triangle
+        y, _ = tracer.surface(pick, bary)
+        start, unit, length = _rays(n)
+        p_area = np.zeros(n)
+        paths.connections(points.position, points.normal, points.geometric, points.triangle, y.position, y.geometric,
+                          y.triangle, tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, unit, length,
+                          p_area)
+        seen = np.flatnonzero(p_area > 0)
+        seen = seen[~tracer.occluded(start[seen], unit[seen], length[seen])]
+        p_e, p = self.density[pick[seen]], p_area[seen]
+        out[seen] = emission_at(self.soup, pick[seen], bary[seen]) * (math.pi * p / (p_e + p))[:, None]
+        return out
+
+    def hit(self, triangle, bary, p_area) -> np.ndarray:
+        """The cosine-ray half (n, 3): rays that hit triangle (n,) (-1: none) at barycentrics
+        (n, 2) with area density p_area (n,) (0: a miss or a back face) see π L_e p_A / (p_A + p_e)."""
+        out = np.zeros((len(triangle), 3))
+        rows = np.flatnonzero(p_area > 0)
+        rows = rows[self.density[triangle[rows]] > 0]
+        if len(rows):
+            p, p_e = p_area[rows], self.density[triangle[rows]]
+            out[rows] = math.pi * emission_at(self.soup, triangle[rows], bary[rows]) * (p / (p + p_e))[:, None]
+        return out
+
+
+class _Paths:
+    """What the reference traces from a surface point (see the module): the scene's tracer, its
+    punctual lights, emitting surfaces and sky, and how many bounces the estimate holds."""
+
+    def __init__(self, tracer, emitters, surfaces, sky, bounces):
+        self.tracer, self.emitters, self.surfaces, self.sky, self.bounces = tracer, emitters, surfaces, sky, bounces
+
+    def arriving(self, points: _Points, bounces: int, rng, u=None, strategies=("hemisphere", "photon"),
+                 first: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """((n, 3) the light that reaches surface points within `bounces` bounces (1: straight
+        from its source), (n, 3) the cosine half of the sky's direct light there where `first`,
+        else zeros). The first leaves out the punctual lights' direct light at the points (the
+        caller's: exact at a texel, the vertex before's second bounce deeper) and the sky's
+        (the cosine half returned apart, its drawn half the caller's; the vertex before's
+        deeper); it holds the emitted light (both halves); the second bounce, the
+        cosine-weighted ray's hit y lit by every light and the sky, and a photon's hit connected
+        (both `strategies`, weighed by the balance heuristic); and the same again from y, one
+        bounce fewer, times y's albedo. u: the two strategies' uniform (n, 2) samples (drawn
+        here where not given)."""
+        n = len(points.position)
+        out, escaped = np.zeros((n, 3)), np.zeros((n, 3))
+        if bounces < 1 or not n:
+            return out, escaped
+        tracer, emitters, surfaces, sky = self.tracer, self.emitters, self.surfaces, self.sky
+        u_hemisphere, u_photon = (rng.random((n, 2)), rng.random((n, 2))) if u is None else u
+        hemisphere, photon = "hemisphere" in strategies, "photon" in strategies
+        if surfaces is not None:
+            out += surfaces.sampled(tracer, points, rng)
+        if (surfaces is not None or bounces >= 3 or (bounces >= 2 and (hemisphere or sky is not None))
+                or (first and sky is not None)):
+            start, direction, _ = _rays(n)
+            paths.hemisphere_rays(u_hemisphere, points.position, points.normal, points.geometric, points.triangle,
+                                  tracer.centroids, tracer.centre, tracer.size, _EPSILON, start, direction)
+            triangle, bary, distance = tracer.closest(start, direction)
+            if first and sky is not None:
+                escaped = sky.escaped(points, direction.astype(np.float64), triangle < 0)
+            p_area = np.zeros(n)
+            paths.hemisphere_hits(triangle, distance, direction.astype(np.float64), points.normal,
+                                  tracer.soup.geometric_normals[np.maximum(triangle, 0)], p_area)
+            if surfaces is not None:
+                out += surfaces.hit(triangle, bary, p_area)
+            if bounces >= 2:
+                rows = np.flatnonzero(p_area > 0)
+                y, albedo = tracer.surface(triangle[rows], bary[rows])
+                if hemisphere:
+                    out[rows] += _lit(emitters, tracer, y, albedo, p_area[rows], weighted=photon)
+                if sky is not None and len(rows):
+                    out[rows] += albedo * sky.estimate(tracer, y, rng)
+                if bounces >= 3 or surfaces is not None:
+                    out[rows] += albedo * self.arriving(y, bounces - 1, rng)[0]
+        if bounces >= 2 and photon and emitters.lights:
+            out += _photon_sample(tracer, emitters, points, u_photon, rng, weighted=hemisphere)
+        return out, escaped

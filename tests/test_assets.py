@@ -8,6 +8,7 @@ from conftest import ASSETS, FAST, REAL_ASSETS, unshadowed_direct
 
 import baker
 from baker.cli import main
+from baker.surface_vpls import emits
 
 BUNDLED = sorted(p.name for p in ASSETS.glob("*.glb"))
 
@@ -92,11 +93,11 @@ def test_real_asset_that_cannot_bake_fails_cleanly(tmp_path, sun_file, relative,
 
 # What each shared real asset has that baker ignores or approximates, by warning name, at the
 # settings tests/conftest.py's baked_assets bakes them with (128², light images 64², the default
-# sky where they carry no light, which adds default_sky; 256² for conftest.LARGER); every asset
-# not named here gets none. The layout's warnings (atlas_mostly_unused, few_texels_per_chart) are
-# about that small lightmap.
+# sky where they carry no light, no lamp and nothing emissive (MultiUVTest's material emits), which
+# adds default_sky; 256² for conftest.LARGER); every asset not named here gets none. The
+# layout's warnings (atlas_mostly_unused, few_texels_per_chart) are about that small lightmap.
 REAL_WARNINGS = {
-    "LightsPunctualLamp/LightsPunctualLamp.gltf": ["atlas_mostly_unused", "double_sided_back_lit", "emission_not_baked",
+    "LightsPunctualLamp/LightsPunctualLamp.gltf": ["atlas_mostly_unused", "double_sided_back_lit",
                                                    "transmission_approximated"],
     "kenney_city_builder/building-small-b.glb": ["atlas_mostly_unused"],
     "kenney_city_builder/building-small-c.glb": ["atlas_mostly_unused", "few_texels_per_chart"],
@@ -104,7 +105,7 @@ REAL_WARNINGS = {
     "khronos_CesiumMilkTruck_Draco/CesiumMilkTruck.gltf": ["animations_at_rest_pose", "atlas_mostly_unused",
                                                            "few_texels_per_chart"],
     "khronos_MeshPrimitiveModes/MeshPrimitiveModes.gltf": ["primitives_not_baked"],
-    "khronos_MultiUVTest/MultiUVTest.gltf": ["emission_not_baked", "lightmap_uvs_replaced"],
+    "khronos_MultiUVTest/MultiUVTest.gltf": ["lightmap_uvs_replaced"],
     "khronos_SimpleInstancing/SimpleInstancing.gltf": ["atlas_mostly_unused"],
     "quaternius_modular_scifi/FloorTile_Corner.glb": ["atlas_mostly_unused"],
     "quaternius_modular_scifi/Props_Crate.glb": ["atlas_mostly_unused"],
@@ -122,7 +123,8 @@ def test_every_shared_real_asset_bakes_finite_with_its_warnings(baked_assets):
         lightmap = asset.result.lightmap
         assert np.all(np.isfinite(lightmap)) and lightmap.min() >= 0 and lightmap.max() > 0, asset
         names = sorted({w["name"] for w in asset.result.report["warnings"]})
-        expected = REAL_WARNINGS.get(asset.name, []) + ([] if asset.result.scene.lights else ["default_sky"])
+        lit = asset.result.scene.lights or emits(asset.result.scene)  # its own lamps or emissive materials
+        expected = REAL_WARNINGS.get(asset.name, []) + ([] if lit else ["default_sky"])
         assert names == sorted(expected), asset
     meshopt = next(asset for asset in real if asset.name == "meshopt_BoxMeshopt/BoxMeshopt.glb")
     assert meshopt.result.scene.triangle_count == 12

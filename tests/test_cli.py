@@ -227,13 +227,14 @@ def test_bake_modes_run_from_the_command_line(tmp_path, flags):
 
 
 def test_bad_mode_options_are_one_line_errors(tmp_path, capsys):
-    for flags in (["--gather", "fast"], ["--bounces", "3"], ["--exp", "0"], ["--nc", "-1"]):
+    for flags in (["--gather", "fast"], ["--bounces", "0"], ["--bounces", "101"], ["--bounces", "many"], ["--exp", "0"],
+                  ["--nc", "-1"], ["--emissive", "maybe"], ["--bounces", "3", "--falloff", "seed"]):
         assert main([str(ASSETS / "cornell_box.glb"), "--out", str(tmp_path / "lm.exr"), *flags]) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("bounces", [1, 2])
+@pytest.mark.parametrize("bounces", [1, 2, 3])
 def test_progress_reports_every_stage_in_order(bounces):
     import baker
 
@@ -243,8 +244,8 @@ def test_progress_reports_every_stage_in_order(bounces):
     fractions = [fraction for _, fraction, _ in calls]
     assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
     done = [stage for stage, _, message in calls if message.startswith("done")]
-    expected = ["load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "indirect", "dilate"]
-    assert done == [s for s in expected if bounces == 2 or s != "indirect"]
+    expected = ["load", "unwrap", "texel_gbuffer", "light_gbuffers", "direct", "indirect", "bounces", "dilate"]
+    assert done == [s for s in expected if (bounces >= 2 or s != "indirect") and (bounces >= 3 or s != "bounces")]
 
 
 def test_without_embreex_auto_warns_and_bakes_and_an_explicit_embree_fails(tmp_path, monkeypatch, capsys):
@@ -278,6 +279,12 @@ def test_compare_reference_puts_the_error_against_monte_carlo_in_the_report(tmp_
     assert reference["texels_compared"] == 500 and reference["texels_in_lightmap"] > 1000
     assert reference["samples_per_texel"] <= 256
     assert reference["relative_rmse_noise_removed"] < 0.01 and reference["relative_error_p95"] < 0.03
-    assert reference["reference_noise_median"] < 0.01
+    assert reference["reference_noise_median"] < 0.01 and reference["bounces"] == 2
+    # Three bounces: the reference follows the bake's count, E = (1 + rho + rho²) I / R² both.
+    assert main([str(path), "--out", str(tmp_path / "lm3.exr"), "--report", str(report), *SMALL, "--no-mesh",
+                 "--bounces", "3", "--compare-reference", "--reference-samples", "64", "--reference-texels",
+                 "200"]) == 0
+    reference = json.loads(report.read_text())["reference"]
+    assert reference["bounces"] == 3 and reference["relative_rmse_noise_removed"] < 0.01
     assert main([str(path), "--out", str(tmp_path / "x.exr"), *SMALL, "--no-mesh", "--compare-reference",
-                 "--bounces", "1"]) == 2
+                 "--falloff", "seed"]) == 2

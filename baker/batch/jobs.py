@@ -178,10 +178,12 @@ def _checked_value(key, value, where, base):
                                                                            for c in value)):
             raise OptionsError(f"{where}: {key} must be three numbers R G B, got {value!r}")
         return tuple(float(c) for c in value)
-    ok = {"bool": isinstance(value, bool), "int": _is_int(value), "str": isinstance(value, str)}.get(
+    ok = {"bool": isinstance(value, bool), "int": _is_int(value), "str": isinstance(value, str),
+          "int | str": _is_int(value) or isinstance(value, str)}.get(
         kind, (_is_int(value) or isinstance(value, float)))  # float, float | None
     if not ok:
-        wanted = {"bool": "true or false", "int": "an integer", "str": "a string"}.get(kind, "a number")
+        wanted = {"bool": "true or false", "int": "an integer", "str": "a string",
+                  "int | str": "an integer or a word"}.get(kind, "a number")
         raise OptionsError(f"{where}: {key} must be {wanted}, got {value!r}")
     return float(value) if kind.startswith("float") else value
 
