@@ -260,8 +260,8 @@ def error_report(second: SecondBounce) -> dict:
                       "on a node, the share of its light they may misjudge, from how many of the tile's nodes its "
                       "texels see in different shares; where they disagree, the expected squared error of each "
                       "texel's share of rays; both scaled to what a traced sample of the bake measured",
-            "relative_to": "each texel's light of the gather (with visibility), or the tree's tolerance floor where "
-                           "that is larger",
+            "relative_to": "each texel's light of the gather (with visibility), or the tree's tolerance floor "
+                           "where that is larger",
             "texels_below_floor": int((seen & (visible < floor)).sum()),
             **_spread(relative, ("mean", "p95")),
             "texels_fully_blocked": int(((unoccluded > 0) & ~seen).sum()),

@@ -168,8 +168,8 @@ def baked_assets(tmp_path_factory) -> list[BakedAsset]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the assets' own quirks (tests/test_assets.py), the default sky's notice
             result = baker.bake(source, options)
-            if not result.lightmap.any():  # lit by its own emission alone, which reaches nothing: as if unlit
-                result = baker.bake(source, dataclasses.replace(options, emissive="off"))
+            if not result.lightmap.any():  # lit by its own emission alone, which reaches nothing: the sky too
+                result = baker.bake(source, dataclasses.replace(options, sky="uniform"))
             exr = folder / f"{stem}.exr"
             meshes = {form: folder / f"{stem}.{form}.glb" for form in FORMS}
             reports = {form: baker.write_outputs(result, exr, out_mesh=meshes[form],

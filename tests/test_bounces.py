@@ -148,18 +148,19 @@ def test_emissive_off_leaves_emission_out_and_says_so(tmp_path):
         plain.report["skipped"]
 
 
-def test_an_asset_lit_by_its_emitters_alone_gets_no_default_sky(tmp_path):
+def test_an_asset_lit_by_nothing_at_all_is_a_clear_error(tmp_path):
     floor = part("floor", quad((-2, 0, 2), (4, 0, 0), (0, 0, -4)))
-    lamp = part("lamp", quad((-0.5, 1, -0.5), (1, 0, 0), (0, 0, 1)), material=emissive(5.0))
-    path = write_scene(tmp_path / "lamp.glb", [floor, lamp], [], extensions_used=(STRENGTH,))
-    lit = baker.bake(path, baker.BakeOptions(resolution=32, light_resolution=32))
-    assert lit.sky is None and lit.indirect.max() > 0 and lit.report["warnings"] == []
-    # With its emission left out it has no light: the default sky, or with --no-default-sky an error.
-    with pytest.warns(BakeWarning, match="default sky"):
-        off = baker.bake(path, baker.BakeOptions(resolution=32, light_resolution=32, emissive="off"))
-    assert off.sky is not None
+    dark = part("dark", quad((-0.5, 1, -0.5), (1, 0, 0), (0, 0, 1)), material=emissive(5.0))
+    # (with --no-default-sky: else the default sky lights it, tests/test_sky.py)
     with pytest.raises(baker.SceneError, match="no light"):
-        baker.bake(path, baker.BakeOptions(resolution=32, emissive="off", default_sky=False))
+        baker.bake(write_scene(tmp_path / "none.glb", [floor], []), baker.BakeOptions(resolution=32, default_sky=False))
+    with pytest.raises(baker.SceneError, match="no light"):
+        baker.bake(write_scene(tmp_path / "off.glb", [floor, dark], [], extensions_used=(STRENGTH,)),
+                   baker.BakeOptions(resolution=32, emissive="off", default_sky=False))
+    # an emitter is a light: it bakes without the default sky
+    lit = baker.bake(write_scene(tmp_path / "on.glb", [floor, dark], [], extensions_used=(STRENGTH,)),
+                     baker.BakeOptions(resolution=32, default_sky=False))
+    assert lit.lightmap.max() > 0 and lit.sky is None
 
 
 def test_an_emitter_of_no_size_and_one_of_radiance_1e9_next_to_a_wall_bake_finite(tmp_path):

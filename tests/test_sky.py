@@ -392,11 +392,14 @@ def test_every_real_asset_without_lights_bakes_under_the_default_sky(baked_asset
     has crevices (texels that see less than 40% of the sky, by rays) as well as open faces
     (more than 90%), the open ones are brighter on average."""
     pytest.importorskip("embreex")
-    lightless = [asset for asset in baked_assets
-                 if not asset.name.startswith("assets/") and asset.result.report["sky"] is not None]
+    from baker.surface_vpls import emits
+
+    lightless = [asset for asset in baked_assets if not asset.name.startswith("assets/")
+                 and not asset.result.scene.lights and not emits(asset.result.scene)]
     if not lightless:
         pytest.skip("shared real assets are not beside this checkout")
-    assert len(lightless) == 38  # of the 42: 3 carry lights, 1 cannot bake (conftest.NOT_BAKING)
+    # of the 42: 3 carry lights, 1 emits (MultiUVTest), 1 cannot bake (conftest.NOT_BAKING)
+    assert len(lightless) == 37
     compared = []
     for asset in lightless:
         result = asset.result
