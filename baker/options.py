@@ -146,6 +146,12 @@ class BakeOptions:
                   "--visibility-samples rays per texel where it carries at least this share of the tile's "
                   "light; a lighter one one ray per texel (0: --visibility-samples always)"},
     )
+    shared_ray_angle: float = field(
+        default=0.4,
+        metadata={"help": "second bounce with embree: the nodes lighter than --texel-rays-share that a tile's "
+                  "probes disagree on share each texel's one ray: to the median VPL of their highest ancestor "
+                  "the tile sees under at most this angular radius (radians); 0: a ray per node"},
+    )
     direct_shadows: str = field(
         default="auto",
         metadata={"help": "direct light's visibility: embree (one exact ray per texel and light), "
@@ -281,6 +287,7 @@ class BakeOptions:
         _require(isinstance(self.tile_texels, int) and 0 <= self.tile_texels <= 65536,
                  f"--tile-texels must be an integer from 0 (automatic) to 65536, got {self.tile_texels!r}")
         _require(0 <= self.visibility_angle < 1.5, f"--visibility-angle must be 0 to 1.5 radians, got {self.visibility_angle}")
+        _require(0 <= self.shared_ray_angle < 1.5, f"--shared-ray-angle must be 0 to 1.5 radians, got {self.shared_ray_angle}")
         _require(0 <= self.texel_rays_share <= 1, f"--texel-rays-share must be 0 to 1, got {self.texel_rays_share}")
         _require(isinstance(self.visibility_samples, int) and 1 <= self.visibility_samples <= 64,
                  f"--visibility-samples must be an integer from 1 to 64, got {self.visibility_samples!r}")

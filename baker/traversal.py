@@ -13,7 +13,9 @@ each cut node each texel sees:
 - where the probes disagree (a mixed node), every texel of the tile casts --visibility-samples
   rays to the node's quantiles and takes the share of the node's light that arrives, each ray
   weighed by its geometric term; a node carrying less than --texel-rays-share of the tile's
-  light, one ray per texel, to its median VPL.
+  light, one ray per texel, to its median VPL; light nodes under one ancestor the tile sees
+  under --shared-ray-angle share that ray, to the ancestor's median VPL (one ray where there
+  were nine on average at 0.4 on a roof tile's beams, its error against one ray per VPL alike).
 Rays are therefore bounded by the coarse cut and the mixed nodes, not by texels x VPLs. Nine
 probes resolve what five did not (one ray to one chosen VPL from five probes erred by 48%
 beside the Cornell box's blocks).
@@ -66,6 +68,10 @@ _MINORITY_GIVEN_AGREED = 1.0 / 110.0
 # and their root scaled by this much (measured against one ray per VPL on the bundled assets:
 # see tests/test_visibility.py).
 VISIBILITY_Z = 2.0
+# A shared ray's answer is another node's, so its errors have the longer tail: their expected
+# squares count this many times (measured as above: at 1, 89.9% of the Cornell box's texels
+# covered; at 3, 91.3%, and 92.6-94.1% of the other assets', at 1.4-2.7x the mean error).
+_SHARED_VARIANCE = 3.0
 # The model's calibration: pairs sampled per run of tiles resolved at once, of mixed nodes and of agreed ones
 # each, and the rays that trace each sampled pair again.
 _CHECKS_PER_GROUP = 256
@@ -102,8 +108,8 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
     stats = np.zeros((len(radius), 5), dtype=np.int64)
     local_out = np.zeros_like(out)
     local_bound = np.zeros_like(error_bound)
-    # unoccluded, agreed error, mixed nodes' variance with rays of their own per texel, with one
-    local_estimates = np.zeros((len(out), 4))
+    # unoccluded, agreed error, mixed nodes' variance with rays of their own per texel, with one, with one shared
+    local_estimates = np.zeros((len(out), 5))
     tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
     tree_arrays = _tree_arrays(tree)
     params = TraversalParams(np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
@@ -121,7 +127,8 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
         unoccluded += local_estimates[:, 0] * scale
     if visibility_error is not None and occluder is not None:
         factors = info["visibility"]["estimate_calibration"]
-        variance = factors["mixed_factor"] * local_estimates[:, 2] + factors["single_ray_factor"] * local_estimates[:, 3]
+        variance = (factors["mixed_factor"] * local_estimates[:, 2] + factors["single_ray_factor"] * local_estimates[:, 3]
+                    + _SHARED_VARIANCE * factors["shared_ray_factor"] * local_estimates[:, 4])
         visibility_error += (factors["agreed_factor"] * local_estimates[:, 1] + VISIBILITY_Z * np.sqrt(variance)) * scale
     texel_count = int(np.diff(tile_start).sum())
     return {
@@ -179,8 +186,9 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     median_vpls = tree.quantile_vpls(1)
     longest = int(np.diff(tile_start).max())
     counts = {"cut_nodes": 0, "probed_coarse": 0, "probed_fine": 0, "blocked": 0, "mixed": 0,
-              "mixed_with_texel_rays": 0}
+              "mixed_with_texel_rays": 0, "light_texel_pairs": 0, "light_texel_rays": 0}
     parent = _parents(tree)
+    node_weight = tree.weight_sum.sum(axis=1)
     capacity = _CUT_CAPACITY
     calibration = _Calibration()
 
@@ -201,10 +209,20 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         # light or more; with one ray, to the node's median VPL, where it carries less.
         heavy = _carries_share(group, mixed_row, pair_node[mixed], pair_row, pair_node, tile_arrays, tree,
                                options.texel_rays_share)
-        texel_masks, texel_square_error = _texel_masks(
-            texels, order, tile_start, group, mixed_row, mixed_start, pair_node[mixed], targets, texel_quantiles,
-            median_vpls, occluder, longest, heavy, calibration)
-        kind = np.where(heavy, 0, 1).astype(np.uint8)  # the estimate's column: rays of its own, or one
+        ray_node = pair_node[mixed].copy()  # light nodes aim their texels' ray at a coarse ancestor's median
+        if options.shared_ray_angle > 0 and (~heavy).any():
+            light = np.flatnonzero(~heavy)
+            ancestor = np.empty(len(light), dtype=np.int64)
+            visibility_ancestors(group[mixed_row[light]], ray_node[light], tile_arrays.centre, tile_arrays.radius,
+                                 parent, tree.sphere_centre, tree.sphere_radius, math.tan(options.shared_ray_angle),
+                                 ancestor)
+            ray_node[light] = ancestor
+        texel_masks, texel_square_error, light_rays, shared = _texel_masks(
+            texels, order, tile_start, group, mixed_row, mixed_start, pair_node[mixed], ray_node, node_weight,
+            share[mixed].mean(axis=1), targets, texel_quantiles, median_vpls, occluder, longest, heavy, calibration)
+        counts["light_texel_pairs"] += int(np.diff(tile_start)[group[mixed_row[~heavy]]].sum())
+        counts["light_texel_rays"] += light_rays
+        kind = np.where(heavy, 0, np.where(shared, 2, 1)).astype(np.uint8)  # the estimate's column: rays of its own, one, one shared
         agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), cut_count)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
@@ -324,8 +342,8 @@ def _carries_share(group, mixed_row, mixed_node, pair_row, pair_node, tile_array
     return light(group[mixed_row], mixed_node) >= least * total[mixed_row]
 
 
-def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes, targets, quantiles, median, occluder,
-                 longest, heavy, calibration):
+def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes, ray_node, weight, probe_arrival,
+                 targets, quantiles, median, occluder, longest, heavy, calibration):
     """For each mixed (tile, node) pair (tile group[mixed_row], node `nodes`): (longest,)
     float32 the share of the node each texel of the tile sees, and (alike, float64) the
     model's expected squared error of that share (see the module). A heavy pair's texels cast
@@ -340,8 +358,10 @@ def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes
     neighbouring texels agree where they see alike): its answer misses the texel's share f by
     p (1 - p) squared in expectation, p the share of the tile's texels whose ray arrives. Also
     the pairs themselves go to the estimate's calibration: (texel, node, share, model squared
-    error, kind: 0 heavy, 2 light) per texel and node."""
+    error, kind: 0 heavy, 2 light, 3 light with a shared ray) per texel and node."""
     masks = np.zeros((len(mixed_row), longest), dtype=np.float32)
+    light_rays = 0
+    shared = np.zeros(len(mixed_row), dtype=bool)
     square_error = np.zeros((len(mixed_row), longest))
     light = ~heavy
     # Whole tiles at a time (the model counts over a tile's pairs), about _MASK_ENTRIES texel
@@ -359,12 +379,45 @@ def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes
         share[many] = occluder.visible_share(texel[many], node[many], texels, targets, quantiles, rays=counted)
         rays[many] = counted
         one = np.flatnonzero(light[pairs][entry])
-        share[one] = occluder.visible_share(texel[one], node[one], texels, targets, median,
-                                            column=np.zeros(len(one), dtype=np.int64))
-        model = share_models(entry, slot, share, rays, light[pairs], mixed_row[pairs], len(group), quantiles.shape[1],
+        share[one], cast, shared[pairs] = _shared_rays(group[mixed_row[pairs]], nodes[pairs], ray_node[pairs],
+                                                       light[pairs], weight, entry[one], slot[one], order, tile_start,
+                                                       occluder, texels, targets, median)
+        light_rays += cast
+        # A shared ray's answer may be its aim's alone: where it is the same for every texel, the
+        # node's own probes (which disagreed) still say how its texels differ.
+        least = np.where(shared[pairs], probe_arrival[pairs] * (1.0 - probe_arrival[pairs]), 0.0)
+        model = share_models(entry, slot, share, rays, light[pairs], least, mixed_row[pairs], len(group),
+                             quantiles.shape[1],
                              masks[pairs], square_error[pairs])
-        calibration.add_mixed(texel, node, share.astype(np.float64), model, np.where(light[pairs][entry], 2, 0))
-    return masks, square_error
+        kind = np.where(light[pairs], np.where(shared[pairs], 3, 2), 0)
+        calibration.add_mixed(texel, node, share.astype(np.float64), model, kind[entry])
+    return masks, square_error, light_rays, shared
+
+
+def _shared_rays(entry_tile, entry_node, ray_node, light, weight, entry, slot, order, tile_start, occluder, texels,
+                 targets, median):
+    """The shares of light pairs' texels (pair entry[i], the texel in its tile's place slot[i]):
+    one ray per texel for all the light entries of a tile under one coarse node (ray_node,
+    where entry_tile says whose tile), to the median VPL of the heaviest of their nodes
+    (entry_node; weight (M,) each node's), where the light the probes disagree on lies.
+    Returns (shares, rays cast, (E,) whether each entry's ray was aimed at another node's VPL)."""
+    light_entries = np.flatnonzero(light)
+    if len(light_entries) == 0:
+        return np.zeros(len(entry), dtype=np.float32), 0, np.zeros(len(light), dtype=bool)
+    key = entry_tile[light_entries] * np.int64(len(median)) + ray_node[light_entries]
+    unique, inverse = np.unique(key, return_inverse=True)
+    nodes = entry_node[light_entries]
+    by_weight = np.lexsort((weight[nodes], inverse))  # group by group, the heaviest last
+    last = np.r_[np.flatnonzero(np.diff(inverse[by_weight])), len(by_weight) - 1]
+    aim_tile, aim_node = unique // len(median), nodes[by_weight[last]]
+    shared = np.zeros(len(light), dtype=bool)
+    shared[light_entries] = aim_node[inverse] != nodes
+    texel, node, _, _ = mixed_pairs(aim_tile, aim_node, order, tile_start)
+    answers = occluder.visible_share(texel, node, texels, targets, median, column=np.zeros(len(texel), dtype=np.int64))
+    first = np.r_[0, np.cumsum(np.diff(tile_start)[aim_tile])[:-1]].astype(np.int64)
+    aim_of_entry = np.full(len(light), -1, dtype=np.int64)
+    aim_of_entry[light_entries] = inverse
+    return answers[first[aim_of_entry[entry]] + slot], len(texel), shared
 
 
 class _Calibration:
@@ -385,7 +438,7 @@ class _Calibration:
         self.kind.append(np.full(len(pick), kind))
 
     def add_mixed(self, texel, node, share, square_error, kind):
-        for which in (0, 2):  # a sample of each kind: rays of their own, one ray
+        for which in (0, 2, 3):  # a sample of each kind: rays of their own, one ray, one shared ray
             rows = np.flatnonzero(kind == which)
             self._keep(texel[rows], node[rows], share[rows], square_error[rows], which)
 
@@ -407,7 +460,7 @@ class _Calibration:
         if len(texel):
             truth = occluder.visible_share(texel.astype(np.int64), node.astype(np.int64), texels, targets,
                                            tree.quantile_vpls(CHECK_RAYS, offset=_CHECK_OFFSET))
-        mixed, agreed, single = kind == 0, kind == 1, kind == 2
+        mixed, agreed, single, shared = kind == 0, kind == 1, kind == 2, kind == 3
 
         def factor(measured, which):
             return float(measured[which].sum() / model[which].sum()) if model[which].sum() > 0 else 1.0
@@ -415,6 +468,7 @@ class _Calibration:
         return {"pairs_checked": int(len(texel)), "rays_per_pair": CHECK_RAYS,
                 "mixed_factor": factor((share - truth) ** 2, mixed),
                 "single_ray_factor": factor((share - truth) ** 2, single),
+                "shared_ray_factor": factor((share - truth) ** 2, shared),
                 "agreed_factor": factor(np.abs(share - truth), agreed)}
 
 

@@ -4,7 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import ASSETS
+from conftest import ASSETS, real_asset
 
 import baker
 from baker.scene_builder import box, part, point_light, quad, write_scene
@@ -262,6 +262,37 @@ def test_the_visibility_estimate_holds_against_one_ray_per_vpl(asset):
     assert info["approximation_measured"]["rmse_relative"] <= info["certified"]["mean_relative"]
     assert info["approximation_measured"]["rmse_relative"] < 0.01  # --tolerance 0.01
     assert info["visibility_estimate"]["mean_relative"] < 0.05
+
+
+def test_light_nodes_under_one_coarse_ancestor_share_a_ray_per_texel(tmp_path):
+    # A roof tile's beams half-block most paths: most nodes its tiles' probes disagree on are
+    # light ones, one ray per texel each. Sharing that ray among the light nodes under one
+    # ancestor the tile sees under 0.4 rad casts 2.5x fewer of them (measured at 128²: 1.10e6
+    # texel pairs, 4.5e5 rays) at the error a ray per node has against one ray per VPL of the
+    # cut (relative RMSE 27.1% both, mean absolute 5.33% and 5.36%; 192² alike).
+    import json
+
+    from tools.bench_real import rig
+
+    asset = real_asset("quaternius_modular_scifi/RoofTile_Empty.glb")
+    lights = rig(asset, tmp_path)
+    errors, visibility = {}, {}
+    for angle in (0.0, 0.4):
+        options = baker.BakeOptions(resolution=128, light_resolution=128, gather="tree", indirect_visibility="embree",
+                                    shared_ray_angle=angle)
+        result = baker.bake(asset, options, lights_file=lights)
+        rows, traced, _ = _one_ray_per_vpl_of_the_cut(result, options, 300)
+        error = result.indirect[rows].sum(1) - traced
+        errors[angle] = (np.sqrt(np.mean(error**2)) / traced.mean(), np.mean(np.abs(error)) / traced.mean())
+        visibility[angle] = result.report["second_bounce"]["visibility"]
+    assert json.dumps(visibility[0.4])  # plain numbers in the report
+    alone, shared = visibility[0.0], visibility[0.4]
+    assert alone["light_texel_rays"] == alone["light_texel_pairs"] > 10**5
+    assert shared["light_texel_pairs"] == alone["light_texel_pairs"]
+    assert shared["light_texel_rays"] < 0.6 * shared["light_texel_pairs"]
+    assert shared["rays"] < 0.8 * alone["rays"]
+    for measure in (0, 1):
+        assert errors[0.4][measure] <= 1.05 * errors[0.0][measure] + 0.002, errors
 
 
 def test_the_error_report_holds_texels_darker_than_the_floor_to_the_floor():

@@ -121,11 +121,12 @@ def visibility_ancestors(pair_tile, pair_node, tile_centre, tile_radius, parent,
 
 
 @njit(cache=True)
-def share_models(entry, slot, share, rays, light, pair_tile, n_tiles, samples, masks, square_error):
+def share_models(entry, slot, share, rays, light, least, pair_tile, n_tiles, samples, masks, square_error):
     """Fill masks[entry, slot] with the shares of the mixed pairs' texels and square_error
     alike with the model's expected squared error of each (traversal._texel_masks says which
     model); pair_tile[e] is pair e's tile (0..n_tiles-1), light[e] whether it cast one ray per
-    texel, rays[i] how many rays texel i's share is of. Returns (n,) the model of each texel."""
+    texel (then least[e] is the least its model gives), rays[i] how many rays texel i's share
+    is of. Returns (n,) the model of each texel."""
     n = entry.shape[0]
     pairs = np.zeros(n_tiles)
     disagreeing = np.zeros(n_tiles)
@@ -154,7 +155,7 @@ def share_models(entry, slot, share, rays, light, pair_tile, n_tiles, samples, m
         s = share[i]
         if light[e]:
             p = arriving[e] / max(texels[e], 1.0)
-            value = p * (1.0 - p)
+            value = max(p * (1.0 - p), least[e])
         elif s == 0.0 or s == 1.0:
             r = float(rays[i])
             q = partial[pair_tile[e]]

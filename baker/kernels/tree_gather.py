@@ -276,9 +276,9 @@ def _heap_pop(keys, items, lows, highs, size):
 BATCH = 16 * BLOCK  # cut entries (representatives or single VPLs) evaluated together
 # With visibility's estimates a batch entry also carries its unoccluded and error weights
 # (rows 10, 11), and a texel's accumulator the unoccluded sum, the agreed nodes' expected
-# error and the mixed nodes' variance, of S texel rays and of one (columns 3 to 6).
+# error and the mixed nodes' variance, of S texel rays, of one and of one shared (columns 3 to 7).
 ESTIMATE_ROWS = 12
-ESTIMATE_COLUMNS = 7
+ESTIMATE_COLUMNS = 8
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
@@ -482,9 +482,9 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
     (the share of it the tile sees) for every texel, or, where that is -1, times each texel j's
     own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k),
     whose squared error is texel_square_error[row, j] in expectation (mixed_kind[row] 0: the
-    texel's own rays to S quantiles of the node; 1: one ray).
+    texel's own rays to S quantiles of the node; 1: one ray; 2: one ray shared with other nodes).
 
-    estimates (N, 4) gets per texel, channels added: the unoccluded sum of the cut; the
+    estimates (N, 5) gets per texel, channels added: the unoccluded sum of the cut; the
     expected visibility error of the nodes whose probes agreed, agreed_share[g] of each one's
     unoccluded light (tile g's); and the mixed nodes' expected squared error, each one's light
     squared times that of its share, of each kind."""
@@ -515,8 +515,8 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
             first = tile_start[t]
             for j in range(tile_start[t + 1] - first):
                 i = tiles.texel_order[first + j]
-                estimates[i, 0], estimates[i, 1], estimates[i, 2], estimates[i, 3] = (acc[j, 3], acc[j, 4], acc[j, 5],
-                                                                      acc[j, 6])
+                for c in range(estimates.shape[1]):
+                    estimates[i, c] = acc[j, 3 + c]
 
 
 @njit(cache=True, error_model="numpy")
