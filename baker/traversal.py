@@ -389,8 +389,7 @@ def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes
         model = share_models(entry, slot, share, rays, light[pairs], least, mixed_row[pairs], len(group),
                              quantiles.shape[1],
                              masks[pairs], square_error[pairs])
-        kind = np.where(light[pairs], np.where(shared[pairs], 3, 2), 0)
-        calibration.add_mixed(texel, node, share.astype(np.float64), model, kind[entry])
+        calibration.add_mixed(texel, node, share, model, np.where(light[pairs], np.where(shared[pairs], 3, 2), 0), entry)
     return masks, square_error, light_rays, shared
 
 
@@ -437,10 +436,16 @@ class _Calibration:
             store.append(np.asarray(values)[pick])
         self.kind.append(np.full(len(pick), kind))
 
-    def add_mixed(self, texel, node, share, square_error, kind):
-        for which in (0, 2, 3):  # a sample of each kind: rays of their own, one ray, one shared ray
-            rows = np.flatnonzero(kind == which)
-            self._keep(texel[rows], node[rows], share[rows], square_error[rows], which)
+    def add_mixed(self, texel, node, share, square_error, entry_kind, entry):
+        """Pairs i (texel, node, share, square_error) of the mixed entries entry[i], of kind
+        entry_kind[entry[i]]: a sample of each kind (rays of their own, one ray, one shared
+        ray), drawn from 32x as many pairs drawn first (a pass over every pair cost more than
+        the rest of the bookkeeping)."""
+        drawn = np.sort(self.rng.choice(len(texel), min(len(texel), 32 * _CHECKS_PER_GROUP), replace=False))
+        kind = entry_kind[entry[drawn]]
+        for which in (0, 2, 3):
+            rows = drawn[kind == which]
+            self._keep(texel[rows], node[rows], share[rows].astype(np.float64), square_error[rows], which)
 
     def add_agreed(self, group, cut_nodes, cut_count, visible, agreed_share, order, tile_start):
         rows = np.repeat(np.arange(len(group)), cut_count)
