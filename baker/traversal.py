@@ -69,8 +69,8 @@ _MINORITY_GIVEN_AGREED = 1.0 / 110.0
 # see tests/test_visibility.py).
 VISIBILITY_Z = 2.0
 # A shared ray's answer is another node's, so its errors have the longer tail: their expected
-# squares count this many times (measured as above: at 1, 89.9% of the Cornell box's texels
-# covered; at 3, 91.3%, and 92.6-94.1% of the other assets', at 1.4-2.7x the mean error).
+# squares count this many times (measured as above: at 1 the estimate covered under 90% of
+# the Cornell box's texels; at 3 it covers 92-97% of every asset's, at 2.1-3.0x the mean error).
 _SHARED_VARIANCE = 3.0
 # The model's calibration: pairs sampled per run of tiles resolved at once, of mixed nodes and of agreed ones
 # each, and the rays that trace each sampled pair again.
@@ -188,7 +188,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     counts = {"cut_nodes": 0, "probed_coarse": 0, "probed_fine": 0, "blocked": 0, "mixed": 0,
               "mixed_with_texel_rays": 0, "light_texel_pairs": 0, "light_texel_rays": 0}
     parent = _parents(tree)
-    node_weight = tree.weight_sum.sum(axis=1)
+    node_size = tree.vpl_stop - tree.vpl_start
     capacity = _CUT_CAPACITY
     calibration = _Calibration()
 
@@ -218,7 +218,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
                                  ancestor)
             ray_node[light] = ancestor
         texel_masks, texel_square_error, light_rays, shared = _texel_masks(
-            texels, order, tile_start, group, mixed_row, mixed_start, pair_node[mixed], ray_node, node_weight,
+            texels, order, tile_start, group, mixed_row, mixed_start, pair_node[mixed], ray_node, node_size,
             share[mixed].mean(axis=1), targets, texel_quantiles, median_vpls, occluder, longest, heavy, calibration)
         counts["light_texel_pairs"] += int(np.diff(tile_start)[group[mixed_row[~heavy]]].sum())
         counts["light_texel_rays"] += light_rays
@@ -342,7 +342,7 @@ def _carries_share(group, mixed_row, mixed_node, pair_row, pair_node, tile_array
     return light(group[mixed_row], mixed_node) >= least * total[mixed_row]
 
 
-def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes, ray_node, weight, probe_arrival,
+def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes, ray_node, node_size, probe_arrival,
                  targets, quantiles, median, occluder, longest, heavy, calibration):
     """For each mixed (tile, node) pair (tile group[mixed_row], node `nodes`): (longest,)
     float32 the share of the node each texel of the tile sees, and (alike, float64) the
@@ -380,7 +380,7 @@ def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes
         rays[many] = counted
         one = np.flatnonzero(light[pairs][entry])
         share[one], cast, shared[pairs] = _shared_rays(group[mixed_row[pairs]], nodes[pairs], ray_node[pairs],
-                                                       light[pairs], weight, entry[one], slot[one], order, tile_start,
+                                                       light[pairs], node_size, entry[one], slot[one], order, tile_start,
                                                        occluder, texels, targets, median)
         light_rays += cast
         # A shared ray's answer may be its aim's alone: where it is the same for every texel, the
@@ -393,12 +393,14 @@ def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes
     return masks, square_error, light_rays, shared
 
 
-def _shared_rays(entry_tile, entry_node, ray_node, light, weight, entry, slot, order, tile_start, occluder, texels,
+def _shared_rays(entry_tile, entry_node, ray_node, light, size, entry, slot, order, tile_start, occluder, texels,
                  targets, median):
     """The shares of light pairs' texels (pair entry[i], the texel in its tile's place slot[i]):
     one ray per texel for all the light entries of a tile under one coarse node (ray_node,
-    where entry_tile says whose tile), to the median VPL of the heaviest of their nodes
-    (entry_node; weight (M,) each node's), where the light the probes disagree on lies.
+    where entry_tile says whose tile), to the median VPL of the one of their nodes with the
+    most VPLs (entry_node; size (M,) each node's count; the lowest index of equals), where
+    the light the probes disagree on lies. (Counts, not weights: a bake with its lights
+    scaled must aim alike, and scaled weights that round to a tie need not.)
     Returns (shares, rays cast, (E,) whether each entry's ray was aimed at another node's VPL)."""
     light_entries = np.flatnonzero(light)
     if len(light_entries) == 0:
@@ -406,9 +408,9 @@ def _shared_rays(entry_tile, entry_node, ray_node, light, weight, entry, slot, o
     key = entry_tile[light_entries] * np.int64(len(median)) + ray_node[light_entries]
     unique, inverse = np.unique(key, return_inverse=True)
     nodes = entry_node[light_entries]
-    by_weight = np.lexsort((weight[nodes], inverse))  # group by group, the heaviest last
-    last = np.r_[np.flatnonzero(np.diff(inverse[by_weight])), len(by_weight) - 1]
-    aim_tile, aim_node = unique // len(median), nodes[by_weight[last]]
+    by_size = np.lexsort((-nodes, size[nodes], inverse))  # group by group, the largest last
+    last = np.r_[np.flatnonzero(np.diff(inverse[by_size])), len(by_size) - 1]
+    aim_tile, aim_node = unique // len(median), nodes[by_size[last]]
     shared = np.zeros(len(light), dtype=bool)
     shared[light_entries] = aim_node[inverse] != nodes
     texel, node, _, _ = mixed_pairs(aim_tile, aim_node, order, tile_start)

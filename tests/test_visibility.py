@@ -269,7 +269,8 @@ def test_light_nodes_under_one_coarse_ancestor_share_a_ray_per_texel(tmp_path):
     # light ones, one ray per texel each. Sharing that ray among the light nodes under one
     # ancestor the tile sees under 0.4 rad casts 2.5x fewer of them (measured at 128²: 1.10e6
     # texel pairs, 4.5e5 rays) at the error a ray per node has against one ray per VPL of the
-    # cut (relative RMSE 27.1% both, mean absolute 5.33% and 5.36%; 192² alike).
+    # cut (relative RMSE 27.1% both, mean absolute 5.33% alone, 5.31% shared; at 512², 8.8x
+    # fewer, 26.2% both, 3.66% and 3.71%).
     import json
 
     from tools.bench_real import rig
