@@ -149,8 +149,9 @@ class BakeOptions:
     shared_ray_angle: float = field(
         default=0.4,
         metadata={"help": "second bounce with embree: the nodes lighter than --texel-rays-share that a tile's "
-                  "probes disagree on share each texel's one ray: to the median VPL of their highest ancestor "
-                  "the tile sees under at most this angular radius (radians); 0: a ray per node"},
+                  "probes disagree on, under one ancestor the tile sees under at most this angular radius "
+                  "(radians), share each texel's one ray: to the median VPL of the one of them with the most "
+                  "VPLs; 0: a ray per node"},
     )
     direct_shadows: str = field(
         default="auto",
@@ -287,7 +288,8 @@ class BakeOptions:
         _require(isinstance(self.tile_texels, int) and 0 <= self.tile_texels <= 65536,
                  f"--tile-texels must be an integer from 0 (automatic) to 65536, got {self.tile_texels!r}")
         _require(0 <= self.visibility_angle < 1.5, f"--visibility-angle must be 0 to 1.5 radians, got {self.visibility_angle}")
-        _require(0 <= self.shared_ray_angle < 1.5, f"--shared-ray-angle must be 0 to 1.5 radians, got {self.shared_ray_angle}")
+        _require(0 <= self.shared_ray_angle < 1.5,
+                 f"--shared-ray-angle must be 0 to 1.5 radians, got {self.shared_ray_angle}")
         _require(0 <= self.texel_rays_share <= 1, f"--texel-rays-share must be 0 to 1, got {self.texel_rays_share}")
         _require(isinstance(self.visibility_samples, int) and 1 <= self.visibility_samples <= 64,
                  f"--visibility-samples must be an integer from 1 to 64, got {self.visibility_samples!r}")

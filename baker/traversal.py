@@ -14,8 +14,9 @@ each cut node each texel sees:
   rays to the node's quantiles and takes the share of the node's light that arrives, each ray
   weighed by its geometric term; a node carrying less than --texel-rays-share of the tile's
   light, one ray per texel, to its median VPL; light nodes under one ancestor the tile sees
-  under --shared-ray-angle share that ray, to the ancestor's median VPL (one ray where there
-  were nine on average at 0.4 on a roof tile's beams, its error against one ray per VPL alike).
+  under --shared-ray-angle share that ray, to the median VPL of the one of them with the most
+  VPLs (on a roof tile's beams at 512², one ray where there were 8.8, its error against one
+  ray per VPL alike).
 Rays are therefore bounded by the coarse cut and the mixed nodes, not by texels x VPLs. Nine
 probes resolve what five did not (one ray to one chosen VPL from five probes erred by 48%
 beside the Cornell box's blocks).
@@ -127,7 +128,8 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
         unoccluded += local_estimates[:, 0] * scale
     if visibility_error is not None and occluder is not None:
         factors = info["visibility"]["estimate_calibration"]
-        variance = (factors["mixed_factor"] * local_estimates[:, 2] + factors["single_ray_factor"] * local_estimates[:, 3]
+        variance = (factors["mixed_factor"] * local_estimates[:, 2]
+                    + factors["single_ray_factor"] * local_estimates[:, 3]
                     + _SHARED_VARIANCE * factors["shared_ray_factor"] * local_estimates[:, 4])
         visibility_error += (factors["agreed_factor"] * local_estimates[:, 1] + VISIBILITY_Z * np.sqrt(variance)) * scale
     texel_count = int(np.diff(tile_start).sum())
@@ -209,7 +211,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         # light or more; with one ray, to the node's median VPL, where it carries less.
         heavy = _carries_share(group, mixed_row, pair_node[mixed], pair_row, pair_node, tile_arrays, tree,
                                options.texel_rays_share)
-        ray_node = pair_node[mixed].copy()  # light nodes aim their texels' ray at a coarse ancestor's median
+        ray_node = pair_node[mixed].copy()  # light nodes share their texels' ray by coarse ancestor
         if options.shared_ray_angle > 0 and (~heavy).any():
             light = np.flatnonzero(~heavy)
             ancestor = np.empty(len(light), dtype=np.int64)
@@ -222,7 +224,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             share[mixed].mean(axis=1), targets, texel_quantiles, median_vpls, occluder, longest, heavy, calibration)
         counts["light_texel_pairs"] += int(np.diff(tile_start)[group[mixed_row[~heavy]]].sum())
         counts["light_texel_rays"] += light_rays
-        kind = np.where(heavy, 0, np.where(shared, 2, 1)).astype(np.uint8)  # the estimate's column: rays of its own, one, one shared
+        # the estimate's column: rays of its own, one ray, one shared ray
+        kind = np.where(heavy, 0, np.where(shared, 2, 1)).astype(np.uint8)
         agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), cut_count)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
@@ -355,8 +358,11 @@ def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes
     (partial / (n + 1)) / ((1 - partial) / 2 + partial / (n + 1)), times the squared error it
     then has, 2 / ((n + 2) (n + 3)) (f ~ Beta(n + 1, 1)). A light pair's texels cast
     one ray each, to the node's median VPL (`median` (M, 1); one VPL for all, so that
-    neighbouring texels agree where they see alike): its answer misses the texel's share f by
-    p (1 - p) squared in expectation, p the share of the tile's texels whose ray arrives. Also
+    neighbouring texels agree where they see alike), or share one with the tile's other light
+    pairs under the same coarse node (ray_node, _shared_rays): its answer misses the texel's
+    share f by p (1 - p) squared in expectation, p the share of the tile's texels whose ray
+    arrives (for a shared ray at least q (1 - q), q the share of the node's own probes that
+    arrived: probe_arrival). Also
     the pairs themselves go to the estimate's calibration: (texel, node, share, model squared
     error, kind: 0 heavy, 2 light, 3 light with a shared ray) per texel and node."""
     masks = np.zeros((len(mixed_row), longest), dtype=np.float32)
@@ -379,17 +385,17 @@ def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes
         share[many] = occluder.visible_share(texel[many], node[many], texels, targets, quantiles, rays=counted)
         rays[many] = counted
         one = np.flatnonzero(light[pairs][entry])
-        share[one], cast, shared[pairs] = _shared_rays(group[mixed_row[pairs]], nodes[pairs], ray_node[pairs],
-                                                       light[pairs], node_size, entry[one], slot[one], order, tile_start,
-                                                       occluder, texels, targets, median)
+        share[one], cast, shared[pairs] = _shared_rays(
+            group[mixed_row[pairs]], nodes[pairs], ray_node[pairs], light[pairs], node_size, entry[one], slot[one],
+            order, tile_start, occluder, texels, targets, median)
         light_rays += cast
         # A shared ray's answer may be its aim's alone: where it is the same for every texel, the
         # node's own probes (which disagreed) still say how its texels differ.
         least = np.where(shared[pairs], probe_arrival[pairs] * (1.0 - probe_arrival[pairs]), 0.0)
         model = share_models(entry, slot, share, rays, light[pairs], least, mixed_row[pairs], len(group),
-                             quantiles.shape[1],
-                             masks[pairs], square_error[pairs])
-        calibration.add_mixed(texel, node, share, model, np.where(light[pairs], np.where(shared[pairs], 3, 2), 0), entry)
+                             quantiles.shape[1], masks[pairs], square_error[pairs])
+        kind = np.where(light[pairs], np.where(shared[pairs], 3, 2), 0)
+        calibration.add_mixed(texel, node, share, model, kind, entry)
     return masks, square_error, light_rays, shared
 
 
