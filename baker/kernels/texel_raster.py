@@ -159,6 +159,12 @@ def _overlaps_texel(x0, y0, ax, ay, bx, by, cx, cy):
     return True
 
 
+@njit(cache=True, inline="always")
+def _corners(uv_px, t):
+    """Triangle t's corners in texel units (uv_px (T, 3, 2)): ax, ay, bx, by, cx, cy."""
+    return uv_px[t, 0, 0], uv_px[t, 0, 1], uv_px[t, 1, 0], uv_px[t, 1, 1], uv_px[t, 2, 0], uv_px[t, 2, 1]
+
+
 @njit(cache=True)
 def _degenerate(ax, ay, bx, by, cx, cy):
     return abs((bx - ax) * (cy - ay) - (cx - ax) * (by - ay)) < 1e-12
@@ -186,9 +192,7 @@ def rasterize_texels(uv_px, out_triangle, out_bary, out_dist2):
     skipped = 0
     around = np.zeros((height, width), dtype=np.int32)  # bit q: point q around the centre is covered
     for t in range(uv_px.shape[0]):
-        ax, ay = uv_px[t, 0, 0], uv_px[t, 0, 1]
-        bx, by = uv_px[t, 1, 0], uv_px[t, 1, 1]
-        cx, cy = uv_px[t, 2, 0], uv_px[t, 2, 1]
+        ax, ay, bx, by, cx, cy = _corners(uv_px, t)
         if _degenerate(ax, ay, bx, by, cx, cy):
             skipped += 1
             continue
@@ -220,9 +224,8 @@ def rasterize_texels(uv_px, out_triangle, out_bary, out_dist2):
             u, v = out_bary[j, i, 0], out_bary[j, i, 1]
             if t < 0 or out_dist2[j, i] > 0.0 or around[j, i] == 15:
                 continue
-            out_bary[j, i, 0], out_bary[j, i, 1] = _inside_footprint(
-                i, j, uv_px[t, 0, 0], uv_px[t, 0, 1], uv_px[t, 1, 0], uv_px[t, 1, 1], uv_px[t, 2, 0], uv_px[t, 2, 1],
-                u, v)
+            ax, ay, bx, by, cx, cy = _corners(uv_px, t)
+            out_bary[j, i, 0], out_bary[j, i, 1] = _inside_footprint(i, j, ax, ay, bx, by, cx, cy, u, v)
     return skipped
 
 
@@ -231,9 +234,7 @@ def count_centre_coverage(uv_px, out_count):
     """Add to out_count (H, W) int32 the number of triangles whose interior holds each texel centre."""
     height, width = out_count.shape
     for t in range(uv_px.shape[0]):
-        ax, ay = uv_px[t, 0, 0], uv_px[t, 0, 1]
-        bx, by = uv_px[t, 1, 0], uv_px[t, 1, 1]
-        cx, cy = uv_px[t, 2, 0], uv_px[t, 2, 1]
+        ax, ay, bx, by, cx, cy = _corners(uv_px, t)
         if _degenerate(ax, ay, bx, by, cx, cy):
             continue
         i0, i1, j0, j1 = _texel_box(ax, ay, bx, by, cx, cy, width, height)
@@ -272,9 +273,7 @@ def texel_areas(uv_px, world_area, out_area):
     (rasterize_texels skips them too)."""
     height, width = out_area.shape
     for t in range(uv_px.shape[0]):
-        ax, ay = uv_px[t, 0, 0], uv_px[t, 0, 1]
-        bx, by = uv_px[t, 1, 0], uv_px[t, 1, 1]
-        cx, cy = uv_px[t, 2, 0], uv_px[t, 2, 1]
+        ax, ay, bx, by, cx, cy = _corners(uv_px, t)
         if _degenerate(ax, ay, bx, by, cx, cy):
             continue
         scale = world_area[t] / (0.5 * abs((bx - ax) * (cy - ay) - (cx - ax) * (by - ay)))
