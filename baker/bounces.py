@@ -158,18 +158,23 @@ def _carried(texels: TexelGBuffer, source: SecondBounce, source_carried: tuple, 
 
 
 def _total(texels: TexelGBuffer, gathered) -> SecondBounce:
-    """The sum of every gathered bounce, with every bound and estimate, own and carried."""
+    """The sum of every gathered bounce, with every bound and estimate, own and carried. A lone
+    gather that carried nothing (the second bounce alone) is the sum itself: its arrays, uncopied."""
+    floor = sum(own.info.get("tolerance_floor_irradiance", 0.0) for _, own, _ in gathered)
+    rays = any(own.info.get("visibility", {}).get("mode") == "embree" for _, own, _ in gathered)
+    info = {"tolerance_floor_irradiance": floor, "visibility": {"mode": "embree" if rays else "none"}}
+    if len(gathered) == 1 and not (gathered[0][2][0].any() or gathered[0][2][1].any()):
+        own = gathered[0][1]
+        return SecondBounce(own.irradiance, own.bound, own.unoccluded, own.visibility_error, info)
     n = texels.count
     irradiance, bound, unoccluded, estimate = np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n)
-    floor, rays = 0.0, False
     for _, own, (carried_bound, carried_estimate, _) in gathered:
         irradiance += own.irradiance
-        bound += own.bound + carried_bound
+        bound += own.bound
+        bound += carried_bound
         unoccluded += own.unoccluded
-        estimate += own.visibility_error + carried_estimate
-        floor += own.info.get("tolerance_floor_irradiance", 0.0)
-        rays |= own.info.get("visibility", {}).get("mode") == "embree"
-    info = {"tolerance_floor_irradiance": floor, "visibility": {"mode": "embree" if rays else "none"}}
+        estimate += own.visibility_error
+        estimate += carried_estimate
     return SecondBounce(irradiance, bound, unoccluded, estimate, info)
 
 

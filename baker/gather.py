@@ -34,7 +34,7 @@ from .light_gbuffer import LightGBuffers
 from .light_tree import LEAF_PIXELS, TILE_TEXELS, build_light_tree, build_texel_tiles
 from .options import BakeOptions
 from .sky_vpls import CELL_PIXELS, merge_sky_vpls, sky_vpl_mask
-from .traversal import choose_method, traverse
+from .traversal import TreeSums, choose_method, traverse
 from .visibility import decide_indirect_visibility
 
 SEED_NC_PIXELS = 200.0  # the report's captions: nc = |Pc| / 200, read as "divide by |Pc| / 200"
@@ -278,40 +278,44 @@ def evaluate_indirect(plan: IndirectPlan, part: np.ndarray | None = None, occlud
             _naive(texels.position[texel], texels.normal[texel], light_gbuffers, all_weight, options, out)
         elif plan.method == "exact":
             _exact(texels.position[texel], texels.normal[texel], *plan.vpls, options, frame, out, progress)
-        nothing = np.zeros(len(texel))
-        return IndirectPart(texel, out, nothing, out.sum(axis=1), nothing, {})
+        return IndirectPart(texel, out, np.zeros(len(texel)), out.sum(axis=1), np.zeros(len(texel)), {})
     occluder = (occluder or plan.occluder) if plan.occluder is not None else None
     rays_before = occluder.rays if occluder is not None else 0
     seconds_before = occluder.seconds if occluder is not None else 0.0
-    out = np.zeros((texels.count, 3))
-    error_bound, unoccluded, visibility_error = np.zeros(texels.count), np.zeros(texels.count), np.zeros(texels.count)
-    stats = traverse(texels, plan.texel_position, plan.tree, plan.tiles, frame, options, plan.method, out,
-                     error_bound, unoccluded, visibility_error, tile_subset=part, occluder=occluder,
-                     vpl_triangle=plan.vpl_triangle)
+    sums, stats = traverse(texels, plan.texel_position, plan.tree, plan.tiles, frame, options, plan.method,
+                           tile_subset=part, occluder=occluder, vpl_triangle=plan.vpl_triangle)
     if occluder is not None:
         stats["visibility"] = dict(stats.get("visibility", {}), rays=occluder.rays - rays_before,
                                    ray_seconds=round(occluder.seconds - seconds_before, 4))
-    if part is None:
-        return IndirectPart(every, out, error_bound, unoccluded, visibility_error, stats)
-    tiles = plan.tiles
-    texel = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]] for t in part])
-    return IndirectPart(texel, out[texel], error_bound[texel], unoccluded[texel], visibility_error[texel], stats)
+    texel = every
+    if part is not None:
+        tiles = plan.tiles
+        texel = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]] for t in part])
+        sums = TreeSums(*(values[texel] for values in sums))
+    return IndirectPart(texel, sums.light, sums.bound, sums.unoccluded, sums.visibility_error, stats)
 
 
 def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart]) -> SecondBounce:
-    """The SecondBounce of the parts evaluated (all of the plan's)."""
+    """The SecondBounce of the parts evaluated (all of the plan's). One part of every texel in
+    order (an evaluation here) hands over its arrays as they are, uncopied."""
     count = plan.texels.count
-    out = np.zeros((count, 3))
-    error_bound, unoccluded, visibility_error = np.zeros(count), np.zeros(count), np.zeros(count)
+    whole = len(parts) == 1 and np.array_equal(parts[0].texel, np.arange(count))
+    if whole:
+        out, error_bound = parts[0].light, parts[0].bound
+        unoccluded, visibility_error = parts[0].unoccluded, parts[0].visibility_error
+    else:
+        out = np.zeros((count, 3))
+        error_bound, unoccluded, visibility_error = np.zeros(count), np.zeros(count), np.zeros(count)
     info = dict(plan.info)
     if "visibility" in info:
         info["visibility"] = dict(info["visibility"])
     calibrations = []
     for part in parts:
-        out[part.texel] = part.light
-        error_bound[part.texel] = part.bound
-        unoccluded[part.texel] = part.unoccluded
-        visibility_error[part.texel] = part.visibility_error
+        if not whole:
+            out[part.texel] = part.light
+            error_bound[part.texel] = part.bound
+            unoccluded[part.texel] = part.unoccluded
+            visibility_error[part.texel] = part.visibility_error
         for key, value in part.stats.items():
             if key == "visibility":
                 for name, number in value.items():

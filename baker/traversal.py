@@ -34,6 +34,7 @@ traced again with CHECK_RAYS rays each, and each model is scaled to what that sa
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -86,14 +87,23 @@ _CUT_ENTRIES = 1 << 22  # a group's rows of cut nodes hold at most this many (9 
 _MASK_ENTRIES = 1 << 20  # (texel, mixed node) pairs whose rays are cast at once
 
 
-def traverse(texels, position, tree, tiles, frame, options, method, out, error_bound, unoccluded=None,
-             visibility_error=None, tile_subset=None, occluder=None, vpl_triangle=None) -> dict:
-    """Run the tree gather over all tiles (or `tile_subset`), adding to out (N, 3), error_bound
-    (N,) (the certified bound) and, where given, unoccluded (N,) (the unoccluded sum the bound
-    is about, channels added) and visibility_error (N,) (its estimate, with an occluder);
+class TreeSums(NamedTuple):
+    """What a tree gather brings every texel, in the bake's units (zero for texels outside the
+    tiles traversed)."""
+
+    light: np.ndarray  # (N, 3) float64, with visibility where rays were cast
+    bound: np.ndarray  # (N,) float64 certified bound of the approximation (channel sum)
+    unoccluded: np.ndarray  # (N,) float64 channel sum of the unoccluded light the bound is about
+    visibility_error: np.ndarray  # (N,) float64 estimated visibility error (channel sum; 0 without rays)
+
+
+def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=None, occluder=None,
+             vpl_triangle=None) -> tuple[TreeSums, dict]:
+    """Run the tree gather over all tiles (or `tile_subset`): its sums (TreeSums) and counts;
     position: the texels' in the frame's coordinates. With an occluder, nodes blocked from a
     tile are left out (see the module); vpl_triangle (K,) gives the soup triangle of every
-    tree VPL, for the rays' ends."""
+    tree VPL, for the rays' ends. The kernels fill the sums in place, texel by texel, and they
+    are scaled in place: a 4096² lightmap holds each per-texel array once."""
     tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
     seed = float(options.exp) if options.falloff == "seed" else 0.0
     tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
@@ -106,34 +116,39 @@ def traverse(texels, position, tree, tiles, frame, options, method, out, error_b
         angle, thickness = angle[tile_subset], thickness[tile_subset]
     else:
         order = tiles.texel_order
+    n = len(position)
     stats = np.zeros((len(radius), 5), dtype=np.int64)
-    local_out = np.zeros_like(out)
-    local_bound = np.zeros_like(error_bound)
-    # unoccluded, agreed error, mixed nodes' variance with rays of their own per texel, with one, with one shared
-    local_estimates = np.zeros((len(out), 5))
+    light, bound = np.zeros((n, 3)), np.zeros(n)
     tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
     tree_arrays = _tree_arrays(tree)
     params = TraversalParams(np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
     info = {}
-    if occluder is None:
-        tree_gather(tile_arrays, tree_arrays, params, _chunks(len(radius)), local_out, local_bound, stats)
-        local_estimates[:, 0] = local_out.sum(axis=1)
-    else:
-        info["visibility"] = _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder,
-                                               vpl_triangle, options, local_out, local_bound, local_estimates, stats)
     scale = 1.0 / frame.size**2
-    out += local_out * scale
-    error_bound += local_bound * scale
-    if unoccluded is not None:
-        unoccluded += local_estimates[:, 0] * scale
-    if visibility_error is not None and occluder is not None:
+    if occluder is None:
+        tree_gather(tile_arrays, tree_arrays, params, _chunks(len(radius)), light, bound, stats)
+        light *= scale
+        unoccluded, visibility_error = light.sum(axis=1), np.zeros(n)
+    else:
+        # agreed error, mixed nodes' variance with rays of their own per texel, with one, with one shared
+        unoccluded, error_terms = np.zeros(n), np.zeros((n, 4), dtype=np.float32)
+        info["visibility"] = _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder,
+                                               vpl_triangle, options, light, bound, unoccluded, error_terms, stats)
+        light *= scale
+        unoccluded *= scale
         factors = info["visibility"]["estimate_calibration"]
-        variance = (factors["mixed_factor"] * local_estimates[:, 2]
-                    + factors["single_ray_factor"] * local_estimates[:, 3]
-                    + _SHARED_VARIANCE * factors["shared_ray_factor"] * local_estimates[:, 4])
-        visibility_error += (factors["agreed_factor"] * local_estimates[:, 1] + VISIBILITY_Z * np.sqrt(variance)) * scale
+        variance = error_terms[:, 1].astype(np.float64)
+        variance *= factors["mixed_factor"]
+        variance += factors["single_ray_factor"] * error_terms[:, 2]
+        variance += _SHARED_VARIANCE * factors["shared_ray_factor"] * error_terms[:, 3]
+        visibility_error = np.sqrt(variance, out=variance)
+        visibility_error *= VISIBILITY_Z
+        visibility_error += factors["agreed_factor"] * error_terms[:, 0]
+        visibility_error *= scale
+        del error_terms
+    bound *= scale
+    sums = TreeSums(light, bound, unoccluded, visibility_error)
     texel_count = int(np.diff(tile_start).sum())
-    return {
+    return sums, {
         "nodes_bounded": int(stats[:, 0].sum()),
         "nodes_discarded": int(stats[:, 1].sum()),
         "nodes_approximated": int(stats[:, 2].sum()),
@@ -165,7 +180,7 @@ def _tree_arrays(tree) -> TreeArrays:
 
 
 def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder, vpl_triangle, options, out,
-                      bound, estimates, stats) -> dict:
+                      bound, unoccluded, error_terms, stats) -> dict:
     """Both passes of the visible gather (see the module), group of tiles by group."""
     position, order, tile_start = tile_arrays.texel_position, tile_arrays.texel_order, tile_arrays.tile_start
     n_tiles = len(tile_start) - 1
@@ -176,8 +191,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     # the first that carries light to the texel (a path that carries none says nothing about
     # the node's other VPLs), or the brightest where none does.
     world = tree.world_position
-    texel_triangle = texels.texel_triangle
-    targets = RayTargets(texel_end=occluder.lifted(texels.position, texels.geometric_normal, texel_triangle),
+    targets = RayTargets(texel_end=occluder.lifted(texels.position, texels.geometric_normal, texels.texel_triangle),
                          vpl_position=world, vpl_normal=tree.normal,
                          vpl_end=occluder.lifted(world, tree.normal, vpl_triangle),
                          vpl_area=tree.source.area[tree.order],
@@ -229,7 +243,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), cut_count)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
-                     estimates)
+                     unoccluded, error_terms)
         calibration.add_agreed(group, cut_nodes, cut_count, visible, agreed_share, order, tile_start)
         counts["mixed_with_texel_rays"] += int(heavy.sum())
         counts["cut_nodes"] += int(cut_count.sum())
@@ -533,10 +547,7 @@ def choose_method(texels, position, tree, tiles, frame, options, vpl_count) -> t
     # A 2% sample, at least 16 tiles, and never more than there are (a lightmap of a few
     # thousand texels can hold fewer than 16 tiles of 128).
     sample = np.sort(rng.choice(n_tiles, size=min(n_tiles, max(16, n_tiles // 50)), replace=False))
-    scratch_out = np.zeros((texels.count, 3))
-    scratch_bound = np.zeros(texels.count)
-    stats = traverse(texels, position, tree, tiles, frame, options, "tree", scratch_out, scratch_bound,
-                     tile_subset=sample)
+    _, stats = traverse(texels, position, tree, tiles, frame, options, "tree", tile_subset=sample)
     tree_cost = stats["cost_pairs"] / max(stats["texels"], 1)
     exact_cost = float(vpl_count)
     choice = "tree" if tree_cost < 0.5 * exact_cost else "exact"
