@@ -34,10 +34,10 @@ def _rays(n):
 class RayTargets(NamedTuple):
     """Where visibility rays between texels and light-tree nodes end (tree order for VPLs)."""
 
-    texel_end: np.ndarray  # (N, 3) float64 local frame: each texel's ray end, lifted (Occluder.lifted)
+    texel_end: np.ndarray  # (N, 3) float32 local frame: each texel's ray end, lifted (Occluder.lifted)
     vpl_position: np.ndarray  # (K, 3) float64 world
     vpl_normal: np.ndarray  # (K, 3) float64 unit
-    vpl_end: np.ndarray  # (K, 3) float64 local frame: each VPL's ray end, lifted
+    vpl_end: np.ndarray  # (K, 3) float32 local frame: each VPL's ray end, lifted
     vpl_area: np.ndarray  # (K,) float64 patch area A, world units²
     representatives: np.ndarray  # (M, 2) int64 each node's brightest and central VPL
     extremes: np.ndarray  # (M, 6) int64 each node's VPLs farthest along -x +x -y +y -z +z
@@ -155,8 +155,9 @@ class Occluder:
         return share
 
     def lifted(self, position, normal, triangle) -> np.ndarray:
-        """(n, 3) ray ends at surface points in the local frame, lifted as `blocked` lifts them."""
-        out = np.empty((len(position), 3))
+        """(n, 3) float32 ray ends at surface points in the local frame, lifted as `blocked` lifts
+        them: float32, as Embree takes them (a 4096² lightmap's texel ends in half the memory)."""
+        out = np.empty((len(position), 3), dtype=np.float32)
         lift_points(np.ascontiguousarray(position, dtype=np.float64), np.ascontiguousarray(normal, dtype=np.float64),
                     np.asarray(triangle, dtype=np.int64), self._centroids, self.centre, self.size, RAY_OFFSET, out)
         return out

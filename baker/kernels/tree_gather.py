@@ -477,17 +477,19 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_cou
 
 @njit(parallel=True, cache=True)
 def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, visible, mixed_start,
-                 texel_masks, texel_square_error, mixed_kind, agreed_share, tile_error, out, bound, estimates):
+                 texel_masks, texel_square_error, mixed_kind, agreed_share, tile_error, out, bound, unoccluded,
+                 error_terms):
     """Evaluate the cuts tree_cut found for `group`: node k of tile g counts times visible[g, k]
     (the share of it the tile sees) for every texel, or, where that is -1, times each texel j's
     own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k),
     whose squared error is texel_square_error[row, j] in expectation (mixed_kind[row] 0: the
     texel's own rays to S quantiles of the node; 1: one ray; 2: one ray shared with other nodes).
 
-    estimates (N, 5) gets per texel, channels added: the unoccluded sum of the cut; the
-    expected visibility error of the nodes whose probes agreed, agreed_share[g] of each one's
-    unoccluded light (tile g's); and the mixed nodes' expected squared error, each one's light
-    squared times that of its share, of each kind."""
+    Per texel, channels added: unoccluded (N,) float64 gets the unoccluded sum of the cut;
+    error_terms (N, 4) (float32: estimates, summed in float64 here, stored rounded) the expected
+    visibility error of the nodes whose probes agreed, agreed_share[g] of each one's unoccluded
+    light (tile g's), and the mixed nodes' expected squared error, each one's light squared
+    times that of its share, of each kind."""
     tile_start = tiles.tile_start
     n = group.shape[0]
     max_count = _max_tile(tile_start)
@@ -515,8 +517,9 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
             first = tile_start[t]
             for j in range(tile_start[t + 1] - first):
                 i = tiles.texel_order[first + j]
-                for c in range(estimates.shape[1]):
-                    estimates[i, c] = acc[j, 3 + c]
+                unoccluded[i] = acc[j, 3]
+                for c in range(error_terms.shape[1]):
+                    error_terms[i, c] = acc[j, 4 + c]
 
 
 @njit(cache=True, error_model="numpy")
