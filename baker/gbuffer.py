@@ -25,7 +25,7 @@ class TexelGBuffer:
     height: int
     covered: np.ndarray  # (H, W) bool: the texel has a sample
     triangle: np.ndarray  # (H, W) int32 soup triangle of the sample, -1 where uncovered
-    texel_index: np.ndarray  # (N, 2) int64 (row, column) of each covered texel, row-major order
+    texel_index: np.ndarray  # (N, 2) int32 (row, column) of each covered texel, row-major order
     position: np.ndarray  # (N, 3) float64 world
     normal: np.ndarray  # (N, 3) float64 unit shading normal (interpolated)
     geometric_normal: np.ndarray  # (N, 3) float64 unit
@@ -91,7 +91,7 @@ def build_texel_gbuffer(soup: TriangleSoup, width: int, height: int) -> TexelGBu
         height=height,
         covered=covered,
         triangle=triangle,
-        texel_index=np.stack([rows, cols], axis=1),
+        texel_index=np.stack([rows.astype(np.int32), cols.astype(np.int32)], axis=1),
         position=surface.position,
         normal=surface.normal,
         geometric_normal=surface.geometric_normal,

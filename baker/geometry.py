@@ -184,8 +184,25 @@ class SurfacePoints:
     albedo: np.ndarray  # (N, 3) float64 linear RGB in [0, 1]
 
 
+# Points surface_at interpolates at once: its gathers of corners are (n, 3, 3) each, 72 bytes a
+# point, which for a 4096² lightmap's every texel at once would be a gigabyte.
+_SURFACE_CHUNK = 1 << 20
+
+
 def surface_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> SurfacePoints:
     """Attributes at points given by triangle index (N,) and barycentrics (N, 2) of corners 1, 2."""
+    if len(triangle) <= _SURFACE_CHUNK:
+        return _surface_at(soup, triangle, bary)
+    out = SurfacePoints(*(np.empty((len(triangle), 3)) for _ in range(4)))
+    for first in range(0, len(triangle), _SURFACE_CHUNK):
+        rows = slice(first, first + _SURFACE_CHUNK)
+        part = _surface_at(soup, triangle[rows], bary[rows])
+        for name in ("position", "normal", "geometric_normal", "albedo"):
+            getattr(out, name)[rows] = getattr(part, name)
+    return out
+
+
+def _surface_at(soup: TriangleSoup, triangle: np.ndarray, bary: np.ndarray) -> SurfacePoints:
     b = np.empty((len(triangle), 3))
     b[:, 1:] = bary
     b[:, 0] = 1.0 - bary[:, 0] - bary[:, 1]
