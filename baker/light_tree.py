@@ -35,8 +35,8 @@ from .kernels.tree_build import (
     level_slice,
     parent_level,
     sort_keys,
-    texel_keys,
 )
+from .kernels.texel_tiles import ordered_steps, texel_keys, tile_shapes, tile_starts
 
 # Measured on the Cornell box at 512² texels and 6 x 256² VPLs, tree at 1%: leaves of 4 x 4
 # pixels and tiles of 128 texels took 0.59 s against 1.36 s for 2 x 2 and 32, at the same
@@ -181,21 +181,6 @@ def build_light_tree(position, normal, weight, area, view, pixel, frame=None, le
 _FACINGS = 6  # +-x, +-y, +-z
 
 
-def _grouped(values, starts, ufunc):
-    """Reduce consecutive runs of rows of `values`, run i starting at starts[i] (none empty)."""
-    return ufunc.reduceat(np.asarray(values, dtype=np.float64), starts, axis=0)
-
-
-def _cone_of(weighted_sum, normal, groups, starts):
-    """Unit axis and half-angle of the cone holding each group's normals."""
-    length = np.linalg.norm(weighted_sum, axis=1, keepdims=True)
-    ok = length[:, 0] > 1e-12
-    axis = np.where(ok[:, None], weighted_sum / np.where(ok[:, None], length, 1.0), 0.0)
-    cos = np.clip(np.einsum("nc,nc->n", axis[groups], normal), -1.0, 1.0)
-    angle = _grouped(np.arccos(cos), starts, np.maximum)
-    return axis, np.where(ok, np.minimum(angle + _ANGLE_MARGIN, np.pi), np.pi)
-
-
 @dataclass(frozen=True)
 class TexelTiles:
     """Covered texels grouped into tiles; texel_order lists texels tile by tile."""
@@ -220,28 +205,23 @@ def build_texel_tiles(position: np.ndarray, normal: np.ndarray, instance: np.nda
     key = texel_keys(position, normal, offset, lo, extent, _FACINGS)
     order = np.argsort(key, kind="stable")
     key = key[order]
-    bucket, code = key >> 32, key & ((1 << 32) - 1)
     # A run of the Morton order can leap across the scene where texels are sparse (a tile
     # spanning half the ceiling cost as much as 1% of all tiles together): tiles also break at
     # the borders of octree cells about CELL_SPACINGS texel spacings wide (the spacing is the
     # median step between neighbours in that order).
-    step = np.linalg.norm(np.diff(position[order], axis=0), axis=1)
+    step = ordered_steps(position, order)
     spacing = float(np.median(step)) if len(step) else 0.0
+    del step
     level = int(np.clip(np.ceil(np.log2(max(CELL_SPACINGS * spacing * 1024 / extent, 1.0))), 0, 10))
-    cell = code >> (3 * level)
-    # A new tile every tile_texels texels, and wherever the normal bucket or the cell changes.
-    index = np.arange(len(order))
-    new_run = np.r_[True, (bucket[1:] != bucket[:-1]) | (cell[1:] != cell[:-1])]
-    run_start = np.maximum.accumulate(np.where(new_run, index, 0))
-    starts = np.flatnonzero((index - run_start) % tile_texels == 0)
+    # A new tile every tile_texels texels, and wherever the normal bucket or the cell changes:
+    # the key without its 3 level lowest Morton bits is the bucket and the cell at once.
+    key >>= 3 * level
+    starts = tile_starts(key, tile_texels)
+    del key
     tile_start = np.r_[starts, len(order)].astype(np.int64)
-    groups = np.repeat(np.arange(len(starts)), np.diff(tile_start))
-    p, n = position[order], normal[order]
-    box_min = _grouped(p, starts, np.minimum)
-    box_max = _grouped(p, starts, np.maximum)
-    centre = 0.5 * (box_min + box_max)
-    radius = _grouped(np.linalg.norm(p - centre[groups], axis=1), starts, np.maximum)
-    axis, angle = _cone_of(_grouped(n, starts, np.add), n, groups, starts)
-    thickness = _grouped(np.abs(np.einsum("nc,nc->n", p - centre[groups], axis[groups])), starts, np.maximum)
-    return TexelTiles(order, tile_start, centre, radius * (1 + 1e-9) + 1e-15, axis, angle,
-                      thickness * (1 + 1e-9) + 1e-12)
+    tiles = len(starts)
+    centre, radius, axis = np.empty((tiles, 3)), np.empty(tiles), np.empty((tiles, 3))
+    angle, thickness = np.empty(tiles), np.empty(tiles)
+    tile_shapes(position, normal, order, tile_start, centre, radius, axis, angle, thickness)
+    return TexelTiles(order, tile_start, centre, radius * (1 + 1e-9) + 1e-15, axis,
+                      np.minimum(angle + _ANGLE_MARGIN, np.pi), thickness * (1 + 1e-9) + 1e-12)

@@ -252,7 +252,7 @@ def _parent(i, s, e, child, targets, margin, same, level):
 
 
 @njit(cache=True, inline="always")
-def _facing(normal, i):
+def facing(normal, i):
     """Which of the six axis directions (0..5: -x +x -y +y -z +z) normal i is closest to."""
     axis = 0
     for c in range(1, 3):
@@ -267,9 +267,9 @@ def sort_keys(view, normal, pixel, leaf_pixels, facings, out):
     normal) above bit 40, and below it the Morton code of its leaf (pixel // leaf_pixels) in
     that tree's image."""
     for i in prange(view.shape[0]):
-        facing = _facing(normal, i)
+        towards = facing(normal, i)
         code = _spread_bits(np.int64(pixel[i, 0] // leaf_pixels)) | _spread_bits(np.int64(pixel[i, 1] // leaf_pixels)) << 1
-        out[i] = (np.int64(view[i]) * facings + facing) << 40 | code
+        out[i] = (np.int64(view[i]) * facings + towards) << 40 | code
 
 
 @njit(cache=True, inline="always")
@@ -281,20 +281,3 @@ def _spread_bits(x):
     x = (x | (x << 4)) & 0x0F0F0F0F0F0F0F0F
     x = (x | (x << 2)) & 0x3333333333333333
     return (x | (x << 1)) & 0x5555555555555555
-
-
-@njit(parallel=True, cache=True)
-def texel_keys(position, normal, bucket_offset, lo, extent, facings):
-    """Each texel's normal bucket (the axis direction nearest its normal, + bucket_offset:
-    facings x its instance) above bit 32, and below it the Morton code of its cell in a
-    1024³ cubic grid over the texels."""
-    out = np.empty(position.shape[0], np.int64)
-    for i in prange(position.shape[0]):
-        bucket = bucket_offset[i] + _facing(normal, i)
-        code = 0
-        for c in range(3):
-            cell = min(1023, max(0, int((position[i, c] - lo[c]) / extent * 1023)))
-            for bit in range(10):
-                code |= ((cell >> bit) & 1) << (3 * bit + c)
-        out[i] = np.int64(bucket) << 32 | code
-    return out
