@@ -12,8 +12,11 @@ from scipy import ndimage
 
 
 def dilate(image: np.ndarray, covered: np.ndarray) -> tuple[np.ndarray, int]:
-    """(H, W, C) image with uncovered texels set to their nearest covered texel; and their count."""
+    """The (H, W, C) image with its uncovered texels set to their nearest covered texel's value,
+    in place (a 4096² lightmap's copy would be 400 MB more); and how many were set."""
     if covered.all() or not covered.any():
-        return image.copy(), 0
-    _, (rows, cols) = ndimage.distance_transform_edt(~covered, return_indices=True)
-    return image[rows, cols], int((~covered).sum())
+        return image, 0
+    rows, cols = ndimage.distance_transform_edt(~covered, return_distances=False, return_indices=True)
+    empty = ~covered
+    image[empty] = image[rows[empty], cols[empty]]
+    return image, int(empty.sum())

@@ -39,16 +39,32 @@ _LARGEST = 2.0 ** 126  # A = 255 holds up to 2^127
 LIT_SHARE_OF_MEDIAN = 0.01
 
 
+# Rows encoded, decoded and compared at once: the float64 temporaries of a whole 4096² lightmap
+# would be gigabytes.
+_BAND_ROWS = 256
+
+
+def _bands(height: int) -> list[slice]:
+    return [slice(first, first + _BAND_ROWS) for first in range(0, height, _BAND_ROWS)]
+
+
 def encode_rgbe(image: np.ndarray) -> np.ndarray:
     """(H, W, 3) non-negative linear values to (H, W, 4) uint8 RGBE (the formula above)."""
-    image = np.asarray(image, dtype=np.float64)
+    image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"expected an (H, W, 3) image, got {image.shape}")
-    if not np.all(np.isfinite(image)) or image.min() < 0:
+    if not np.all(np.isfinite(image)) or image.min(initial=0.0) < 0:
         raise ExportError("the lightmap holds negative or non-finite values; RGBE cannot encode them")
+    if image.size and image.max() >= _LARGEST:
+        raise ExportError(f"a lightmap value of {float(image.max()):.3g} is beyond RGBE8's range (2^126)")
+    out = np.empty(image.shape[:2] + (4,), dtype=np.uint8)
+    for rows in _bands(image.shape[0]):
+        out[rows] = _encoded(image[rows].astype(np.float64))
+    return out
+
+
+def _encoded(image: np.ndarray) -> np.ndarray:
     largest = image.max(axis=2)
-    if largest.size and largest.max() >= _LARGEST:
-        raise ExportError(f"a lightmap value of {largest.max():.3g} is beyond RGBE8's range (2^126)")
     _, exponent = np.frexp(largest)
     mantissa = np.rint(image * np.ldexp(1.0, 8 - exponent)[..., None])
     carry = mantissa.max(axis=2) >= 256  # rounded up to the next power of two
@@ -97,21 +113,29 @@ def lit_texels(reference: np.ndarray, covered: np.ndarray) -> np.ndarray:
     return covered & (luminance > LIT_SHARE_OF_MEDIAN * float(np.median(values)))
 
 
-def relative_error(decoded: np.ndarray, reference: np.ndarray, covered: np.ndarray) -> dict:
-    """How far `decoded` (H, W, 3) is from `reference` over the lit texels (`lit_texels`).
+def relative_error(decoded: np.ndarray, reference: np.ndarray, covered: np.ndarray, decode=None) -> dict:
+    """How far `decoded` (H, W, 3) is from `reference` over the lit texels (`lit_texels`);
+    with `decode`, `decoded` is what it decodes (RGBE's (H, W, 4) bytes: decode_rgbe), band by band.
 
     A texel's relative error is |decoded - reference| / |reference|, Euclidean over RGB.
     Returns the relative RMSE over the lit texels, the largest, and the share above 1%.
     """
     lit = lit_texels(reference, covered)
-    ref = reference[..., :3][lit].astype(np.float64)
-    got = decoded[..., :3][lit].astype(np.float64)
-    if len(ref) == 0:
+    compared = int(lit.sum())
+    if compared == 0:
         return {"texels_compared": 0, "relative_rmse": 0.0, "max_relative": 0.0, "share_above_1pct": 0.0}
-    error = np.linalg.norm(got - ref, axis=1) / np.linalg.norm(ref, axis=1)
+    squares, largest, above = 0.0, 0.0, 0
+    for rows in _bands(lit.shape[0]):
+        band = decoded[rows] if decode is None else decode(decoded[rows])
+        ref = reference[rows][..., :3][lit[rows]].astype(np.float64)
+        got = band[..., :3][lit[rows]].astype(np.float64)
+        error = np.linalg.norm(got - ref, axis=1) / np.linalg.norm(ref, axis=1)
+        squares += float(np.sum(error**2))
+        largest = max(largest, float(error.max(initial=0.0)))
+        above += int((error > 0.01).sum())
     return {
-        "texels_compared": int(len(ref)),
-        "relative_rmse": float(np.sqrt(np.mean(error**2))),
-        "max_relative": float(error.max()),
-        "share_above_1pct": float(np.mean(error > 0.01)),
+        "texels_compared": compared,
+        "relative_rmse": float(np.sqrt(squares / compared)),
+        "max_relative": largest,
+        "share_above_1pct": above / compared,
     }

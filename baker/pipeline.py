@@ -316,9 +316,12 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
     total = direct + indirect
     if not np.all(np.isfinite(total)) or np.any(total < 0):
         raise BakeError(f"{scene.source.name}: the bake produced non-finite or negative irradiance")
-    stored = indirect if options.lightmap_content == "indirect" else total
+    image = texels.to_image(indirect if options.lightmap_content == "indirect" else total)
+    lit = bool(total.any())
+    back_total = total[prepared.back_direct[0]].sum(axis=1) if prepared.back_direct else None
+    del total  # the lightmap image holds it: at 4096² each per-texel copy is 300 MB
     with timer.stage("dilate"):
-        lightmap, dilated = _dilate_pages(texels.to_image(stored), texels.covered, prepared.atlas)
+        lightmap, dilated = _dilate_pages(image, texels.covered, prepared.atlas)
     if second is None:
         gather_info = {"skipped": "--bounces 1: no VPLs of the light images built, no second bounce"}
     else:
@@ -331,11 +334,11 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
     found = list(prepared.atlas.notes) + list(prepared.warnings)
     if prepared.back_direct:
         rows, back = prepared.back_direct
-        back_lit, report["double_sided"] = back_lit_warnings(scene, texels, rows, back, total[rows].sum(axis=1))
+        back_lit, report["double_sided"] = back_lit_warnings(scene, texels, rows, back, back_total)
         found += back_lit
     if bounces.info.get("capped"):
         found.append(warning("bounces_capped", bounces.info["stopped"]))
-    if not total.any():
+    if not lit:
         found.append(warning("lightmap_black", (
             f"no texel receives any light: {'its lights' if prepared.lights else 'its emitting surfaces'} reach no "
             "surface the lightmap holds; add lights with --lights FILE")))
@@ -348,16 +351,15 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
 
 
 def _dilate_pages(image: np.ndarray, covered: np.ndarray, atlas: Atlas) -> tuple[np.ndarray, int]:
-    """The canvas with every page dilated on its own (no texel takes a neighbouring page's
-    light), the gaps between pages left black; and how many texels were filled."""
+    """The canvas (in place) with every page dilated on its own (no texel takes a neighbouring
+    page's light), the gaps between pages left as they are (black); and how many texels were filled."""
     if not atlas.pages:
         return dilate(image, covered)
-    out, filled = np.zeros_like(image), 0
+    filled = 0
     for page in atlas.pages:
         rows = slice(page.row, page.row + page.height)
-        out[rows, :page.width], count = dilate(image[rows, :page.width], covered[rows, :page.width])
-        filled += count
-    return out, filled
+        filled += dilate(image[rows, :page.width], covered[rows, :page.width])[1]
+    return image, filled
 
 
 def page_images(result: BakeResult) -> list[tuple[AtlasPage, np.ndarray, np.ndarray]]:
@@ -481,12 +483,12 @@ def _baked_light(result: BakeResult, masters: list[str], pixel_format: str, cont
         canvas = baked_basecolor(texels, result.lightmap, exposure, emission)
         return BakedLight(pngs=tuple(png_bytes(page_of(canvas, page)) for page in pages), emission=emission,
                           **common)
-    stored = result.lightmap.astype(np.float16 if pixel_format == "half" else np.float32).astype(np.float64)
+    stored = result.lightmap.astype(np.float16 if pixel_format == "half" else np.float32)
     pngs = tuple(rgbe_png_bytes(page_of(stored, page)) for page in pages)
-    decoded = np.zeros_like(stored)
+    encoded = np.zeros(stored.shape[:2] + (4,), dtype=np.uint8)  # decoded band by band as it is compared
     for page, png in zip(pages, pngs):
-        decoded[page.row:page.row + page.height, :page.width] = decode_rgbe(read_png_rgba(png))
-    error = relative_error(decoded, stored, texels.covered)
+        encoded[page.row:page.row + page.height, :page.width] = read_png_rgba(png)
+    error = relative_error(encoded, stored, texels.covered, decode=decode_rgbe)
     return BakedLight(pngs=pngs, encoding_error=error, **common)
 
 
