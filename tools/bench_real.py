@@ -52,12 +52,13 @@ def rig(asset: Path, folder: Path) -> Path:
     return path
 
 
-def bake_one(asset: Path, folder: Path, extra: list[str]) -> dict:
-    """Bake `asset` in a process of its own: wall seconds, its peak RSS in MB, its report."""
+def bake_one(asset: Path, folder: Path, extra: list[str], lights: Path | None = None, mesh: bool = False) -> dict:
+    """Bake `asset` in a process of its own, lit by `lights` (a lights file; default: the rig),
+    writing the baked GLB too with `mesh`: wall seconds, its peak RSS in MB, its report."""
     out = folder / f"{asset.stem}.exr"
     report = folder / f"{asset.stem}.json"
-    command = [sys.executable, "-m", "baker", str(asset), "--out", str(out), "--no-mesh", "--quiet",
-               "--report", str(report), "--lights", str(rig(asset, folder)), *extra]
+    command = [sys.executable, "-m", "baker", str(asset), "--out", str(out), "--quiet", "--report", str(report),
+               "--lights", str(lights or rig(asset, folder)), *([] if mesh else ["--no-mesh"]), *extra]
     started = time.perf_counter()
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     _, status, usage = os.wait4(proc.pid, 0)
