@@ -29,7 +29,7 @@ class TexelGBuffer:
     position: np.ndarray  # (N, 3) float64 world
     normal: np.ndarray  # (N, 3) float64 unit shading normal (interpolated)
     geometric_normal: np.ndarray  # (N, 3) float64 unit
-    albedo: np.ndarray  # (N, 3) float64 linear RGB
+    albedo: np.ndarray  # (N, 3) float32 linear RGB (8-bit textures and factors need no more: 150 MB less at 4096²)
     instance: np.ndarray  # (N,) int32 the mesh instance each texel lies on
     centre_covered: int  # texels whose centre lies inside their triangle
     degenerate_uv_triangles: int  # triangles with zero area in the lightmap, not rasterized
@@ -40,8 +40,8 @@ class TexelGBuffer:
 
     @property
     def reflectance(self) -> np.ndarray:
-        """(N, 3) float64 the share of the light arriving at each texel that it reflects:
-        albedo x opacity (DESIGN.md, "Alpha")."""
+        """(N, 3) the share of the light arriving at each texel that it reflects: albedo x
+        opacity (DESIGN.md, "Alpha"); float32 as the albedo is where nothing is see-through."""
         return self.albedo if self.opacity is None else self.albedo * self.opacity[:, None]
 
     @property
@@ -95,7 +95,7 @@ def build_texel_gbuffer(soup: TriangleSoup, width: int, height: int) -> TexelGBu
         position=surface.position,
         normal=surface.normal,
         geometric_normal=surface.geometric_normal,
-        albedo=surface.albedo,
+        albedo=surface.albedo.astype(np.float32),
         instance=soup.instance[triangle[rows, cols]],
         centre_covered=int((dist2[rows, cols] == 0.0).sum()),
         degenerate_uv_triangles=int(degenerate),

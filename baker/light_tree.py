@@ -185,7 +185,7 @@ _FACINGS = 6  # +-x, +-y, +-z
 class TexelTiles:
     """Covered texels grouped into tiles; texel_order lists texels tile by tile."""
 
-    texel_order: np.ndarray  # (N,) int64 texel indices, tile by tile
+    texel_order: np.ndarray  # (N,) int32 texel indices, tile by tile
     tile_start: np.ndarray  # (T + 1,) int64 offsets into texel_order
     centre: np.ndarray  # (T, 3) bounding-sphere centres
     radius: np.ndarray  # (T,)
@@ -222,6 +222,7 @@ def build_texel_tiles(position: np.ndarray, normal: np.ndarray, instance: np.nda
     tiles = len(starts)
     centre, radius, axis = np.empty((tiles, 3)), np.empty(tiles), np.empty((tiles, 3))
     angle, thickness = np.empty(tiles), np.empty(tiles)
+    order = order.astype(np.int32)
     tile_shapes(position, normal, order, tile_start, centre, radius, axis, angle, thickness)
     return TexelTiles(order, tile_start, centre, radius * (1 + 1e-9) + 1e-15, axis,
                       np.minimum(angle + _ANGLE_MARGIN, np.pi), thickness * (1 + 1e-9) + 1e-12)

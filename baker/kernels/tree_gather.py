@@ -371,7 +371,7 @@ class TileArrays(NamedTuple):
 
     texel_position: np.ndarray  # (N, 3) float64
     texel_normal: np.ndarray  # (N, 3) float64 unit
-    texel_order: np.ndarray  # (N,) int64 texel indices, tile by tile
+    texel_order: np.ndarray  # (N,) int32 texel indices, tile by tile
     tile_start: np.ndarray  # (T + 1,) int64 offsets into texel_order
     centre: np.ndarray  # (T, 3) float64 bounding-sphere centre
     radius: np.ndarray  # (T,) float64
