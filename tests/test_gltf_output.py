@@ -54,6 +54,22 @@ def test_rgbe_keeps_the_relative_precision_over_any_range():
     assert encode_rgbe(edge)[0, 0].tolist() == [128, 128, 128, 129]
 
 
+def test_rgbe_encodes_and_measures_a_tall_lightmap_band_by_band_as_a_whole():
+    # Taller than the 256-row bands encode_rgbe and relative_error work in: the same bytes as
+    # encoding each row alone, and the same error as measured on the whole decoded image.
+    rng = np.random.default_rng(5)
+    image = np.exp(rng.uniform(-20, 20, (600, 9, 3)))
+    encoded = encode_rgbe(image)
+    np.testing.assert_array_equal(encoded, np.concatenate([encode_rgbe(image[r:r + 1]) for r in range(600)]))
+    covered = rng.random((600, 9)) < 0.7
+    whole = relative_error(decode_rgbe(encoded), image, covered)
+    banded = relative_error(encoded, image, covered, decode=decode_rgbe)
+    assert banded["texels_compared"] == whole["texels_compared"] > 0
+    assert banded["max_relative"] == whole["max_relative"] > 0
+    assert banded["share_above_1pct"] == whole["share_above_1pct"]
+    np.testing.assert_allclose(banded["relative_rmse"], whole["relative_rmse"], rtol=1e-12)
+
+
 def test_every_baked_material_reads_the_embedded_lightmap_on_texcoord_1(baked_assets):
     for asset in baked_assets:
         doc = read_gltf(asset.meshes["lightmap"])

@@ -81,6 +81,15 @@ def test_tiles_hold_every_texel_once_and_stay_small():
         assert np.diff(tiles.tile_start).max() <= tile_texels
         spacing = np.median(np.linalg.norm(np.diff(position[tiles.texel_order], axis=0), axis=1))
         assert tiles.radius.max() <= CELL_SPACINGS * np.sqrt(3) * spacing
+        # Each tile's sphere, normal cone and slab hold every texel of it (the traversal's bounds rest on them).
+        tile = np.repeat(np.arange(len(tiles.radius)), np.diff(tiles.tile_start))
+        p, n = position[tiles.texel_order], result.texels.normal[tiles.texel_order]
+        offset = p - tiles.centre[tile]
+        assert np.all(np.linalg.norm(offset, axis=1) <= tiles.radius[tile])
+        cos = np.clip(np.einsum("nc,nc->n", n, tiles.cone_axis[tile]), -1, 1)
+        assert np.all(np.arccos(cos) <= tiles.cone_angle[tile])
+        assert np.all(np.abs(np.einsum("nc,nc->n", offset, tiles.cone_axis[tile])) <= tiles.thickness[tile])
+        assert np.all(tiles.cone_angle < np.pi)  # the box's faces: no tile's normals cancel
 
 
 @pytest.mark.parametrize(("leaf_pixels", "tile_texels"), [(1, 7), (8, 300)])
