@@ -53,10 +53,11 @@ def encode_rgbe(image: np.ndarray) -> np.ndarray:
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"expected an (H, W, 3) image, got {image.shape}")
-    if not np.all(np.isfinite(image)) or image.min(initial=0.0) < 0:
+    if not np.all(np.isfinite(image)) or float(image.min(initial=0.0)) < 0:
         raise ExportError("the lightmap holds negative or non-finite values; RGBE cannot encode them")
-    if image.size and image.max() >= _LARGEST:
-        raise ExportError(f"a lightmap value of {float(image.max()):.3g} is beyond RGBE8's range (2^126)")
+    largest = float(image.max(initial=0.0))  # a Python float: 2^126 is beyond a half float's range
+    if largest >= _LARGEST:
+        raise ExportError(f"a lightmap value of {largest:.3g} is beyond RGBE8's range (2^126)")
     out = np.empty(image.shape[:2] + (4,), dtype=np.uint8)
     for rows in _bands(image.shape[0]):
         out[rows] = _encoded(image[rows].astype(np.float64))
