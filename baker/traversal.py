@@ -144,7 +144,6 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
         visibility_error *= VISIBILITY_Z
         visibility_error += factors["agreed_factor"] * error_terms[:, 0]
         visibility_error *= scale
-        del error_terms
     bound *= scale
     sums = TreeSums(light, bound, unoccluded, visibility_error)
     texel_count = int(np.diff(tile_start).sum())
