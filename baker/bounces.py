@@ -163,9 +163,10 @@ def _total(texels: TexelGBuffer, gathered) -> SecondBounce:
     floor = sum(own.info.get("tolerance_floor_irradiance", 0.0) for _, own, _ in gathered)
     rays = any(own.info.get("visibility", {}).get("mode") == "embree" for _, own, _ in gathered)
     info = {"tolerance_floor_irradiance": floor, "visibility": {"mode": "embree" if rays else "none"}}
-    if len(gathered) == 1 and not (gathered[0][2][0].any() or gathered[0][2][1].any()):
-        own = gathered[0][1]
-        return SecondBounce(own.irradiance, own.bound, own.unoccluded, own.visibility_error, info)
+    if len(gathered) == 1:
+        _, own, (carried_bound, carried_estimate, _) = gathered[0]
+        if not (carried_bound.any() or carried_estimate.any()):
+            return SecondBounce(own.irradiance, own.bound, own.unoccluded, own.visibility_error, info)
     n = texels.count
     irradiance, bound, unoccluded, estimate = np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n)
     for _, own, (carried_bound, carried_estimate, _) in gathered:

@@ -16,7 +16,7 @@ def dilate(image: np.ndarray, covered: np.ndarray) -> tuple[np.ndarray, int]:
     in place (a 4096² lightmap's copy would be 400 MB more); and how many were set."""
     if covered.all() or not covered.any():
         return image, 0
-    rows, cols = ndimage.distance_transform_edt(~covered, return_distances=False, return_indices=True)
     empty = ~covered
+    rows, cols = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
     image[empty] = image[rows[empty], cols[empty]]
     return image, int(empty.sum())

@@ -299,23 +299,22 @@ def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart]) -> SecondBo
     """The SecondBounce of the parts evaluated (all of the plan's). One part of every texel in
     order (an evaluation here) hands over its arrays as they are, uncopied."""
     count = plan.texels.count
-    whole = len(parts) == 1 and np.array_equal(parts[0].texel, np.arange(count))
-    if whole:
+    if len(parts) == 1 and np.array_equal(parts[0].texel, np.arange(count)):
         out, error_bound = parts[0].light, parts[0].bound
         unoccluded, visibility_error = parts[0].unoccluded, parts[0].visibility_error
     else:
         out = np.zeros((count, 3))
         error_bound, unoccluded, visibility_error = np.zeros(count), np.zeros(count), np.zeros(count)
+        for part in parts:
+            out[part.texel] = part.light
+            error_bound[part.texel] = part.bound
+            unoccluded[part.texel] = part.unoccluded
+            visibility_error[part.texel] = part.visibility_error
     info = dict(plan.info)
     if "visibility" in info:
         info["visibility"] = dict(info["visibility"])
     calibrations = []
     for part in parts:
-        if not whole:
-            out[part.texel] = part.light
-            error_bound[part.texel] = part.bound
-            unoccluded[part.texel] = part.unoccluded
-            visibility_error[part.texel] = part.visibility_error
         for key, value in part.stats.items():
             if key == "visibility":
                 for name, number in value.items():
