@@ -85,6 +85,15 @@ def bake_one(asset: Path, folder: Path, extra: list[str], lights: Path | None = 
     return result
 
 
+def warm_up(folder: Path) -> None:
+    """A small bake that fills numba's cache, so that no timed bake pays for compiling."""
+    bake_one(ROOT / "assets" / "cornell_box.glb", folder, ["--resolution", "64", "--light-resolution", "64"])
+
+
+def percent(value) -> str:
+    return "-" if value is None else f"{value:.2%}"
+
+
 def table(rows: list[dict]) -> str:
     head = ("| asset | triangles | texels | VPLs | method | visibility | rays | indirect s | total s | peak MB "
             "| approx. RMSE | visibility est. | within targets |\n|---|---:|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---|")
@@ -94,10 +103,9 @@ def table(rows: list[dict]) -> str:
             lines.append(f"| {r['asset']} | | | | | | | | {r['seconds']} | {r['peak_mb']} | | | failed: {r['error']} |")
             continue
         ok = r["seconds"] <= TARGET_SECONDS and r["peak_mb"] <= TARGET_MB
-        fmt = lambda v: "-" if v is None else f"{v:.2%}"
         lines.append(f"| {r['asset']} | {r['triangles']} | {r['texels']} | {r['vpls']} | {r['method']} | "
                      f"{r['visibility']} | {r['rays']:.3g} | {r['indirect_s']:.2f} | {r['seconds']:.2f} | "
-                     f"{r['peak_mb']:.0f} | {fmt(r['approx_rmse'])} | {fmt(r['visibility_mean'])} | "
+                     f"{r['peak_mb']:.0f} | {percent(r['approx_rmse'])} | {percent(r['visibility_mean'])} | "
                      f"{'yes' if ok else 'NO'} |")
     return "\n".join(lines)
 
@@ -113,7 +121,7 @@ def main() -> None:
     assets = [a for a in real_assets(args.assets) if not args.only or a.stem in args.only]
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
-        bake_one(ROOT / "assets" / "cornell_box.glb", folder, ["--resolution", "64", "--light-resolution", "64"])
+        warm_up(folder)
         rows = []
         for asset in assets:
             rows.append(bake_one(asset, folder, extra))

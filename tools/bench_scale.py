@@ -20,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_real import REAL, ROOT, bake_one  # noqa: E402
+from bench_real import REAL, bake_one, percent, warm_up  # noqa: E402
 
 ROOM = REAL / "godot_occlusion_room" / "room.glb"
 # A ceiling light over the middle of the room and a lamp in one corner (the room's own units, metres).
@@ -39,7 +39,7 @@ def main() -> None:
         folder = Path(folder)
         lights = folder / "room.lights.json"
         lights.write_text(json.dumps(LIGHTS))
-        bake_one(ROOT / "assets" / "cornell_box.glb", folder, ["--resolution", "64", "--light-resolution", "64"])
+        warm_up(folder)
         rows = [(size, bake_one(ROOM, folder, ["--resolution", str(size), *extra], lights, mesh=True))
                 for size in args.resolutions]
     print(f"load average at the end: {os.getloadavg()[0]:.1f} (2 cores); bake options: "
@@ -54,9 +54,8 @@ def main() -> None:
             print(f"| {size}² | | | | {r['seconds']} | {r['peak_mb']:.0f} | | | failed: {r['error']} |")
             continue
         met = (seconds is None or r["seconds"] <= seconds) and (mib is None or r["peak_mb"] <= mib)
-        fmt = lambda v: "-" if v is None else f"{v:.2%}"
         print(f"| {size}² | {r['texels']} | {r['rays']:.3g} | {r['indirect_s']:.1f} | {r['seconds']:.1f} | "
-              f"{r['peak_mb']:.0f} | {fmt(r['approx_rmse'])} | {fmt(r['visibility_mean'])} | "
+              f"{r['peak_mb']:.0f} | {percent(r['approx_rmse'])} | {percent(r['visibility_mean'])} | "
               f"{target}: {'met' if met else 'NOT met'} |")
 
 
