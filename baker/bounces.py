@@ -245,8 +245,10 @@ def error_report(second: SecondBounce) -> dict:
     certified = {
         "covers": "the tree gather's approximation of the unoccluded light of its VPLs (no visibility): the sum "
                   "of the intervals of every node it approximated, in exact arithmetic (the float32 evaluation adds "
-                  "its rounding, measured under 1e-5 of a texel's value); a worst case: "
-                  "approximation_measured is the error itself on a sample of texels",
+                  "its rounding, measured under 1e-5 of a texel's value); a worst case for every gathered texel "
+                  "(texels interpolated from their neighbours, second_bounce.receivers, carry their neighbours' "
+                  "mean, not a bound of the interpolation): approximation_measured is the error itself on a "
+                  "sample of texels, interpolated ones among them",
         "relative_to": "each texel's unoccluded light of the gather",
         **_spread(relative, ("mean", "p95", "max")),
         "texels_with_approximation": int((bound > 0).sum()),

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,8 +32,9 @@ from .kernels.falloff import SEED
 from .kernels.gather import BLOCK, gather_naive, gather_physical, gather_seed
 from .kernels.tree_build import VplArrays
 from .light_gbuffer import LightGBuffers
-from .light_tree import LEAF_PIXELS, TILE_TEXELS, build_light_tree, build_texel_tiles
+from .light_tree import LEAF_PIXELS, TILE_TEXELS, TexelTiles, build_light_tree, build_texel_tiles
 from .options import BakeOptions
+from .receivers import checked_texels, grid_steps, interpolate, interpolation_error, receiver_level
 from .sky_vpls import CELL_PIXELS, merge_sky_vpls, sky_vpl_mask
 from .traversal import TreeSums, choose_method, traverse
 from .visibility import decide_indirect_visibility
@@ -74,9 +76,13 @@ def gather_light(texels: TexelGBuffer, vpls: "VplSet", options: BakeOptions, bou
 
 
 def evaluated(plan: "IndirectPlan", occluder=None, progress=None) -> SecondBounce:
-    """A plan evaluated in one part, here, with its approximation measured."""
-    second = assemble_indirect(plan, [evaluate_indirect(plan, occluder=occluder, progress=progress)])
-    return with_measured_approximation(plan, second)
+    """A plan evaluated here, round by round (one part each), with its approximation measured."""
+    sums = gather_sums(plan) if plan.levels else None
+    for number in range(gather_rounds(plan.options) if plan.levels else 1):
+        if number:
+            plan = next_round(plan, sums, parts)
+        parts = [evaluate_indirect(plan, occluder=occluder, progress=progress, into=sums)]
+    return with_measured_approximation(plan, assemble_indirect(plan, parts, sums))
 
 
 @dataclass(frozen=True)
@@ -99,15 +105,44 @@ class IndirectPlan:
     occluder: object = None  # with rays: the visibility.Occluder (pickled, its triangles), and the soup
     vpl_triangle: np.ndarray | None = None  # triangle of every tree VPL, in tree order
     naive: tuple = ()  # naive: (light G-buffers, every VPL's weight)
+    levels: tuple[int, ...] = ()  # sparse receivers' grid steps, base first (receivers.py); (): every texel at once
+    round: int = 0  # the round whose texels `tiles` hold: a grid's, then the check of the interpolated texels
+    receivers: np.ndarray | None = None  # (n,) int64 rows the round gathers (None: every texel)
+
+
+class GatherSums(NamedTuple):
+    """Every texel's sums across the rounds of a sparse gather (SecondBounce's arrays), and which
+    texels were interpolated."""
+
+    light: np.ndarray  # (N, 3) float64
+    bound: np.ndarray  # (N,) float64
+    unoccluded: np.ndarray  # (N,) float64
+    visibility_error: np.ndarray  # (N,) float64
+    interpolated: np.ndarray  # (N,) bool
+
+
+def gather_rounds(options: BakeOptions) -> int:
+    """How many rounds a gather's evaluation takes: every texel at once, or with
+    --sparse-levels L the base and L grids, the check of the interpolated texels, and every
+    texel gathered again where the check measured more than --tolerance (a plan that gathers
+    every texel all the same, the exact sum, has nothing to do after its first)."""
+    return options.sparse_levels + 3 if options.sparse_levels else 1
+
+
+def gather_sums(plan: "IndirectPlan") -> GatherSums:
+    """Zero sums for every texel of the plan, for its rounds to fill."""
+    n = plan.texels.count
+    return GatherSums(np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool))
 
 
 @dataclass(frozen=True)
 class IndirectPart:
     """A part of the second bounce evaluated: texels (n,) int64 rows of the texel G-buffer,
     their irradiance (n, 3), error bounds (n,), unoccluded sums (n,) and estimated visibility
-    errors (n,) (SecondBounce's fields), the evaluation's counts."""
+    errors (n,) (SecondBounce's fields), the evaluation's counts. texel None: a round
+    evaluated in place, into every texel's sums (GatherSums), which the arrays are."""
 
-    texel: np.ndarray
+    texel: np.ndarray | None
     light: np.ndarray
     bound: np.ndarray
     unoccluded: np.ndarray
@@ -226,19 +261,33 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
     if use_rays and method == "auto":
         method = "tree"
         info["auto"] = {"chosen": "tree", "why": "visibility casts its rays along the tree's cut"}
-    tree = tiles = texel_position = None
+    tree = tiles = texel_position = receivers = None
+    levels = ()
     if method in ("intensity", "distance", "tree", "auto"):
         texel_position = frame.to_local(texels.position)
         leaf_pixels = options.leaf_pixels or LEAF_PIXELS
         tree = build_light_tree(position, normal, weight, vpls.area, vpls.view, vpls.pixel, frame, leaf_pixels,
                                 ray_targets=use_rays)
-        tile_texels = options.tile_texels or TILE_TEXELS
-        tiles = build_texel_tiles(texel_position, texels.normal, texels.instance, tile_texels)
-        info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1,
-                        "leaf_pixels": leaf_pixels, "tiles": int(len(tiles.radius)), "tile_texels": tile_texels}
+        # Sparse receivers approximate, as the tree does: the lossless methods gather every texel.
+        levels = grid_steps(options.sparse_levels) if method in ("tree", "auto") else ()
+        receivers = receiver_level(texels, levels[0], levels[0]).texel if levels else None
+        tiles = _tiles(texels, texel_position, receivers, options)
+        info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1, "leaf_pixels": leaf_pixels,
+                        "tiles": int(len(tiles.radius)), "tile_texels": options.tile_texels or TILE_TEXELS}
     if method == "auto":
         method, info["auto"] = choose_method(texels, texel_position, tree, tiles, frame, options, len(vpls))
     info["method"] = method
+    if method != "tree":
+        levels, receivers = (), None
+        tiles = tiles if tiles is None or len(tiles.texel_order) == texels.count else _tiles(
+            texels, texel_position, None, options)
+    if levels:
+        info["receivers"] = {"sparse_levels": options.sparse_levels, "base_step": levels[0],
+                             "interpolation_threshold": options.interpolation_threshold, "gathered": len(receivers),
+                             "interpolated": 0, "per_grid": [{"step": levels[0], "texels": len(receivers),
+                                                             "gathered": len(receivers)}]}
+    elif options.sparse_levels:
+        info["receivers"] = {"sparse_levels": 0, "why": f"{method} gathers every texel"}
     if use_rays:  # the rays that decided; evaluation adds its own
         info["visibility"]["rays"] = occluder.rays - rays_before
         info["visibility"]["ray_seconds"] = round(occluder.seconds - seconds_before, 4)
@@ -250,28 +299,104 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
         return IndirectPlan(method, options, frame, texels, info, vpls=VplArrays(position, normal, weight, vpls.area))
     return IndirectPlan(method, options, frame, texels, info, tree=tree, tiles=tiles, texel_position=texel_position,
                         occluder=occluder if use_rays else None,
-                        vpl_triangle=vpl_triangle[tree.order] if use_rays else None)
+                        vpl_triangle=vpl_triangle[tree.order] if use_rays else None, levels=levels,
+                        receivers=receivers)
+
+
+def _tiles(texels: TexelGBuffer, texel_position: np.ndarray, rows: np.ndarray | None, options: BakeOptions):
+    """The texel tiles of texels `rows` (None: every texel), their order in rows of the G-buffer."""
+    tile_texels = options.tile_texels or TILE_TEXELS
+    if rows is None:
+        return build_texel_tiles(texel_position, texels.normal, texels.instance, tile_texels)
+    if not len(rows):
+        return TexelTiles(np.zeros(0, np.int32), np.zeros(1, np.int64), np.zeros((0, 3)), np.zeros(0),
+                          np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    tiles = build_texel_tiles(texel_position[rows], texels.normal[rows], texels.instance[rows], tile_texels)
+    return dataclasses.replace(tiles, texel_order=rows[tiles.texel_order].astype(np.int32))
+
+
+def next_round(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"]) -> IndirectPlan:
+    """The plan of the round after `plan`'s, whose `parts` are put into `sums` (in place): the
+    next grid's texels interpolated where they can be, the rest to gather; after the last
+    grid, blocks of texels around interpolated ones to gather again (receivers.checked_texels);
+    then, from what those measured, every texel again where the interpolation erred by more
+    than --tolerance (relative RMSE), else nothing; after that (or for a plan that gathered
+    every texel in its first round), nothing."""
+    info = _merged_info(plan, parts)
+    number = plan.round + 1
+    rows = np.zeros(0, dtype=np.int64)
+    if plan.levels and number == len(plan.levels) + 1:  # parts: the check's, gathered apart
+        measured = _interpolation_measured(sums, parts, info.get("tolerance_floor_irradiance", 0.0))
+        receivers = dict(info["receivers"], interpolation_measured=measured)
+        if measured.get("rmse_relative", 0.0) > plan.options.tolerance:
+            rows = np.arange(plan.texels.count, dtype=np.int64)
+            sums.interpolated[:] = False
+            receivers.update(gathered=plan.texels.count, interpolated=0, fallback=(
+                f"the interpolation erred by {measured['rmse_relative']:.2%} (relative RMSE) on the texels "
+                f"checked, above --tolerance {plan.options.tolerance:g}: every texel gathered"))
+        info["receivers"] = receivers
+    else:
+        _scatter(sums, parts)
+    if number < len(plan.levels):
+        level = receiver_level(plan.texels, plan.levels[0], plan.levels[number])
+        done = interpolate(level, sums.light, sums.bound, sums.unoccluded, sums.visibility_error,
+                           plan.options.interpolation_threshold, info.get("tolerance_floor_irradiance", 0.0))
+        sums.interpolated[level.texel[done]] = True
+        rows = level.texel[~done]
+        receivers = dict(info["receivers"])
+        receivers.update(gathered=receivers["gathered"] + len(rows), interpolated=receivers["interpolated"]
+                         + int(done.sum()), per_grid=receivers["per_grid"] + [
+                             {"step": level.step, "texels": len(level.texel), "gathered": len(rows)}])
+        info["receivers"] = receivers
+    elif plan.levels and number == len(plan.levels):
+        rows = checked_texels(plan.texels, sums.interpolated)
+    tiles = _tiles(plan.texels, plan.texel_position, rows, plan.options) if plan.tiles is not None else None
+    return dataclasses.replace(plan, round=number, tiles=tiles, receivers=rows, info=info)
+
+
+def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor: float) -> dict:
+    """The interpolated texels' light against the same texels gathered in the check's `parts`."""
+    checked = [part for part in parts if part.texel is not None and len(part.texel)]
+    rows = np.concatenate([part.texel for part in checked]) if checked else np.zeros(0, np.int64)
+    gathered = np.concatenate([part.light.sum(axis=1) for part in checked]) if checked else np.zeros(0)
+    was = sums.interpolated[rows]
+    return interpolation_error(sums.light[rows[was]].sum(axis=1), gathered[was], floor)
+
+
+def _scatter(sums: GatherSums, parts: list["IndirectPart"]) -> None:
+    """Put parts evaluated apart (not in place) into every texel's sums."""
+    for part in parts:
+        if part.texel is None:
+            continue
+        sums.light[part.texel] = part.light
+        sums.bound[part.texel] = part.bound
+        sums.unoccluded[part.texel] = part.unoccluded
+        sums.visibility_error[part.texel] = part.visibility_error
 
 
 def indirect_parts(plan: IndirectPlan, count: int) -> list[np.ndarray]:
-    """At most `count` disjoint parts of the plan's work, together all of it: texel tiles
+    """At most `count` disjoint parts of the plan's round, together all of it: texel tiles
     (tree methods; dealt round-robin, so each part has tiles from everywhere and about the
     same cost) or runs of texels (exact, naive)."""
     if plan.tiles is not None:
         tiles = len(plan.tiles.radius)
         return [np.arange(first, tiles, count, dtype=np.int64) for first in range(min(count, tiles))]
-    edges = np.linspace(0, plan.texels.count, min(count, plan.texels.count) + 1).astype(np.int64)
+    texels = plan.texels.count if plan.receivers is None else len(plan.receivers)
+    edges = np.linspace(0, texels, min(count, texels) + 1).astype(np.int64)
     return [np.arange(a, b, dtype=np.int64) for a, b in zip(edges[:-1], edges[1:])]
 
 
-def evaluate_indirect(plan: IndirectPlan, part: np.ndarray | None = None, occluder=None,
-                      progress=None) -> IndirectPart:
-    """Evaluate the plan over one of `indirect_parts` (None: all of it); rays go through
-    `occluder`, or the plan's (its copy where the plan was sent to another process)."""
+def evaluate_indirect(plan: IndirectPlan, part: np.ndarray | None = None, occluder=None, progress=None,
+                      into: GatherSums | None = None) -> IndirectPart:
+    """Evaluate the plan's round over one of `indirect_parts` (None: all of it); rays go through
+    `occluder`, or the plan's (its copy where the plan was sent to another process). With
+    `into` (every texel's sums), a whole round of grid texels is written there in place (the
+    part says so: texel None)."""
     texels, options, frame = plan.texels, plan.options, plan.frame
-    every = np.arange(texels.count, dtype=np.int64)
+    if plan.receivers is not None and not len(plan.receivers):
+        return IndirectPart(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros(0), {})
     if plan.method in ("", "naive", "exact"):
-        texel = every if part is None else part
+        texel = np.arange(texels.count, dtype=np.int64) if part is None else part
         out = np.zeros((len(texel), 3))
         if plan.method == "naive":
             light_gbuffers, all_weight = plan.naive
@@ -282,34 +407,49 @@ def evaluate_indirect(plan: IndirectPlan, part: np.ndarray | None = None, occlud
     occluder = (occluder or plan.occluder) if plan.occluder is not None else None
     rays_before = occluder.rays if occluder is not None else 0
     seconds_before = occluder.seconds if occluder is not None else 0.0
+    in_place = into is not None and part is None and plan.round != len(plan.levels)  # the check: apart
     sums, stats = traverse(texels, plan.texel_position, plan.tree, plan.tiles, frame, options, plan.method,
-                           tile_subset=part, occluder=occluder, vpl_triangle=plan.vpl_triangle)
+                           tile_subset=part, occluder=occluder, vpl_triangle=plan.vpl_triangle,
+                           into=into if in_place else None)
     if occluder is not None:
         stats["visibility"] = dict(stats.get("visibility", {}), rays=occluder.rays - rays_before,
                                    ray_seconds=round(occluder.seconds - seconds_before, 4))
-    texel = every
-    if part is not None:
+    if in_place:
+        return IndirectPart(None, into.light, into.bound, into.unoccluded, into.visibility_error, stats)
+    texel = np.arange(texels.count, dtype=np.int64)
+    if part is not None or plan.receivers is not None:
         tiles = plan.tiles
-        texel = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]] for t in part])
+        chosen = range(len(tiles.radius)) if part is None else part
+        texel = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]]
+                                for t in chosen]).astype(np.int64)
         sums = TreeSums(*(values[texel] for values in sums))
     return IndirectPart(texel, sums.light, sums.bound, sums.unoccluded, sums.visibility_error, stats)
 
 
-def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart]) -> SecondBounce:
-    """The SecondBounce of the parts evaluated (all of the plan's). One part of every texel in
-    order (an evaluation here) hands over its arrays as they are, uncopied."""
+def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart], sums: GatherSums | None = None) -> SecondBounce:
+    """The SecondBounce of the plan's last round, evaluated in `parts`, and of the rounds
+    before it, whose `sums` next_round filled (None: the plan gathered every texel in one
+    round). One part of every texel in order (an evaluation here) hands over its arrays as
+    they are, uncopied; so do the sums."""
     count = plan.texels.count
-    if len(parts) == 1 and np.array_equal(parts[0].texel, np.arange(count)):
+    info = _merged_info(plan, parts)
+    if sums is not None:
+        _scatter(sums, parts)
+        out, error_bound, unoccluded, visibility_error = sums.light, sums.bound, sums.unoccluded, sums.visibility_error
+    elif len(parts) == 1 and parts[0].texel is not None and np.array_equal(parts[0].texel, np.arange(count)):
         out, error_bound = parts[0].light, parts[0].bound
         unoccluded, visibility_error = parts[0].unoccluded, parts[0].visibility_error
     else:
         out = np.zeros((count, 3))
         error_bound, unoccluded, visibility_error = np.zeros(count), np.zeros(count), np.zeros(count)
-        for part in parts:
-            out[part.texel] = part.light
-            error_bound[part.texel] = part.bound
-            unoccluded[part.texel] = part.unoccluded
-            visibility_error[part.texel] = part.visibility_error
+        _scatter(GatherSums(out, error_bound, unoccluded, visibility_error, None), parts)
+    if not np.all(np.isfinite(out)):
+        raise FloatingPointError("the gather produced NaN or Inf")  # a bug, never an input
+    return SecondBounce(out, error_bound, unoccluded, visibility_error, info)
+
+
+def _merged_info(plan: IndirectPlan, parts: list[IndirectPart]) -> dict:
+    """The plan's report entry with its parts' counts added."""
     info = dict(plan.info)
     if "visibility" in info:
         info["visibility"] = dict(info["visibility"])
@@ -325,12 +465,12 @@ def assemble_indirect(plan: IndirectPlan, parts: list[IndirectPart]) -> SecondBo
             else:
                 info[key] = _added(key, info.get(key), value)
     if calibrations:
+        before = info["visibility"].get("estimate_calibration")  # an earlier round's
+        calibrations = ([] if before is None else [before] if isinstance(before, dict) else list(before)) + calibrations
         info["visibility"]["estimate_calibration"] = calibrations[0] if len(calibrations) == 1 else calibrations
     if "ray_seconds" in info.get("visibility", {}):
         info["visibility"]["ray_seconds"] = round(info["visibility"]["ray_seconds"], 4)
-    if not np.all(np.isfinite(out)):
-        raise FloatingPointError("the gather produced NaN or Inf")  # a bug, never an input
-    return SecondBounce(out, error_bound, unoccluded, visibility_error, info)
+    return info
 
 
 # Texels on which a tree gather's approximation is measured against the exact sum.

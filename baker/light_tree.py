@@ -100,6 +100,17 @@ class LightTree:
     def weight(self) -> np.ndarray:
         return self.source.weight[self.order]
 
+    @cached_property
+    def parent(self) -> np.ndarray:
+        """(M,) int64 each node's parent, -1 for a root."""
+        parent = np.full(len(self.vpl_start), -1, dtype=np.int64)
+        nodes = np.flatnonzero(self.child_count > 0)
+        count = self.child_count[nodes].astype(np.int64)
+        first = np.repeat(np.cumsum(count) - count, count)
+        children = np.repeat(self.child_start[nodes].astype(np.int64), count) + np.arange(int(count.sum())) - first
+        parent[children] = np.repeat(nodes, count)
+        return parent
+
     def quantile_vpls(self, samples: int, offset: float = 0.5) -> np.ndarray:
         """(M, samples) int64: each node's VPLs at the weight quantiles (s + offset) / samples
         of its own range (a node's VPLs are contiguous in tree order). Kept once made: the

@@ -29,8 +29,8 @@ from .errors import BakeError, BakeWarning, ExportError, OptionsError, SceneErro
 from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
                      write_preview_png, write_report)
 from .bounces import BounceLight, emitted_light, error_report, run_bounces
-from .gather import (IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light, plan_indirect,
-                     with_measured_approximation)
+from .gather import (GatherSums, IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light,
+                     plan_indirect, with_measured_approximation)
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
 from .geometry import build_soup
 from .gltf_export import CONTENTS, BakedLight, baked_gltf
@@ -181,15 +181,20 @@ def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_
     return dataclasses.replace(prepared, plan=plan, timings=dict(timer.timings))
 
 
-def finish_bake(prepared: PreparedBake, parts: list[IndirectPart], seconds: float = 0.0) -> BakeResult:
+def finish_bake(prepared: PreparedBake, parts: list[IndirectPart], seconds: float = 0.0,
+                plan: IndirectPlan | None = None, sums: GatherSums | None = None,
+                parts_count: int | None = None) -> BakeResult:
     """The BakeResult of a prepared bake whose plan was evaluated in `parts` (all of them;
-    gather.indirect_parts), which took `seconds` (added to the indirect stage's time)."""
+    gather.indirect_parts), which took `seconds` (added to the indirect stage's time). A
+    gather in rounds (gather.next_round) gives its last round's plan and parts, the sums of
+    the rounds before it and the most parts a round had (parts_count)."""
     timer = _Timer(None)
     timer.timings.update(prepared.timings)
     second = None
     if prepared.plan is not None:
-        second = with_measured_approximation(prepared.plan, assemble_indirect(prepared.plan, parts))
-        second.info["evaluated_in_parts"] = len(parts)
+        plan = plan or prepared.plan
+        second = with_measured_approximation(plan, assemble_indirect(plan, parts, sums))
+        second.info["evaluated_in_parts"] = len(parts) if parts_count is None else parts_count
         timer.timings["indirect"] = round(timer.timings["indirect"] + seconds, 4)
     return _finished(prepared, second, timer, prepared.occluder, prepared.occluder_missing)
 

@@ -98,12 +98,14 @@ class TreeSums(NamedTuple):
 
 
 def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=None, occluder=None,
-             vpl_triangle=None) -> tuple[TreeSums, dict]:
+             vpl_triangle=None, into: TreeSums | None = None) -> tuple[TreeSums, dict]:
     """Run the tree gather over all tiles (or `tile_subset`): its sums (TreeSums) and counts;
     position: the texels' in the frame's coordinates. With an occluder, nodes blocked from a
     tile are left out (see the module); vpl_triangle (K,) gives the soup triangle of every
     tree VPL, for the rays' ends. The kernels fill the sums in place, texel by texel, and they
-    are scaled in place: a 4096² lightmap holds each per-texel array once."""
+    are scaled in place: a 4096² lightmap holds each per-texel array once. `into`, where given,
+    holds the sums of every texel already, and only the tiles' texels are written (a round of
+    sparse receivers, receivers.py)."""
     tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
     seed = float(options.exp) if options.falloff == "seed" else 0.0
     tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
@@ -118,7 +120,8 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
         order = tiles.texel_order
     n = len(position)
     stats = np.zeros((len(radius), 5), dtype=np.int64)
-    light, bound = np.zeros((n, 3)), np.zeros(n)
+    light, bound = (np.zeros((n, 3)), np.zeros(n)) if into is None else (into.light, into.bound)
+    rows = slice(None) if into is None else order  # the texels written, scaled
     tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
     tree_arrays = _tree_arrays(tree)
     params = TraversalParams(np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
@@ -126,25 +129,37 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
     scale = 1.0 / frame.size**2
     if occluder is None:
         tree_gather(tile_arrays, tree_arrays, params, _chunks(len(radius)), light, bound, stats)
-        light *= scale
-        unoccluded, visibility_error = light.sum(axis=1), np.zeros(n)
+        light[rows] *= scale
+        if into is None:
+            unoccluded, visibility_error = light.sum(axis=1), np.zeros(n)
+        else:
+            unoccluded, visibility_error = into.unoccluded, into.visibility_error
+            unoccluded[rows], visibility_error[rows] = light[rows].sum(axis=1), 0.0
     else:
         # agreed error, mixed nodes' variance with rays of their own per texel, with one, with one shared
-        unoccluded, error_terms = np.zeros(n), np.zeros((n, 4), dtype=np.float32)
+        unoccluded = np.zeros(n) if into is None else into.unoccluded
+        error_terms = np.zeros((n, 4), dtype=np.float32)
         info["visibility"] = _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder,
                                                vpl_triangle, options, light, bound, unoccluded, error_terms, stats)
-        light *= scale
-        unoccluded *= scale
+        light[rows] *= scale
+        unoccluded[rows] *= scale
+        terms = error_terms if into is None else error_terms[order]
+        del error_terms
         factors = info["visibility"]["estimate_calibration"]
-        variance = error_terms[:, 1].astype(np.float64)
+        variance = terms[:, 1].astype(np.float64)
         variance *= factors["mixed_factor"]
-        variance += factors["single_ray_factor"] * error_terms[:, 2]
-        variance += _SHARED_VARIANCE * factors["shared_ray_factor"] * error_terms[:, 3]
-        visibility_error = np.sqrt(variance, out=variance)
-        visibility_error *= VISIBILITY_Z
-        visibility_error += factors["agreed_factor"] * error_terms[:, 0]
-        visibility_error *= scale
-    bound *= scale
+        variance += factors["single_ray_factor"] * terms[:, 2]
+        variance += _SHARED_VARIANCE * factors["shared_ray_factor"] * terms[:, 3]
+        estimate = np.sqrt(variance, out=variance)
+        estimate *= VISIBILITY_Z
+        estimate += factors["agreed_factor"] * terms[:, 0]
+        estimate *= scale
+        if into is None:
+            visibility_error = estimate
+        else:
+            visibility_error = into.visibility_error
+            visibility_error[rows] = estimate
+    bound[rows] *= scale
     sums = TreeSums(light, bound, unoccluded, visibility_error)
     texel_count = int(np.diff(tile_start).sum())
     return sums, {
@@ -190,8 +205,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     # the first that carries light to the texel (a path that carries none says nothing about
     # the node's other VPLs), or the brightest where none does.
     world = tree.world_position
-    targets = RayTargets(texel_end=occluder.lifted(texels.position, texels.geometric_normal, texels.texel_triangle),
-                         vpl_position=world, vpl_normal=tree.normal,
+    targets = RayTargets(texel_end=_texel_ends(texels, order, occluder), vpl_position=world, vpl_normal=tree.normal,
                          vpl_end=occluder.lifted(world, tree.normal, vpl_triangle),
                          vpl_area=tree.source.area[tree.order],
                          representatives=np.stack([tree.rep_vpl, tree.central_vpl], axis=1),
@@ -202,7 +216,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     longest = int(np.diff(tile_start).max())
     counts = {"cut_nodes": 0, "probed_coarse": 0, "probed_fine": 0, "blocked": 0, "mixed": 0,
               "mixed_with_texel_rays": 0, "light_texel_pairs": 0, "light_texel_rays": 0}
-    parent = _parents(tree)
+    parent = tree.parent
     node_size = tree.vpl_stop - tree.vpl_start
     capacity = _CUT_CAPACITY
     calibration = _Calibration()
@@ -278,6 +292,18 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             "estimate_calibration": factors}
 
 
+def _texel_ends(texels, order, occluder) -> np.ndarray:
+    """(N, 3) float32 the lifted ray ends (Occluder.lifted) of the texels in `order`, every
+    texel's row (a round of sparse receivers lifts its own texels alone; the other rows are
+    never read)."""
+    if len(order) == texels.count:
+        return occluder.lifted(texels.position, texels.geometric_normal, texels.texel_triangle)
+    ends = np.empty((texels.count, 3), dtype=np.float32)
+    ends[order] = occluder.lifted(texels.position[order], texels.geometric_normal[order],
+                                  texels.texel_triangle[order])
+    return ends
+
+
 def _runs(counts: np.ndarray, most: int) -> list[tuple[int, int]]:
     """Consecutive runs [a, b) of rows whose counts add up to at most `most` (a row of more, alone)."""
     runs, a, total = [], 0, 0
@@ -289,16 +315,6 @@ def _runs(counts: np.ndarray, most: int) -> list[tuple[int, int]]:
     if a < len(counts):
         runs.append((a, len(counts)))
     return runs
-
-
-def _parents(tree) -> np.ndarray:
-    """(M,) int64 each node's parent, -1 for a root."""
-    parent = np.full(len(tree.vpl_start), -1, dtype=np.int64)
-    nodes = np.flatnonzero(tree.child_count > 0)
-    children = np.concatenate([np.arange(tree.child_start[m], tree.child_start[m] + tree.child_count[m])
-                               for m in nodes]) if len(nodes) else np.zeros(0, np.int64)
-    parent[children] = np.repeat(nodes, tree.child_count[nodes])
-    return parent
 
 
 def _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent, options, occluder, texels, targets,

@@ -12,7 +12,9 @@ from baker.light_tree import CELL_SPACINGS, build_light_tree, build_texel_tiles
 from baker.scene_builder import part, point_light, quad, write_scene
 
 BUNDLED = sorted(p.name for p in ASSETS.glob("*.glb"))
-SMALL = baker.BakeOptions(resolution=48, light_resolution=64)
+# The tree's own properties, at every texel: sparse receivers (interpolated texels carry their
+# parents' bounds, not certified ones of their own) are tested in test_receivers.py.
+SMALL = baker.BakeOptions(resolution=48, light_resolution=64, sparse_levels=0)
 
 
 @pytest.fixture(scope="module")
@@ -158,17 +160,20 @@ def test_auto_never_loses_accuracy_against_the_tolerance():
     options = baker.BakeOptions(resolution=192, light_resolution=128, gather="exact")
     for asset in ("cornell_box.glb", "cube_lights.glb"):
         result = baker.bake(ASSETS / asset, options)
-        auto = dataclasses.replace(options, gather="auto", tolerance=0.01)
-        second = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, auto,
-                                result.scene.bounds)
-        got, bound, info = second.irradiance, second.bound, second.info
-        assert info["method"] == "tree" and info["auto"]["chosen"] == "tree"
         value = result.indirect.sum(1)
-        error = np.abs(got.sum(1) - value)
-        # Certified per texel, up to the exact kernel's float32 rounding (below 4e-7 of a texel).
-        assert np.all(error <= bound * (1 + 1e-9) + 1e-6 * value + 1e-12 * value.max())
         lit = value > 1e-3 * value.max()
-        assert np.sqrt(np.mean((error[lit] / value[lit]) ** 2)) <= auto.tolerance
+        for sparse_levels in (0, 2):  # every texel gathered; the default sparse receivers
+            auto = dataclasses.replace(options, gather="auto", tolerance=0.01, sparse_levels=sparse_levels)
+            second = indirect_light(result.texels, result.light_gbuffers, result.scene.lights, auto,
+                                    result.scene.bounds)
+            got, bound, info = second.irradiance, second.bound, second.info
+            assert info["method"] == "tree" and info["auto"]["chosen"] == "tree"
+            error = np.abs(got.sum(1) - value)
+            if not sparse_levels:  # certified per texel, up to the exact kernel's float32 rounding (below 4e-7)
+                assert np.all(error <= bound * (1 + 1e-9) + 1e-6 * value + 1e-12 * value.max())
+            else:
+                assert info["receivers"]["interpolated"] > 0
+            assert np.sqrt(np.mean((error[lit] / value[lit]) ** 2)) <= auto.tolerance
 
 
 def test_error_images_show_the_bound_and_the_approximated_texels(tmp_path):

@@ -11,7 +11,9 @@ from baker.scene_builder import box, part, point_light, quad, write_scene
 
 pytest.importorskip("embreex")
 
-SMALL = baker.BakeOptions(resolution=96, light_resolution=96, gather="tree")
+# The rays' own estimate, texel by texel: every texel gathered (sparse receivers' interpolation,
+# whose error the report measures apart, is tested in test_receivers.py).
+SMALL = baker.BakeOptions(resolution=96, light_resolution=96, gather="tree", sparse_levels=0)
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,14 @@ shared one, across machines). A worker process bakes one asset at a time whateve
 --nthreads, since a bake's numba kernels already use all of its cores: start one worker
 process per machine (`dask worker ADDRESS --nthreads 1`).
 
-An asset with split_texels N > 1 is N + 3 tasks instead: `prepare` runs the bake up to its
-second bounce and plans it (pipeline.prepare_bake: the light trees, texel tiles, method and
+An asset with split_texels N > 1 is split instead: `prepare` runs the bake up to its second
+bounce and plans it (pipeline.prepare_bake: the light trees, texel tiles, method and
 visibility, built once), `plan` takes the plan out of it, N `part` tasks each evaluate one
 share of the texel tiles (gather.indirect_parts), the plan sent to every worker that runs
 one, and `finish` assembles the parts, bakes the bounces after the second (each needs the one
-before it whole), dilates and writes the outputs as a whole bake does.
+before it whole), dilates and writes the outputs as a whole bake does. With sparse receivers
+(--sparse-levels, receivers.py) the gather runs in rounds, each N parts: a `round` task
+between two puts the parts into every texel's sums and plans the next round's texels.
 The lightmap is the whole bake's, bit for bit (tests/test_cluster.py).
 
 dask.distributed is imported only here, when a batch asks for a cluster.
@@ -29,7 +31,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import BakeWarning, ClusterError
-from ..gather import IndirectPart, evaluate_indirect, indirect_parts
+from ..gather import GatherSums, IndirectPart, evaluate_indirect, gather_rounds, gather_sums, indirect_parts, next_round
 from ..pipeline import PreparedBake, finish_bake, prepare_bake
 from .task import asset_summary, bake_job, failed_summary, write_job
 
@@ -100,10 +102,13 @@ def _submit_split(client, job, record, tag: str):
     """The tasks of an asset whose second bounce is split (see the module); the future of its
     summary."""
     prepared = client.submit(_prepare_on_worker, job, key=f"prepare-{tag}", pure=False)
-    plan = client.submit(_plan_of, prepared, key=f"plan-{tag}", pure=False)
-    parts = [client.submit(_part_on_worker, plan, job.split_texels, number, key=f"part-{tag}-{number}", pure=False)
-             for number in range(job.split_texels)]
-    return client.submit(_finish_on_worker, job, record, prepared, *parts, key=f"finish-{tag}", pure=False)
+    state = client.submit(_first_round, prepared, key=f"plan-{tag}", pure=False)
+    for number in range(gather_rounds(job.options)):
+        if number:
+            state = client.submit(_next_round_on_worker, state, *parts, key=f"round-{tag}-{number}", pure=False)
+        parts = [client.submit(_part_on_worker, state, job.split_texels, share, key=f"part-{tag}-{number}-{share}",
+                               pure=False) for share in range(job.split_texels)]
+    return client.submit(_finish_on_worker, job, record, prepared, state, *parts, key=f"finish-{tag}", pure=False)
 
 
 # A failing task returns its exception rather than raising it (a raised one is a traceback in
@@ -141,13 +146,38 @@ def _prepare_on_worker(job) -> _Prepared:
     return _Prepared(prepared, messages, time.perf_counter() - started, _worker(), error)
 
 
-def _plan_of(prepared: _Prepared):
-    return prepared.bake.plan if prepared.bake is not None else None
+@dataclass(frozen=True)
+class _Round:
+    """A round of the second bounce's gather (gather.next_round): its plan, and every texel's
+    sums of the rounds before it (None in the first round, or without sparse receivers)."""
+
+    plan: object
+    sums: GatherSums | None
+    error: Exception | None = None
+    most_parts: int = 0  # the most parts a round before it was evaluated in
 
 
-def _part_on_worker(plan, count: int, number: int) -> _Part:
+def _first_round(prepared: _Prepared) -> _Round:
+    plan = prepared.bake.plan if prepared.bake is not None else None
+    return _Round(plan, gather_sums(plan) if plan is not None else None)
+
+
+def _next_round_on_worker(state: _Round, *parts: _Part) -> _Round:
+    error = state.error or next((part.error for part in parts if part.error is not None), None)
+    if state.plan is None or error is not None:
+        return _Round(None, None, error)
+    done = [part.part for part in parts if part.part is not None]
+    try:
+        plan = next_round(state.plan, state.sums, done)
+    except Exception as exc:  # noqa: BLE001 (see above)
+        return _Round(None, None, exc)
+    return _Round(plan, state.sums, most_parts=max(state.most_parts, len(done)))
+
+
+def _part_on_worker(state: _Round, count: int, number: int) -> _Part:
     started = time.perf_counter()
     part, error = None, None
+    plan = state.plan
     if plan is not None:
         shares = indirect_parts(plan, count)
         if number < len(shares):
@@ -159,14 +189,16 @@ def _part_on_worker(plan, count: int, number: int) -> _Part:
     return _Part(part, time.perf_counter() - started, _worker(), error)
 
 
-def _finish_on_worker(job, record, prepared: _Prepared, *parts: _Part) -> dict:
+def _finish_on_worker(job, record, prepared: _Prepared, state: _Round, *parts: _Part) -> dict:
     started = time.perf_counter()
     evaluated = sum(part.seconds for part in parts)
-    error = prepared.error or next((part.error for part in parts if part.error is not None), None)
+    error = prepared.error or state.error or next((part.error for part in parts if part.error is not None), None)
     if error is None:
         with _ONE_BAKE:
             try:
-                result = finish_bake(prepared.bake, [part.part for part in parts if part.part is not None], evaluated)
+                done = [part.part for part in parts if part.part is not None]
+                result = finish_bake(prepared.bake, done, evaluated, state.plan, state.sums,
+                                     max(state.most_parts, len(done)))
                 report = write_job(job, result, record, prepared.warnings)
             except Exception as exc:  # noqa: BLE001 (see above)
                 error = exc

@@ -1,0 +1,113 @@
+"""Sparse receivers: which texels a gather computes, and which it interpolates from them.
+
+Light that is smooth across a chart need not be gathered at every texel (lightmapper.h's
+interpolation passes). With --sparse-levels L the gather runs in rounds over a hierarchy of
+texel grids: first every texel whose row and column are multiples of S = 2^L (the base, all
+computed); then, grid by grid, the texels at multiples of S / 2, S / 4, ..., 1 that are not on
+the coarser grid. Each of those has two parents on the coarser grid (across an edge of it) or
+four (the corners of its cell). It takes its parents' mean where they are its neighbours on
+one smooth surface (kernels/receivers.grid_parents) and their light differs by at most
+--interpolation-threshold of its mean; otherwise it is gathered in that level's round. So
+shadow edges, creases and chart borders are computed texel by texel, and the flat, evenly lit
+inside of a chart from one texel in S².
+
+The interpolation's error is measured, not assumed: blocks of texels around random
+interpolated ones are gathered too, and the report gives the relative error between the
+interpolated texels' light and the same texels gathered (`interpolation_measured`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .gbuffer import TexelGBuffer
+from .kernels.receivers import grid_parents, interpolate_level
+
+# The interpolation's error is measured on this many blocks of texels gathered again, each
+# CHECKED_BLOCK texels square around an interpolated texel: whole blocks, so that they are
+# gathered in tiles like any others (scattered texels in one tile see their visibility
+# through probes far apart, an error of their own).
+CHECKED_BLOCKS = 16
+CHECKED_BLOCK = 15
+
+
+class ReceiverLevel(NamedTuple):
+    """The texels of one grid of the hierarchy (module docstring)."""
+
+    step: int  # the grid's spacing in texels (S for the base)
+    texel: np.ndarray  # (n,) int64 rows of the texel G-buffer
+    parent: np.ndarray  # (n, 4) int64 rows of each one's parents, all -1 where it must be gathered (the base: all)
+
+
+def grid_steps(levels: int) -> tuple[int, ...]:
+    """The grids of --sparse-levels `levels`, base first: (2^levels, ..., 2, 1); () for 0 (every
+    texel gathered in one round)."""
+    return tuple(1 << level for level in range(levels, -1, -1)) if levels > 0 else ()
+
+
+def receiver_level(texels: TexelGBuffer, base_step: int, step: int) -> ReceiverLevel:
+    """The texels of grid `step` in the hierarchy whose base grid is `base_step`, with their
+    parents (made when its round begins: a 4096² lightmap's parents take 400 MB)."""
+    rows = texels.texel_index[:, 0].astype(np.int64)
+    columns = texels.texel_index[:, 1].astype(np.int64)
+    either = rows | columns
+    lowest = either & -either  # the lowest set bit: the texel's grid (0 for row = column = 0)
+    lowest[(either == 0) | (lowest > base_step)] = base_step
+    texel = np.flatnonzero(lowest == step)
+    del either, lowest
+    parent = np.full((len(texel), 4), -1, dtype=np.int64)
+    if step < base_step and len(texel):
+        row_of = np.full((texels.height, texels.width), -1, dtype=np.int32)
+        row_of[rows, columns] = np.arange(texels.count, dtype=np.int32)
+        grid_parents(texel, texels.texel_index, row_of, step, texels.position, texels.normal, texels.instance,
+                     _texel_size(texels), parent)
+    return ReceiverLevel(step, texel, parent)
+
+
+def _texel_size(texels: TexelGBuffer) -> float:
+    """The side of a texel on the surface (world units): the root of the upper quartile of the
+    texels' areas (most texels lie wholly inside a chart, and xatlas gives every chart about
+    the same texel density; the quartile skips the part-covered ones on chart borders)."""
+    if texels.area is None or not texels.count:
+        return 0.0
+    return float(np.sqrt(np.quantile(texels.area, 0.75)))
+
+
+def interpolate(level: ReceiverLevel, light: np.ndarray, bound: np.ndarray, unoccluded: np.ndarray,
+                visibility_error: np.ndarray, threshold: float, floor: float) -> np.ndarray:
+    """Interpolate `level`'s texels in place where their parents allow it (module docstring);
+    the arrays are a gather's over every texel, its parents' already known. Returns (n,) bool
+    which of the level's texels were interpolated (the others are to be gathered)."""
+    interpolated = np.zeros(len(level.texel), dtype=np.bool_)
+    if len(level.texel):
+        interpolate_level(level.texel, level.parent, light, bound, unoccluded, visibility_error, float(threshold),
+                          float(floor), interpolated)
+    return interpolated
+
+
+def checked_texels(texels: TexelGBuffer, interpolated: np.ndarray) -> np.ndarray:
+    """(n,) int64 sorted rows: the texels gathered again to measure the interpolation, every
+    covered texel of CHECKED_BLOCKS blocks around random interpolated ones (interpolated (N,) bool)."""
+    chosen = np.flatnonzero(interpolated)
+    if len(chosen) > CHECKED_BLOCKS:
+        chosen = np.random.default_rng(0).choice(chosen, CHECKED_BLOCKS, replace=False)
+    half = CHECKED_BLOCK // 2
+    inside = np.zeros((texels.height, texels.width), dtype=bool)
+    for row, column in texels.texel_index[chosen].astype(np.int64):
+        inside[max(row - half, 0):row + half + 1, max(column - half, 0):column + half + 1] = True
+    return np.flatnonzero(inside[texels.texel_index[:, 0], texels.texel_index[:, 1]])
+
+
+def interpolation_error(interpolated: np.ndarray, gathered: np.ndarray, floor: float) -> dict:
+    """The relative error of the interpolated texels' light (channel sums (n,)) against the
+    same texels gathered, relative to the gathered light or the tolerance floor where larger."""
+    lit = gathered > 0
+    relative = np.abs(interpolated[lit] - gathered[lit]) / np.maximum(gathered[lit], floor)
+    if not relative.size:
+        return {"texels": 0}
+    return {"texels": int(lit.sum()), "against": "the same texels gathered as computed ones are",
+            "relative_to": "each texel's gathered light, or the tree's tolerance floor where that is larger",
+            "rmse_relative": float(np.sqrt(np.mean(relative**2))), "p95_relative": float(np.quantile(relative, 0.95)),
+            "max_relative": float(relative.max())}

@@ -1,0 +1,117 @@
+"""Sparse receivers: the grid hierarchy, the interpolation, and a bake gathered in rounds."""
+
+import numpy as np
+import pytest
+from conftest import ASSETS
+
+import baker
+from baker.gbuffer import build_texel_gbuffer
+from baker.receivers import grid_steps, interpolate, receiver_level
+from baker.scene import load_scene
+from baker.geometry import build_soup
+from baker.unwrap import unwrap
+
+
+@pytest.fixture(scope="module")
+def cornell_texels():
+    options = baker.BakeOptions(resolution=96).validated()
+    scene = load_scene(ASSETS / "cornell_box.glb")
+    atlas = unwrap(scene, options)
+    return build_texel_gbuffer(build_soup(scene, atlas), atlas.width, atlas.height)
+
+
+def _slow_parents(texels, step, row, column):
+    """The parents a texel at (row, column) of grid `step` has, by the module's rule, or None."""
+    index = {tuple(rc): i for i, rc in enumerate(texels.texel_index.tolist())}
+    rows = [row - step, row + step] if (row // step) % 2 else [row]
+    columns = [column - step, column + step] if (column // step) % 2 else [column]
+    found = [index.get((r, c)) for r in rows for c in columns]
+    return None if None in found else found
+
+
+def test_every_texel_is_on_one_grid_and_its_parents_on_the_coarser_one(cornell_texels):
+    texels = cornell_texels
+    assert grid_steps(2) == (4, 2, 1) and grid_steps(0) == ()
+    levels = [receiver_level(texels, 4, step) for step in grid_steps(2)]
+    every = np.concatenate([level.texel for level in levels])
+    assert np.array_equal(np.sort(every), np.arange(texels.count))
+    assert np.all(texels.texel_index[levels[0].texel] % 4 == 0) and np.all(levels[0].parent == -1)
+    rng = np.random.default_rng(0)
+    for level in levels[1:]:
+        coarser = level.step * 2
+        rc = texels.texel_index[level.texel].astype(np.int64)
+        assert np.all(rc % level.step == 0) and not np.any(np.all(rc % coarser == 0, axis=1))
+        has = level.parent[:, 0] >= 0
+        assert has.mean() > 0.5  # most of the box's walls are inside charts
+        assert np.all(texels.texel_index[level.parent[has].ravel()] % coarser == 0)
+        for i in rng.choice(len(level.texel), 200, replace=False):
+            slow = _slow_parents(texels, level.step, *rc[i])
+            if level.parent[i, 0] >= 0:  # found where the slow rule finds them, on the same wall
+                assert slow is not None and sorted(set(level.parent[i].tolist())) == sorted(set(slow))
+                assert np.all(texels.instance[level.parent[i]] == texels.instance[level.texel[i]])
+                assert np.all(texels.normal[level.parent[i]] @ texels.normal[level.texel[i]] > 0.9)
+
+
+def test_a_linear_field_is_interpolated_exactly_and_a_step_is_not_interpolated_across(cornell_texels):
+    texels = cornell_texels
+    levels = [receiver_level(texels, 4, step) for step in grid_steps(2)]
+    rc = texels.texel_index.astype(np.float64)
+    smooth = 1.0 + 0.001 * rc[:, 0] + 0.002 * rc[:, 1]  # spreads by far less than 5% between parents
+    light = np.repeat(smooth[:, None] / 3, 3, axis=1)
+    bound, unoccluded, error = 1e-3 * smooth, smooth.copy(), np.zeros(texels.count)
+    truth = light.copy()
+    for level in levels[1:]:
+        light[level.texel] = -1.0  # to be filled
+        done = interpolate(level, light, bound, unoccluded, error, 0.05, 0.0)
+        assert np.array_equal(done, level.parent[:, 0] >= 0)
+        np.testing.assert_allclose(light[level.texel[done]], truth[level.texel[done]], rtol=1e-12)
+        light[level.texel[~done]] = truth[level.texel[~done]]  # as their gather would give them
+    # A shadow's edge: light 1 left of column 40, 0.2 right of it. No texel whose parents lie on
+    # both sides is interpolated.
+    step_field = np.where(rc[:, 1] < 40, 1.0, 0.2)
+    light = np.repeat(step_field[:, None] / 3, 3, axis=1)
+    unoccluded = np.ones(texels.count)
+    for level in levels[1:]:
+        done = interpolate(level, light, np.zeros(texels.count), unoccluded, np.zeros(texels.count), 0.05, 0.0)
+        parents = level.parent[done]
+        assert np.all(step_field[parents].min(axis=1) == step_field[parents].max(axis=1))
+
+
+def test_a_sparse_bake_gathers_few_texels_and_stays_close_to_every_texel_gathered():
+    options = dict(resolution=384, light_resolution=128)
+    dense = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(sparse_levels=0, **options))
+    sparse = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(sparse_levels=2, **options))
+    receivers = sparse.report["second_bounce"]["receivers"]
+    assert "receivers" not in dense.report["second_bounce"] and "fallback" not in receivers
+    assert receivers["gathered"] + receivers["interpolated"] == sparse.texels.count
+    assert receivers["gathered"] < 0.6 * sparse.texels.count  # 40% measured
+    assert sum(grid["texels"] for grid in receivers["per_grid"]) == sparse.texels.count
+    measured = receivers["interpolation_measured"]
+    assert measured["texels"] > 100 and measured["rmse_relative"] <= 0.01  # else every texel is gathered again
+    assert np.all(np.isfinite(sparse.indirect)) and np.all(sparse.indirect >= 0)
+    value, reference = sparse.indirect.sum(axis=1), dense.indirect.sum(axis=1)
+    lit = reference > 1e-3 * reference.max()
+    relative = np.abs(value[lit] - reference[lit]) / reference[lit]
+    assert np.sqrt(np.mean(relative**2)) < 0.03
+    # Interpolation keeps the unoccluded light, which the tree's bound is about, close too.
+    unoccluded = sparse.report["second_bounce"]["error"]["approximation_measured"]
+    assert unoccluded["rmse_relative"] < 0.02
+
+
+def test_where_the_interpolation_errs_by_more_than_the_tolerance_every_texel_is_gathered():
+    # A 256² Cornell box: its charts are too small for grids 4 texels apart (the check
+    # measured 2.3% against --tolerance 1%).
+    options = dict(resolution=256, light_resolution=96)
+    dense = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(sparse_levels=0, **options))
+    sparse = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(sparse_levels=2, **options))
+    receivers = sparse.report["second_bounce"]["receivers"]
+    assert receivers["interpolation_measured"]["rmse_relative"] > 0.01
+    assert "every texel gathered" in receivers["fallback"] and receivers["interpolated"] == 0
+    assert np.array_equal(sparse.indirect, dense.indirect)
+
+
+def test_sparse_levels_and_threshold_are_checked():
+    for bad in (dict(sparse_levels=-1), dict(sparse_levels=7), dict(sparse_levels=1.5),
+                dict(interpolation_threshold=-0.1), dict(interpolation_threshold=2.0)):
+        with pytest.raises(baker.OptionsError):
+            baker.BakeOptions(**bad).validated()
