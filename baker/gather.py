@@ -34,7 +34,8 @@ from .kernels.tree_build import VplArrays
 from .light_gbuffer import LightGBuffers
 from .light_tree import LEAF_PIXELS, TILE_TEXELS, TexelTiles, build_light_tree, build_texel_tiles
 from .options import BakeOptions
-from .receivers import checked_texels, grid_steps, interpolate, interpolation_error, receiver_level
+from .receivers import (MOST_GATHERED, checked_texels, grid_steps, interpolate, interpolation_allowed,
+                        interpolation_error, receiver_level, texel_grids)
 from .sky_vpls import CELL_PIXELS, merge_sky_vpls, sky_vpl_mask
 from .traversal import TreeSums, choose_method, traverse
 from .visibility import decide_indirect_visibility
@@ -328,28 +329,39 @@ def next_round(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"]
     if plan.levels and number == len(plan.levels) + 1:  # parts: the check's, gathered apart
         measured = _interpolation_measured(sums, parts, info.get("tolerance_floor_irradiance", 0.0))
         receivers = dict(info["receivers"], interpolation_measured=measured)
-        if measured.get("rmse_relative", 0.0) > plan.options.tolerance:
+        if not interpolation_allowed(measured, plan.options.tolerance):
             rows = np.arange(plan.texels.count, dtype=np.int64)
             sums.interpolated[:] = False
             receivers.update(gathered=plan.texels.count, interpolated=0, fallback=(
                 f"the interpolation erred by {measured['rmse_relative']:.2%} (relative RMSE) on the texels "
-                f"checked, above --tolerance {plan.options.tolerance:g}: every texel gathered"))
+                f"checked, above --tolerance {plan.options.tolerance:g} and the gathered texels' visibility "
+                f"estimate ({measured['gathered_visibility_estimate_rms_relative']:.2%} RMS): every texel gathered"))
         info["receivers"] = receivers
     else:
         _scatter(sums, parts)
-    if number < len(plan.levels):
+    if number < len(plan.levels) and "stopped" not in info["receivers"]:
         level = receiver_level(plan.texels, plan.levels[0], plan.levels[number])
         done = interpolate(level, sums.light, sums.bound, sums.unoccluded, sums.visibility_error,
                            plan.options.interpolation_threshold, info.get("tolerance_floor_irradiance", 0.0))
-        sums.interpolated[level.texel[done]] = True
-        rows = level.texel[~done]
         receivers = dict(info["receivers"])
-        receivers.update(gathered=receivers["gathered"] + len(rows), interpolated=receivers["interpolated"]
-                         + int(done.sum()), per_grid=receivers["per_grid"] + [
-                             {"step": level.step, "texels": len(level.texel), "gathered": len(rows)}])
+        stop = len(level.texel) and 1.0 - done.mean() > MOST_GATHERED  # this grid and every finer one, gathered
+        if stop:
+            rows = np.flatnonzero(texel_grids(plan.texels, plan.levels[0]) <= level.step)
+            receivers.update(gathered=receivers["gathered"] + len(rows), stopped=(
+                f"{1.0 - done.mean():.0%} of grid {level.step}'s texels differ from their neighbours: it and "
+                f"every finer grid gathered"))
+        else:
+            sums.interpolated[level.texel[done]] = True
+            rows = level.texel[~done]
+            receivers.update(gathered=receivers["gathered"] + len(rows),
+                             interpolated=receivers["interpolated"] + int(done.sum()))
+        receivers["per_grid"] = receivers["per_grid"] + [
+            {"step": level.step, "texels": len(level.texel),
+             "gathered": len(level.texel) if stop else int(len(level.texel) - done.sum())}]
         info["receivers"] = receivers
     elif plan.levels and number == len(plan.levels):
-        rows = checked_texels(plan.texels, sums.interpolated)
+        lit = sums.interpolated & (sums.unoccluded > 0)  # where there is light to err on (else any)
+        rows = checked_texels(plan.texels, lit if lit.any() else sums.interpolated)
     tiles = _tiles(plan.texels, plan.texel_position, rows, plan.options) if plan.tiles is not None else None
     return dataclasses.replace(plan, round=number, tiles=tiles, receivers=rows, info=info)
 
@@ -359,8 +371,9 @@ def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor
     checked = [part for part in parts if part.texel is not None and len(part.texel)]
     rows = np.concatenate([part.texel for part in checked]) if checked else np.zeros(0, np.int64)
     gathered = np.concatenate([part.light.sum(axis=1) for part in checked]) if checked else np.zeros(0)
+    estimate = np.concatenate([part.visibility_error for part in checked]) if checked else np.zeros(0)
     was = sums.interpolated[rows]
-    return interpolation_error(sums.light[rows[was]].sum(axis=1), gathered[was], floor)
+    return interpolation_error(sums.light[rows[was]].sum(axis=1), gathered[was], estimate[was], floor)
 
 
 def _scatter(sums: GatherSums, parts: list["IndirectPart"]) -> None:

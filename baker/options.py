@@ -117,7 +117,7 @@ class BakeOptions:
                   "traversal of the light trees (and, with embree, one set of probe rays); 0 picks 128"},
     )
     sparse_levels: int = field(
-        default=2,
+        default=0,
         metadata={"help": "tree: gather the second bounce (and later ones) at every "
                   "2^N-th texel of each row and column first, then grid by grid in between only where "
                   "neighbouring texels' light differs by more than --interpolation-threshold or the surface "

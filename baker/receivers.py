@@ -25,6 +25,11 @@ import numpy as np
 from .gbuffer import TexelGBuffer
 from .kernels.receivers import grid_parents, interpolate_level
 
+# Where more than this share of a grid's texels must be gathered, the interpolation stops:
+# its texels and every finer grid's are gathered in one round (a gathered texel among
+# interpolated ones costs about 3x one of every texel gathered, whose tiles are compact:
+# Cornell box, 1024², 50 µs against 15 µs).
+MOST_GATHERED = 0.5
 # The interpolation's error is measured on this many blocks of texels gathered again, each
 # CHECKED_BLOCK texels square around an interpolated texel: whole blocks, so that they are
 # gathered in tiles like any others (scattered texels in one tile see their visibility
@@ -47,18 +52,21 @@ def grid_steps(levels: int) -> tuple[int, ...]:
     return tuple(1 << level for level in range(levels, -1, -1)) if levels > 0 else ()
 
 
+def texel_grids(texels: TexelGBuffer, base_step: int) -> np.ndarray:
+    """(N,) int64 the grid of every texel: the lowest set bit of row | column, at most base_step."""
+    either = texels.texel_index[:, 0].astype(np.int64) | texels.texel_index[:, 1].astype(np.int64)
+    lowest = either & -either  # 0 for row = column = 0
+    lowest[(either == 0) | (lowest > base_step)] = base_step
+    return lowest
+
+
 def receiver_level(texels: TexelGBuffer, base_step: int, step: int) -> ReceiverLevel:
     """The texels of grid `step` in the hierarchy whose base grid is `base_step`, with their
     parents (made when its round begins: a 4096² lightmap's parents take 400 MB)."""
-    rows = texels.texel_index[:, 0].astype(np.int64)
-    columns = texels.texel_index[:, 1].astype(np.int64)
-    either = rows | columns
-    lowest = either & -either  # the lowest set bit: the texel's grid (0 for row = column = 0)
-    lowest[(either == 0) | (lowest > base_step)] = base_step
-    texel = np.flatnonzero(lowest == step)
-    del either, lowest
+    texel = np.flatnonzero(texel_grids(texels, base_step) == step)
     parent = np.full((len(texel), 4), -1, dtype=np.int64)
     if step < base_step and len(texel):
+        rows, columns = texels.texel_index[:, 0], texels.texel_index[:, 1]
         row_of = np.full((texels.height, texels.width), -1, dtype=np.int32)
         row_of[rows, columns] = np.arange(texels.count, dtype=np.int32)
         grid_parents(texel, texels.texel_index, row_of, step, texels.position, texels.normal, texels.instance,
@@ -89,7 +97,7 @@ def interpolate(level: ReceiverLevel, light: np.ndarray, bound: np.ndarray, unoc
 
 def checked_texels(texels: TexelGBuffer, interpolated: np.ndarray) -> np.ndarray:
     """(n,) int64 sorted rows: the texels gathered again to measure the interpolation, every
-    covered texel of CHECKED_BLOCKS blocks around random interpolated ones (interpolated (N,) bool)."""
+    covered texel of CHECKED_BLOCKS blocks around random texels of `interpolated` (N,) bool."""
     chosen = np.flatnonzero(interpolated)
     if len(chosen) > CHECKED_BLOCKS:
         chosen = np.random.default_rng(0).choice(chosen, CHECKED_BLOCKS, replace=False)
@@ -100,14 +108,26 @@ def checked_texels(texels: TexelGBuffer, interpolated: np.ndarray) -> np.ndarray
     return np.flatnonzero(inside[texels.texel_index[:, 0], texels.texel_index[:, 1]])
 
 
-def interpolation_error(interpolated: np.ndarray, gathered: np.ndarray, floor: float) -> dict:
+def interpolation_error(interpolated: np.ndarray, gathered: np.ndarray, estimate: np.ndarray, floor: float) -> dict:
     """The relative error of the interpolated texels' light (channel sums (n,)) against the
-    same texels gathered, relative to the gathered light or the tolerance floor where larger."""
+    same texels gathered, relative to the gathered light or the tolerance floor where larger,
+    beside the gathered texels' own visibility estimate (estimate (n,)) in the same terms."""
     lit = gathered > 0
-    relative = np.abs(interpolated[lit] - gathered[lit]) / np.maximum(gathered[lit], floor)
+    scale = np.maximum(gathered[lit], floor)
+    relative = np.abs(interpolated[lit] - gathered[lit]) / scale
     if not relative.size:
         return {"texels": 0}
     return {"texels": int(lit.sum()), "against": "the same texels gathered as computed ones are",
             "relative_to": "each texel's gathered light, or the tree's tolerance floor where that is larger",
             "rmse_relative": float(np.sqrt(np.mean(relative**2))), "p95_relative": float(np.quantile(relative, 0.95)),
-            "max_relative": float(relative.max())}
+            "max_relative": float(relative.max()),
+            "gathered_visibility_estimate_rms_relative": float(np.sqrt(np.mean((estimate[lit] / scale) ** 2)))}
+
+
+def interpolation_allowed(measured: dict, tolerance: float) -> bool:
+    """Does the interpolation stand? Its measured relative RMSE is at most --tolerance, or at
+    most the visibility estimate of the texels it was measured on: the difference between two
+    gathers holds their visibility error, which the interpolation then does not add to."""
+    if not measured.get("texels"):
+        return True
+    return measured["rmse_relative"] <= max(tolerance, measured["gathered_visibility_estimate_rms_relative"])

@@ -78,13 +78,13 @@ def test_a_linear_field_is_interpolated_exactly_and_a_step_is_not_interpolated_a
 
 
 def test_a_sparse_bake_gathers_few_texels_and_stays_close_to_every_texel_gathered():
-    options = dict(resolution=384, light_resolution=128)
+    options = dict(resolution=512, light_resolution=128)
     dense = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(sparse_levels=0, **options))
     sparse = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(sparse_levels=2, **options))
     receivers = sparse.report["second_bounce"]["receivers"]
     assert "receivers" not in dense.report["second_bounce"] and "fallback" not in receivers
     assert receivers["gathered"] + receivers["interpolated"] == sparse.texels.count
-    assert receivers["gathered"] < 0.6 * sparse.texels.count  # 40% measured
+    assert receivers["gathered"] < 0.5 * sparse.texels.count  # 31% measured
     assert sum(grid["texels"] for grid in receivers["per_grid"]) == sparse.texels.count
     measured = receivers["interpolation_measured"]
     assert measured["texels"] > 100 and measured["rmse_relative"] <= 0.01  # else every texel is gathered again
@@ -99,15 +99,28 @@ def test_a_sparse_bake_gathers_few_texels_and_stays_close_to_every_texel_gathere
 
 
 def test_where_the_interpolation_errs_by_more_than_the_tolerance_every_texel_is_gathered():
-    # A 256² Cornell box: its charts are too small for grids 4 texels apart (the check
-    # measured 2.3% against --tolerance 1%).
+    # Every texel whose neighbours lie on its surface interpolated, however their light differs
+    # (threshold 1): the check measures the error, and every texel is gathered again.
     options = dict(resolution=256, light_resolution=96)
     dense = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(sparse_levels=0, **options))
-    sparse = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(sparse_levels=2, **options))
+    sparse = baker.bake(ASSETS / "cornell_box.glb",
+                        baker.BakeOptions(sparse_levels=2, interpolation_threshold=1.0, **options))
     receivers = sparse.report["second_bounce"]["receivers"]
-    assert receivers["interpolation_measured"]["rmse_relative"] > 0.01
+    measured = receivers["interpolation_measured"]
+    assert measured["rmse_relative"] > max(0.01, measured["gathered_visibility_estimate_rms_relative"])
     assert "every texel gathered" in receivers["fallback"] and receivers["interpolated"] == 0
     assert np.array_equal(sparse.indirect, dense.indirect)
+
+
+def test_a_grid_whose_texels_mostly_differ_from_their_neighbours_stops_the_interpolation():
+    # A 384² Cornell box: 61% of grid 2's texels differ from their neighbours by over 5%.
+    sparse = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(resolution=384, light_resolution=128,
+                                                                       sparse_levels=2))
+    receivers = sparse.report["second_bounce"]["receivers"]
+    assert "it and every finer grid gathered" in receivers["stopped"]
+    assert receivers["interpolated"] == 0 and receivers["gathered"] == sparse.texels.count
+    assert [grid["step"] for grid in receivers["per_grid"]] == [4, 2]
+    assert np.all(np.isfinite(sparse.indirect)) and sparse.indirect.sum(axis=1).min() >= 0
 
 
 def test_sparse_levels_and_threshold_are_checked():

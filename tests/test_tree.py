@@ -12,9 +12,7 @@ from baker.light_tree import CELL_SPACINGS, build_light_tree, build_texel_tiles
 from baker.scene_builder import part, point_light, quad, write_scene
 
 BUNDLED = sorted(p.name for p in ASSETS.glob("*.glb"))
-# The tree's own properties, at every texel: sparse receivers (interpolated texels carry their
-# parents' bounds, not certified ones of their own) are tested in test_receivers.py.
-SMALL = baker.BakeOptions(resolution=48, light_resolution=64, sparse_levels=0)
+SMALL = baker.BakeOptions(resolution=48, light_resolution=64)
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,7 @@ from baker.scene_builder import box, part, point_light, quad, write_scene
 
 pytest.importorskip("embreex")
 
-# The rays' own estimate, texel by texel: every texel gathered (sparse receivers' interpolation,
-# whose error the report measures apart, is tested in test_receivers.py).
-SMALL = baker.BakeOptions(resolution=96, light_resolution=96, gather="tree", sparse_levels=0)
+SMALL = baker.BakeOptions(resolution=96, light_resolution=96, gather="tree")
 
 
 @pytest.fixture(scope="module")

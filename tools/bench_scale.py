@@ -44,19 +44,20 @@ def main() -> None:
                 for size in args.resolutions]
     print(f"load average at the end: {os.getloadavg()[0]:.1f} (2 cores); bake options: "
           f"{' '.join(extra) or 'the defaults'}\n")
-    print("| lightmap | texels | rays | indirect s | total s | peak MiB | approx. RMSE | visibility est. | target |\n"
-          "|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+    print("| lightmap | texels | gathered | rays | indirect s | total s | peak MiB | approx. RMSE | visibility est. | "
+          "interpolation | target |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for size, r in rows:
         seconds, mib = TARGETS.get(size, (None, None))
         target = " and ".join(part for part in (f"<= {seconds:g} s" if seconds else "",
                                                  f"<= {mib / 1024:g} GiB" if mib else "") if part) or "-"
         if r["exit"] != 0:
-            print(f"| {size}² | | | | {r['seconds']} | {r['peak_mb']:.0f} | | | failed: {r['error']} |")
+            print(f"| {size}² | | | | | {r['seconds']} | {r['peak_mb']:.0f} | | | | failed: {r['error']} |")
             continue
         met = (seconds is None or r["seconds"] <= seconds) and (mib is None or r["peak_mb"] <= mib)
-        print(f"| {size}² | {r['texels']} | {r['rays']:.3g} | {r['indirect_s']:.1f} | {r['seconds']:.1f} | "
-              f"{r['peak_mb']:.0f} | {percent(r['approx_rmse'])} | {percent(r['visibility_mean'])} | "
-              f"{target}: {'met' if met else 'NOT met'} |")
+        print(f"| {size}² | {r['texels']} | {r['gathered']:.0%} | {r['rays']:.3g} | {r['indirect_s']:.1f} | "
+              f"{r['seconds']:.1f} | {r['peak_mb']:.0f} | {percent(r['approx_rmse'])} | "
+              f"{percent(r['visibility_mean'])} | {percent(r['interpolation_rmse'])} | {target}: "
+              f"{'met' if met else 'NOT met'} |")
 
 
 if __name__ == "__main__":
