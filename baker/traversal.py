@@ -98,14 +98,14 @@ class TreeSums(NamedTuple):
 
 
 def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=None, occluder=None,
-             vpl_triangle=None, into: TreeSums | None = None) -> tuple[TreeSums, dict]:
+             vpl_triangle=None, into=None) -> tuple[TreeSums, dict]:
     """Run the tree gather over all tiles (or `tile_subset`): its sums (TreeSums) and counts;
     position: the texels' in the frame's coordinates. With an occluder, nodes blocked from a
     tile are left out (see the module); vpl_triangle (K,) gives the soup triangle of every
     tree VPL, for the rays' ends. The kernels fill the sums in place, texel by texel, and they
-    are scaled in place: a 4096² lightmap holds each per-texel array once. `into`, where given,
-    holds the sums of every texel already, and only the tiles' texels are written (a round of
-    sparse receivers, receivers.py)."""
+    are scaled in place: a 4096² lightmap holds each per-texel array once. `into`, where given
+    (TreeSums' arrays by name: gather.GatherSums), holds the sums of every texel already, and
+    only the tiles' texels are written (a round of sparse receivers, receivers.py)."""
     tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
     seed = float(options.exp) if options.falloff == "seed" else 0.0
     tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
