@@ -341,6 +341,11 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
         rows, back = prepared.back_direct
         back_lit, report["double_sided"] = back_lit_warnings(scene, texels, rows, back, back_total)
         found += back_lit
+    fallback = second.info.get("receivers", {}).get("fallback") if second is not None else None
+    if fallback:
+        found.append(warning("sparse_receivers_gathered_again", (
+            f"--sparse-levels {options.sparse_levels}: {fallback}, at the cost of a second gather; "
+            "bake this asset with --sparse-levels 0")))
     if bounces.info.get("capped"):
         found.append(warning("bounces_capped", bounces.info["stopped"]))
     if not lit:

@@ -19,8 +19,8 @@ from baker.export import read_exr
 
 BAKE = [sys.executable, "-m", "baker"]
 # cornell_box: the tree with visibility rays, split in 3, and a third bounce (baked by the task that
-# assembles the second), its second bounce in rounds of sparse receivers (a tolerance loose enough
-# that the interpolation at 64² stands); spot_room: the exact sum, split in 2;
+# assembles the second), its second bounce in rounds of sparse receivers (at 64² its grid 2 stops
+# the interpolation: the rounds run, their texels gathered); spot_room: the exact sum, split in 2;
 # cube_lights (24 light views, the tree without rays) and two_rooms: one task each.
 MANIFEST = """
 [defaults]
@@ -34,7 +34,6 @@ input = "in/cornell_box.glb"
 split_texels = 3
 bounces = 3
 sparse_levels = 2
-tolerance = 0.2
 [[asset]]
 input = "in/spot_room.glb"
 gather = "exact"
@@ -76,7 +75,7 @@ def check_cluster_bake(out: Path, summary: Path, local: dict) -> dict:
         second_bounce = json.loads((out / stem / "report.json").read_text())["second_bounce"]
         assert second_bounce.get("evaluated_in_parts") == SPLIT.get(stem), stem
     receivers = json.loads((out / "cornell_box" / "report.json").read_text())["second_bounce"]["receivers"]
-    assert receivers["interpolated"] > 0 and "fallback" not in receivers
+    assert [grid["step"] for grid in receivers["per_grid"]] == [4, 2] and "stopped" in receivers
     assert entries["spot_room"]["methods"]["second_bounce"] == "exact"
     assert entries["cornell_box"]["methods"]["indirect_visibility"] == "embree"
     bounces = json.loads((out / "cornell_box" / "report.json").read_text())["bounces"]

@@ -110,6 +110,7 @@ def test_where_the_interpolation_errs_by_more_than_the_tolerance_every_texel_is_
     assert measured["rmse_relative"] > max(0.01, measured["gathered_visibility_estimate_rms_relative"])
     assert "every texel gathered" in receivers["fallback"] and receivers["interpolated"] == 0
     assert np.array_equal(sparse.indirect, dense.indirect)
+    assert [w["name"] for w in sparse.report["warnings"]].count("sparse_receivers_gathered_again") == 1
 
 
 def test_a_grid_whose_texels_mostly_differ_from_their_neighbours_stops_the_interpolation():

@@ -169,8 +169,6 @@ def test_auto_never_loses_accuracy_against_the_tolerance():
             error = np.abs(got.sum(1) - value)
             if not sparse_levels:  # certified per texel, up to the exact kernel's float32 rounding (below 4e-7)
                 assert np.all(error <= bound * (1 + 1e-9) + 1e-6 * value + 1e-12 * value.max())
-            else:
-                assert info["receivers"]["interpolated"] > 0
             assert np.sqrt(np.mean((error[lit] / value[lit]) ** 2)) <= auto.tolerance
 
 
