@@ -6,14 +6,16 @@ texel grids: first every texel whose row and column are multiples of S = 2^L (th
 computed); then, grid by grid, the texels at multiples of S / 2, S / 4, ..., 1 that are not on
 the coarser grid. Each of those has two parents on the coarser grid (across an edge of it) or
 four (the corners of its cell). It takes its parents' mean where they are its neighbours on
-one smooth surface (kernels/receivers.grid_parents) and their light differs by at most
---interpolation-threshold of its mean; otherwise it is gathered in that level's round. So
-shadow edges, creases and chart borders are computed texel by texel, and the flat, evenly lit
-inside of a chart from one texel in S².
+one smooth surface (kernels/receivers.grid_parents) and their light (and unoccluded light)
+differs by at most --interpolation-threshold of its mean; otherwise it is gathered in that
+level's round. So shadow edges, creases and chart borders are computed texel by texel, and the
+flat, evenly lit inside of a chart from one texel in S². Where most of a grid's texels must be
+gathered (MOST_GATHERED), the interpolation stops there and every finer texel is gathered.
 
-The interpolation's error is measured, not assumed: blocks of texels around random
+The interpolation's error is measured, not assumed: blocks of texels around random lit
 interpolated ones are gathered too, and the report gives the relative error between the
-interpolated texels' light and the same texels gathered (`interpolation_measured`).
+interpolated texels' light and the same texels gathered (`interpolation_measured`); where that
+exceeds what interpolation_allowed lets stand, gather.next_round gathers every texel again.
 """
 
 from __future__ import annotations
