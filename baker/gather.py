@@ -278,10 +278,8 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
     if method == "auto":
         method, info["auto"] = choose_method(texels, texel_position, tree, tiles, frame, options, len(vpls))
     info["method"] = method
-    if method != "tree":
+    if method != "tree":  # auto chose the exact sum, which reads no tiles
         levels, receivers = (), None
-        tiles = tiles if tiles is None or len(tiles.texel_order) == texels.count else _tiles(
-            texels, texel_position, None, options)
     if levels:
         info["receivers"] = {"sparse_levels": options.sparse_levels, "base_step": levels[0],
                              "interpolation_threshold": options.interpolation_threshold, "gathered": len(receivers),
@@ -431,10 +429,7 @@ def evaluate_indirect(plan: IndirectPlan, part: np.ndarray | None = None, occlud
         return IndirectPart(None, into.light, into.bound, into.unoccluded, into.visibility_error, stats)
     texel = np.arange(texels.count, dtype=np.int64)
     if part is not None or plan.receivers is not None:
-        tiles = plan.tiles
-        chosen = range(len(tiles.radius)) if part is None else part
-        texel = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]]
-                                for t in chosen]).astype(np.int64)
+        texel = plan.tiles.texels_of(part).astype(np.int64)
         sums = TreeSums(*(values[texel] for values in sums))
     return IndirectPart(texel, sums.light, sums.bound, sums.unoccluded, sums.visibility_error, stats)
 

@@ -204,6 +204,12 @@ class TexelTiles:
     cone_angle: np.ndarray  # (T,)
     thickness: np.ndarray  # (T,) largest |axis . (p - centre)|: how far the tile is from flat
 
+    def texels_of(self, tiles) -> np.ndarray:
+        """The texels of `tiles` (tile indices, or None for all), tile by tile (texel_order's dtype)."""
+        if tiles is None:
+            return self.texel_order
+        return np.concatenate([self.texel_order[self.tile_start[t]:self.tile_start[t + 1]] for t in tiles])
+
 
 def build_texel_tiles(position: np.ndarray, normal: np.ndarray, instance: np.ndarray | None = None,
                       tile_texels: int = TILE_TEXELS) -> TexelTiles:

@@ -110,14 +110,12 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
     seed = float(options.exp) if options.falloff == "seed" else 0.0
     tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
                                                           tiles.cone_axis, tiles.cone_angle, tiles.thickness)
+    order = tiles.texels_of(tile_subset)
     if tile_subset is not None:
         counts = np.diff(tiles.tile_start)[tile_subset]
-        order = np.concatenate([tiles.texel_order[tiles.tile_start[t]:tiles.tile_start[t + 1]] for t in tile_subset])
         tile_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
         centre, radius, axis = centre[tile_subset], radius[tile_subset], axis[tile_subset]
         angle, thickness = angle[tile_subset], thickness[tile_subset]
-    else:
-        order = tiles.texel_order
     n = len(position)
     stats = np.zeros((len(radius), 5), dtype=np.int64)
     light, bound = (np.zeros((n, 3)), np.zeros(n)) if into is None else (into.light, into.bound)

@@ -149,7 +149,7 @@ def _prepare_on_worker(job) -> _Prepared:
 @dataclass(frozen=True)
 class _Round:
     """A round of the second bounce's gather (gather.next_round): its plan, and every texel's
-    sums of the rounds before it (None in the first round, or without sparse receivers)."""
+    sums, which the rounds before it filled (None for a gather in one round)."""
 
     plan: object
     sums: GatherSums | None
@@ -159,7 +159,8 @@ class _Round:
 
 def _first_round(prepared: _Prepared) -> _Round:
     plan = prepared.bake.plan if prepared.bake is not None else None
-    return _Round(plan, gather_sums(plan) if plan is not None else None)
+    rounds = plan is not None and gather_rounds(plan.options) > 1
+    return _Round(plan, gather_sums(plan) if rounds else None)
 
 
 def _next_round_on_worker(state: _Round, *parts: _Part) -> _Round:
