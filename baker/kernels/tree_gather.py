@@ -496,17 +496,21 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
     for chunk in prange(n_chunks):
         batch = np.empty((ESTIMATE_ROWS, BATCH), dtype=np.float32)
         acc = np.empty((max_count, ESTIMATE_COLUMNS))
+        texel_rows = np.empty((6, max_count), dtype=np.float32)  # a tile's texels, for _add_masked
+        node_light = np.empty((3, max_count), dtype=np.float32)
         for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             t = group[g]
             acc[:tile_start[t + 1] - tile_start[t]] = 0.0
             n_batch = 0
             row = mixed_start[g]
+            if row < mixed_start[g + 1]:
+                _tile_texel_rows(t, tiles, texel_rows)
             for k in range(cut_count[g]):
                 m = cut_nodes[g, k]
                 share = visible[g, k]
                 if share < 0.0:
                     _add_masked(m, cut_exact[g, k], texel_masks[row], texel_square_error[row], 5 + mixed_kind[row],
-                                tiles, tree, params, t, acc)
+                                tiles, tree, params, t, texel_rows, node_light, acc)
                     row += 1
                 elif cut_exact[g, k]:  # blocked nodes too: their light is in the unoccluded sum
                     n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, agreed_share[g])
@@ -523,31 +527,53 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
 
 
 @njit(cache=True, error_model="numpy")
-def _add_masked(m, exact, mask, square_error, column, tiles, tree, params, t, acc):
+def _tile_texel_rows(t, tiles, rows):
+    """Tile t's texels as rows (x, y, z, nx, ny, nz) float32, positions from the tile's centre
+    (as _flush takes them): what _add_masked's loops over texels read."""
+    first, c = tiles.tile_start[t], tiles.centre[t]
+    for j in range(tiles.tile_start[t + 1] - first):
+        i = tiles.texel_order[first + j]
+        for axis in range(3):
+            rows[axis, j] = tiles.texel_position[i, axis] - c[axis]
+            rows[3 + axis, j] = tiles.texel_normal[i, axis]
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
+def _add_masked(m, exact, mask, square_error, column, tiles, tree, params, t, texel_rows, node_light, acc):
     """Node m (its VPLs, or its representative) for the texels of tile t, times each one's
     share of it in `mask`, with the estimates (see evaluate_cut; the squared error goes to
-    acc's `column`)."""
-    texel_position, texel_normal, texel_order, tile_start = (tiles.texel_position, tiles.texel_normal,
-                                                             tiles.texel_order, tiles.tile_start)
-    weight_sum, cone_axis, rep_position, rep_disk = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_disk
-    seed_exponent = params.seed_exponent
-    first = tile_start[t]
-    for j in range(tile_start[t + 1] - first):
-        i = texel_order[first + j]
-        px, py, pz = texel_position[i, 0], texel_position[i, 1], texel_position[i, 2]
-        nx, ny, nz = texel_normal[i, 0], texel_normal[i, 1], texel_normal[i, 2]
-        c0, c1, c2 = 0.0, 0.0, 0.0
+    acc's `column`). The node's light is summed per texel over its entries in float32 with
+    the exact gather's terms, VPL by VPL in a loop over the tile's texels (texel_rows, from
+    _tile_texel_rows), which LLVM vectorizes as _flush's loop over entries; node_light is its
+    scratch."""
+    count = tiles.tile_start[t + 1] - tiles.tile_start[t]
+    c = tiles.centre[t]
+    physical = params.seed_exponent == 0.0
+    half_exponent = np.float32(0.5 * params.seed_exponent)
+    px, py, pz, nx, ny, nz = texel_rows[0], texel_rows[1], texel_rows[2], texel_rows[3], texel_rows[4], texel_rows[5]
+    s0, s1, s2 = node_light[0], node_light[1], node_light[2]
+    for j in range(count):
+        s0[j], s1[j], s2[j] = 0.0, 0.0, 0.0
+    first, last = (tree.vpl_start[m], tree.vpl_stop[m]) if exact else (0, 1)
+    for k in range(first, last):
         if exact:
-            for k in range(tree.vpl_start[m], tree.vpl_stop[m]):
-                qx, qy, qz, mx, my, mz, w0, w1, w2, a = _vpl(tree, k)
-                g = _term(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz, a, seed_exponent)
-                c0 += w0 * g
-                c1 += w1 * g
-                c2 += w2 * g
+            x, y, z, mx, my, mz, w0, w1, w2, a = _vpl(tree, k)
         else:
-            g = _term(px, py, pz, nx, ny, nz, rep_position[m, 0], rep_position[m, 1], rep_position[m, 2],
-                      cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
-            c0, c1, c2 = weight_sum[m, 0] * g, weight_sum[m, 1] * g, weight_sum[m, 2] * g
+            x, y, z = tree.rep_position[m, 0], tree.rep_position[m, 1], tree.rep_position[m, 2]
+            mx, my, mz = tree.cone_axis[m, 0], tree.cone_axis[m, 1], tree.cone_axis[m, 2]
+            w0, w1, w2, a = tree.weight_sum[m, 0], tree.weight_sum[m, 1], tree.weight_sum[m, 2], tree.rep_disk[m]
+        qx, qy, qz = np.float32(x - c[0]), np.float32(y - c[1]), np.float32(z - c[2])
+        qnx, qny, qnz, qa = np.float32(mx), np.float32(my), np.float32(mz), np.float32(a)
+        v0, v1, v2 = np.float32(w0), np.float32(w1), np.float32(w2)
+        for j in range(count):
+            g = _entry_term(physical, px[j], py[j], pz[j], nx[j], ny[j], nz[j], qx, qy, qz, qnx, qny, qnz, qa,
+                            half_exponent)
+            s0[j] += v0 * g
+            s1[j] += v1 * g
+            s2[j] += v2 * g
+    scale = 1.0 / math.pi if physical else 1.0
+    for j in range(count):
+        c0, c1, c2 = s0[j] * scale, s1[j] * scale, s2[j] * scale
         acc[j, 0] += mask[j] * c0
         acc[j, 1] += mask[j] * c1
         acc[j, 2] += mask[j] * c2
