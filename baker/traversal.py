@@ -75,8 +75,10 @@ VISIBILITY_Z = 2.0
 # the Cornell box's texels; at 3 it covers 92-97% of every asset's, at 2.1-3.0x the mean error).
 _SHARED_VARIANCE = 3.0
 # The model's calibration: pairs sampled per run of tiles resolved at once, of mixed nodes and of agreed ones
-# each, and the rays that trace each sampled pair again.
-_CHECKS_PER_GROUP = 256
+# each, and the rays that trace each sampled pair again. Sampled agreed pairs that no VPL of
+# their node lights count for nothing (about half of them on the bundled assets): at 256 the
+# doghouse's estimate moved by 10% from one draw to the next, at 512 to 2048 by 1%.
+_CHECKS_PER_GROUP = 512
 CHECK_RAYS = 16
 _CHECK_OFFSET = 0.25  # quantiles (s + 0.25) / 16: none of them the probes' or the texels' own
 _GROUP_TILES = 512  # tiles whose cuts are held (and rays cast) at once, with visibility, at most
@@ -207,7 +209,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
                          vpl_end=occluder.lifted(world, tree.normal, vpl_triangle),
                          vpl_area=tree.source.area[tree.order],
                          representatives=np.stack([tree.rep_vpl, tree.central_vpl], axis=1),
-                         extremes=tree.extreme_vpl)
+                         extremes=tree.extreme_vpl, node_vpl_start=tree.vpl_start, node_vpl_stop=tree.vpl_stop,
+                         node_box=np.stack([tree.box_min, tree.box_max], axis=1) * tree.frame.size + tree.frame.centre)
     samples = options.visibility_samples
     texel_quantiles = tree.quantile_vpls(samples)
     median_vpls = tree.quantile_vpls(1)
@@ -419,10 +422,10 @@ def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes
         # A shared ray's answer may be its aim's alone: where it is the same for every texel, the
         # node's own probes (which disagreed) still say how its texels differ.
         least = np.where(shared[pairs], probe_arrival[pairs] * (1.0 - probe_arrival[pairs]), 0.0)
-        model = share_models(entry, slot, share, rays, light[pairs], least, mixed_row[pairs], len(group),
-                             quantiles.shape[1], masks[pairs], square_error[pairs])
+        model = share_models(entry, slot, share, rays, light[pairs], least, probe_arrival[pairs], mixed_row[pairs],
+                             len(group), quantiles.shape[1], masks[pairs], square_error[pairs])
         kind = np.where(light[pairs], np.where(shared[pairs], 3, 2), 0)
-        calibration.add_mixed(texel, node, share, model, kind, entry)
+        calibration.add_mixed(texel, node, share, model, kind, entry, rays)
     return masks, square_error, light_rays, shared
 
 
@@ -471,12 +474,14 @@ class _Calibration:
             store.append(np.asarray(values)[pick])
         self.kind.append(np.full(len(pick), kind))
 
-    def add_mixed(self, texel, node, share, square_error, entry_kind, entry):
+    def add_mixed(self, texel, node, share, square_error, entry_kind, entry, rays):
         """Pairs i (texel, node, share, square_error) of the mixed entries entry[i], of kind
         entry_kind[entry[i]]: a sample of each kind (rays of their own, one ray, one shared
         ray), drawn from 32x as many pairs drawn first (a pass over every pair cost more than
-        the rest of the bookkeeping)."""
+        the rest of the bookkeeping), of those that cast rays (rays[i] > 0: a texel no VPL of
+        the node lights has nothing to err on)."""
         drawn = np.sort(self.rng.choice(len(texel), min(len(texel), 32 * _CHECKS_PER_GROUP), replace=False))
+        drawn = drawn[rays[drawn] > 0]
         kind = entry_kind[entry[drawn]]
         for which in (0, 2, 3):
             rows = drawn[kind == which]
@@ -496,16 +501,17 @@ class _Calibration:
         kind = np.concatenate(self.kind) if self.kind else np.zeros(0)
         texel, node, share, model = (np.concatenate(v) if v else np.zeros(0) for v in
                                      (self.texel, self.node, self.share, self.model))
-        truth = np.zeros(len(texel))
+        truth, rays = np.zeros(len(texel)), np.zeros(len(texel), dtype=np.int64)
         if len(texel):
             truth = occluder.visible_share(texel.astype(np.int64), node.astype(np.int64), texels, targets,
-                                           tree.quantile_vpls(CHECK_RAYS, offset=_CHECK_OFFSET))
-        mixed, agreed, single, shared = kind == 0, kind == 1, kind == 2, kind == 3
+                                           tree.quantile_vpls(CHECK_RAYS, offset=_CHECK_OFFSET), rays=rays)
+        lit = rays > 0  # a pair no VPL of the node lights has no light to misjudge: neither sum counts it
+        mixed, agreed, single, shared = (kind == 0) & lit, (kind == 1) & lit, (kind == 2) & lit, (kind == 3) & lit
 
         def factor(measured, which):
             return float(measured[which].sum() / model[which].sum()) if model[which].sum() > 0 else 1.0
 
-        return {"pairs_checked": int(len(texel)), "rays_per_pair": CHECK_RAYS,
+        return {"pairs_checked": int(lit.sum()), "rays_per_pair": CHECK_RAYS,
                 "mixed_factor": factor((share - truth) ** 2, mixed),
                 "single_ray_factor": factor((share - truth) ** 2, single),
                 "shared_ray_factor": factor((share - truth) ** 2, shared),

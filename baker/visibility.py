@@ -41,6 +41,9 @@ class RayTargets(NamedTuple):
     vpl_area: np.ndarray  # (K,) float64 patch area A, world units²
     representatives: np.ndarray  # (M, 2) int64 each node's brightest and central VPL
     extremes: np.ndarray  # (M, 6) int64 each node's VPLs farthest along -x +x -y +y -z +z
+    node_vpl_start: np.ndarray  # (M,) int64 each node's first VPL (tree order)
+    node_vpl_stop: np.ndarray  # (M,) int64 one past its last
+    node_box: np.ndarray  # (M, 2, 3) float64 world: the box of each node's VPLs (lowest, highest corner)
 
 
 def embree_missing() -> str | None:
@@ -124,7 +127,8 @@ class Occluder:
         """(n,) float32: the share of light-tree node node[i]'s light texel[i] sees, estimated by
         rays to its VPLs at weight quantiles (quantile_vpl (M, S)): visible ones over those
         that carry light, or one ray to its first target's answer where none does
-        (kernels.rays.node_ray_masks); with column, one ray to quantile column[i] alone (or
+        (kernels.rays.node_ray_masks), or no ray and 1 where none of the node's VPLs carries
+        light to the texel (nothing it sends can be blocked); with column, one ray to quantile column[i] alone (or
         to the first target where that carries none), so the share is 0 or 1. targets:
         RayTargets. rays, if given (n,) int64, gets how many rays each share is of. Each ray to
         a quantile VPL counts with its geometric term (kernels.rays.node_rays)."""
@@ -143,7 +147,8 @@ class Occluder:
                 continue
             mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
             node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets.vpl_position,
-                           targets.vpl_normal, mask, count)
+                           targets.vpl_normal, targets.node_vpl_start, targets.node_vpl_stop, targets.node_box, mask,
+                           count)
             first_ray = np.zeros(len(t) + 1, dtype=np.int64)
             np.cumsum(count, out=first_ray[1:])
             start, unit, length = _rays(int(first_ray[-1]))

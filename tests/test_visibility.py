@@ -167,6 +167,29 @@ def test_a_node_partly_behind_a_box_counts_for_the_share_of_rays_that_reach_it()
     assert errors[4] < 0.015, errors
 
 
+def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
+    # A texel on the floor (z = 0, facing +z) and three nodes of two VPLs each: one below the
+    # floor, one above it facing away, one whose quantile VPL (the first) lies below the floor
+    # but whose second VPL lights the texel. Only the third casts a ray (to its first target);
+    # a pair that casts none sees all of the node (nothing it sends is blocked).
+    from baker.kernels.rays import node_ray_masks, ray_shares
+
+    texel_position, texel_normal = np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]])
+    vpl_position = np.array([[0, 0, -1], [1, 0, -1], [0, 0, 1], [1, 0, 1], [0, 0, -1], [1, 0, 1]], dtype=float)
+    vpl_normal = np.array([[0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, -1]], dtype=float)
+    start, stop = np.array([0, 2, 4]), np.array([2, 4, 6])
+    box = np.stack([[vpl_position[a:b].min(0), vpl_position[a:b].max(0)] for a, b in zip(start, stop)])
+    quantile = start[:, None].copy()  # one sample: each node's first VPL
+    mask, count = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
+    node_ray_masks(np.zeros(3, dtype=np.int64), np.arange(3), quantile, texel_position, texel_normal, vpl_position,
+                   vpl_normal, start, stop, box, mask, count)
+    assert mask.tolist() == [0, 0, 1] and count.tolist() == [0, 0, 1]
+    share = np.empty(3, dtype=np.float32)
+    first_ray = np.r_[0, np.cumsum(count)]
+    ray_shares(first_ray, np.zeros(1, dtype=np.float32), np.ones(1), share)
+    assert share.tolist() == [1.0, 1.0, 0.0]
+
+
 def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     """Slow reference for the visibility estimate: a texel of each of `tiles` random texel
     tiles, and for each its bake's own cut (the same nodes, exact or approximated) with every

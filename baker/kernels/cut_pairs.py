@@ -121,12 +121,17 @@ def visibility_ancestors(pair_tile, pair_node, tile_centre, tile_radius, parent,
 
 
 @njit(cache=True)
-def share_models(entry, slot, share, rays, light, least, pair_tile, n_tiles, samples, masks, square_error):
+def share_models(entry, slot, share, rays, light, least, fallback, pair_tile, n_tiles, samples, masks, square_error):
     """Fill masks[entry, slot] with the shares of the mixed pairs' texels and square_error
     alike with the model's expected squared error of each (traversal._texel_masks says which
     model); pair_tile[e] is pair e's tile (0..n_tiles-1), light[e] whether it cast one ray per
     texel (then least[e] is the least its model gives), rays[i] how many rays texel i's share
-    is of. Returns (n,) the model of each texel."""
+    is of. A texel of a pair with rays of its own that cast none (none of the node's VPLs
+    lights it, kernels.rays.node_ray_masks) takes the mean share of its pair's texels that
+    did, or fallback[e] (the probes') where none did: what it sees of the node weighs nothing,
+    but a node's representative may still give it light, and traversal._varied_nodes counts
+    the nodes whose texels see them in different shares; it counts in no tile's share of
+    partly blocked pairs, and its model is 0. Returns (n,) the model of each texel."""
     n = entry.shape[0]
     pairs = np.zeros(n_tiles)
     disagreeing = np.zeros(n_tiles)
@@ -135,14 +140,18 @@ def share_models(entry, slot, share, rays, light, least, pair_tile, n_tiles, sam
     texels = np.zeros(rows)
     for i in range(n):
         e = entry[i]
-        masks[e, slot[i]] = share[i]
-        if light[e]:
+        if light[e] or rays[i] > 0:
             arriving[e] += share[i]
             texels[e] += 1.0
-        else:
+        if not light[e] and rays[i] > 0:
             pairs[pair_tile[e]] += 1.0
             if share[i] != 0.0 and share[i] != 1.0:
                 disagreeing[pair_tile[e]] += 1.0
+    for i in range(n):
+        e = entry[i]
+        if not light[e] and rays[i] == 0:
+            share[i] = arriving[e] / texels[e] if texels[e] > 0 else fallback[e]
+        masks[e, slot[i]] = share[i]
     # A pair whose node is partly blocked has rays that disagree but 2 / (S + 1) of the time
     # (never, for one ray: then every pair may be partly blocked).
     partial = np.ones(n_tiles)
@@ -156,6 +165,8 @@ def share_models(entry, slot, share, rays, light, least, pair_tile, n_tiles, sam
         if light[e]:
             p = arriving[e] / max(texels[e], 1.0)
             value = max(p * (1.0 - p), least[e])
+        elif rays[i] == 0:  # no VPL of the node lights the texel: no light to err on
+            value = 0.0
         elif s == 0.0 or s == 1.0:
             r = float(rays[i])
             q = partial[pair_tile[e]]

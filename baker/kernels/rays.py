@@ -54,14 +54,32 @@ def _first_target(t, m, texel_position, texel_normal, representatives, extremes,
     return representatives[m, 0]
 
 
+@njit(cache=True, inline="always")
+def _in_front(px, py, pz, nx, ny, nz, box):
+    """Does any corner of the box (2, 3) lie in front of the plane through p with normal n?
+    (Where none does, no point in it does, and nothing there carries light to p.)"""
+    highest = -math.inf
+    for k in range(8):
+        x = box[k & 1, 0] - px
+        y = box[(k >> 1) & 1, 1] - py
+        z = box[(k >> 2) & 1, 2] - pz
+        highest = max(highest, nx * x + ny * y + nz * z)
+    return highest > 0.0
+
+
 @njit(parallel=True, cache=True)
-def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_position, vpl_normal, mask, count):
+def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_position, vpl_normal, vpl_start,
+                   vpl_stop, node_box, mask, count):
     """Which rays pair i (texel[i], node[i]) casts, as bits of mask[i]: bit s (1..S) for the
     VPL at the node's weight quantile (s - 0.5) / S (quantile_vpl (M, S)) where it carries
     light to the texel, so the share of the node's light that is blocked can be estimated, not
-    only whether one VPL is; bit 0 alone where none does (then one ray to the node's first
-    target decides: a path that carries no light says nothing about the others). count[i]:
-    how many bits are set."""
+    only whether one VPL is; bit 0 alone where none does but another of its VPLs (vpl_start,
+    vpl_stop: the node's range; node_box (M, 2, 3) its box, which proves it first where it lies
+    behind the texel's plane) does (then one ray to the node's first target decides: a path
+    that carries no light says nothing about the others); none (mask 0) where no VPL of the
+    node carries light to the texel, which is most texel-node pairs the probes disagree on
+    (the node lies behind the texel's plane: measured on the milk truck, 93% of them, 56% of
+    all its rays). count[i]: how many bits are set."""
     samples = quantile_vpl.shape[1]
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
@@ -75,8 +93,14 @@ def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_
                         vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
                 bits |= 1 << (s + 1)
                 n += 1
-        mask[i] = bits if bits else 1
-        count[i] = max(n, 1)
+        if bits == 0 and _in_front(px, py, pz, nx, ny, nz, node_box[m]):
+            for k in range(vpl_start[m], vpl_stop[m]):
+                if _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
+                            vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+                    bits, n = 1, 1
+                    break
+        mask[i] = bits
+        count[i] = n
 
 
 @njit(parallel=True, cache=True)
@@ -142,11 +166,15 @@ def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, 
 @njit(parallel=True, cache=True)
 def ray_shares(first_ray, passed, weight, share):
     """share[i]: the weighted fraction of pair i's rays (rows first_ray[i] to first_ray[i + 1])
-    that arrive, each weighing weight[row] (all alike where those add up to 0), each ray
+    that arrive, each weighing weight[row] (all alike where those add up to 0; 1 where there is
+    none), each ray
     arriving with the share of its light passed[row] (0 blocked, 1 clear, between: through
     see-through surfaces)."""
     for i in prange(share.shape[0]):
         a, b = first_ray[i], first_ray[i + 1]
+        if a == b:  # no ray: no VPL of the node carries light to the texel, so nothing is blocked
+            share[i] = 1.0
+            continue
         total, seen, arrived = 0.0, 0.0, 0.0
         for r in range(a, b):
             total += weight[r]
