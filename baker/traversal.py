@@ -67,9 +67,11 @@ _MIXED_GIVEN_PARTIAL = 0.8
 _AGREED_GIVEN_PARTIAL = 0.1
 _MINORITY_GIVEN_AGREED = 1.0 / 110.0
 # The mixed nodes' expected squared errors are added (the nodes' shares err independently)
-# and their root scaled by this much (measured against one ray per VPL on the bundled assets:
-# see tests/test_visibility.py).
-VISIBILITY_Z = 2.0
+# and their root scaled by this much (measured against one ray per VPL on the bundled assets,
+# tests/test_visibility.py: with nodes that light no probe agreeing on nothing, 2.0 covered
+# 89.8% of the Cornell box's texels, 2.25 covers 93-94% of every asset's at 2.2-2.7x the
+# mean error).
+VISIBILITY_Z = 2.25
 # A shared ray's answer is another node's, so its errors have the longer tail: their expected
 # squares count this many times (measured as above: at 1 the estimate covered under 90% of
 # the Cornell box's texels; at 3 it covers 92-97% of every asset's, at 2.1-3.0x the mean error).
@@ -215,7 +217,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     texel_quantiles = tree.quantile_vpls(samples)
     median_vpls = tree.quantile_vpls(1)
     longest = int(np.diff(tile_start).max())
-    counts = {"cut_nodes": 0, "probed_coarse": 0, "probed_fine": 0, "blocked": 0, "mixed": 0,
+    counts = {"cut_nodes": 0, "probed_coarse": 0, "probed_fine": 0, "blocked": 0, "lighting_no_probe": 0, "mixed": 0,
               "mixed_with_texel_rays": 0, "light_texel_pairs": 0, "light_texel_rays": 0}
     parent = tree.parent
     node_size = tree.vpl_stop - tree.vpl_start
@@ -233,7 +235,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         share = _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent, options, occluder,
                               texels, targets, probe_quantiles, counts)
         visible = np.empty(cut_nodes.shape, dtype=np.float32)
-        mixed, mixed_row, mixed_start, blocked = probe_verdicts(share, cut_count, visible)
+        mixed, mixed_row, mixed_start, blocked, dark = probe_verdicts(share, cut_count, visible)
         # Where they differ (-1, mixed), every texel of the tile finds its own share with
         # --visibility-samples rays where the node carries --texel-rays-share of the tile's
         # light or more; with one ray, to the node's median VPL, where it carries less.
@@ -249,12 +251,15 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             ray_node[light] = ancestor
         texel_masks, texel_square_error, light_rays, shared = _texel_masks(
             texels, order, tile_start, group, mixed_row, mixed_start, pair_node[mixed], ray_node, node_size,
-            share[mixed].mean(axis=1), targets, texel_quantiles, median_vpls, occluder, longest, heavy, calibration)
+            np.nanmean(share[mixed], axis=1), targets, texel_quantiles, median_vpls, occluder, longest, heavy,
+            calibration)
         counts["light_texel_pairs"] += int(np.diff(tile_start)[group[mixed_row[~heavy]]].sum())
         counts["light_texel_rays"] += light_rays
         # the estimate's column: rays of its own, one ray, one shared ray
         kind = np.where(heavy, 0, np.where(shared, 2, 1)).astype(np.uint8)
-        agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), cut_count)
+        # of the cut nodes that light some probe: the others agree on nothing
+        probed = cut_count - np.bincount(pair_row, weights=np.isnan(share).all(axis=1), minlength=len(group))
+        agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), probed)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
                      unoccluded, error_terms)
@@ -262,6 +267,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         counts["mixed_with_texel_rays"] += int(heavy.sum())
         counts["cut_nodes"] += int(cut_count.sum())
         counts["blocked"] += int(blocked)
+        counts["lighting_no_probe"] += int(dark)
         counts["mixed"] += len(mixed)
 
     first, group_tiles = 0, _FIRST_GROUP_TILES
@@ -333,13 +339,18 @@ def _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent,
     coarse_node = coarse % len(parent)
     answers = _probe(coarse // len(parent), coarse_node, probes, occluder, texels, targets, probe_quantiles)
     share = answers[member]
-    # A node takes its ancestor's answers where all nine agree and one of the nine rays went
-    # to one of its own VPLs: a node none of them sampled may be the part they all missed.
+    # A node takes its ancestor's answers where all nine that it lights agree and one of the
+    # nine rays went to one of its own VPLs: a node none of them sampled may be the part they
+    # all missed. Where the ancestor lights no probe, neither does the node (its VPLs are some
+    # of the ancestor's).
+    lowest, highest = np.fmin.reduce(answers, axis=1), np.fmax.reduce(answers, axis=1)
+    agree, dark = (lowest == highest) | np.isnan(lowest), np.isnan(lowest)
     sampled = np.zeros(len(pair_node), dtype=bool)
     aimed = probe_quantiles[ancestor]  # (P, 9) the VPLs the ancestor's probes aimed at
     for column in range(aimed.shape[1]):
-        sampled |= (aimed[:, column] >= tree.vpl_start[pair_node]) & (aimed[:, column] < tree.vpl_stop[pair_node])
-    again = (~np.all(answers == answers[:, :1], axis=1)[member] | ~sampled) & (ancestor != pair_node)
+        sampled |= ((aimed[:, column] >= tree.vpl_start[pair_node]) & (aimed[:, column] < tree.vpl_stop[pair_node])
+                    & ~np.isnan(share[:, column]))
+    again = (~agree[member] | ~(sampled | dark[member])) & (ancestor != pair_node)
     if again.any():
         share[again] = _probe(tile[again], pair_node[again], probes, occluder, texels, targets, probe_quantiles)
     counts["probed_coarse"] += len(coarse)
@@ -348,12 +359,14 @@ def _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent,
 
 
 def _probe(tiles, nodes, probes, occluder, texels, targets, probe_quantiles) -> np.ndarray:
-    """(n, 9) float32: one ray from each probe texel of tile tiles[i] to node nodes[i]."""
+    """(n, 9) float32: one ray from each probe texel of tile tiles[i] to node nodes[i]; NaN,
+    and no ray, where no VPL of the node lights the probe texel (it has nothing to tell)."""
     n_probes = probes.shape[1]
     texel = probes[tiles].reshape(-1)
     node = np.repeat(nodes, n_probes)
     column = np.tile(np.arange(n_probes, dtype=np.int64), len(nodes))
-    return occluder.visible_share(texel, node, texels, targets, probe_quantiles, column).reshape(-1, n_probes)
+    return occluder.visible_share(texel, node, texels, targets, probe_quantiles, column,
+                                  unlit=np.nan).reshape(-1, n_probes)
 
 
 def _carries_share(group, mixed_row, mixed_node, pair_row, pair_node, tile_arrays, tree, least) -> np.ndarray:
@@ -490,7 +503,7 @@ class _Calibration:
     def add_agreed(self, group, cut_nodes, cut_count, visible, agreed_share, order, tile_start):
         rows = np.repeat(np.arange(len(group)), cut_count)
         columns = np.arange(len(rows)) - np.repeat(np.cumsum(cut_count) - cut_count, cut_count)
-        agreed = visible[rows, columns] >= 0
+        agreed = (visible[rows, columns] >= 0) & (visible[rows, columns] <= 1)  # not mixed, nor lighting no probe
         rows, columns = rows[agreed], columns[agreed]
         tile = group[rows]
         count = tile_start[tile + 1] - tile_start[tile]

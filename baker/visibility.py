@@ -123,14 +123,17 @@ class Occluder:
                  self._centroids, self.centre, self.size, RAY_OFFSET, start, unit, length)
         return self._passes(start, unit, length)
 
-    def visible_share(self, texel, node, texels, targets, quantile_vpl, column=None, rays=None) -> np.ndarray:
+    def visible_share(self, texel, node, texels, targets, quantile_vpl, column=None, rays=None,
+                      unlit=None) -> np.ndarray:
         """(n,) float32: the share of light-tree node node[i]'s light texel[i] sees, estimated by
         rays to its VPLs at weight quantiles (quantile_vpl (M, S)): visible ones over those
         that carry light, or one ray to its first target's answer where none does
         (kernels.rays.node_ray_masks), or no ray and 1 where none of the node's VPLs carries
         light to the texel (nothing it sends can be blocked); with column, one ray to quantile column[i] alone (or
         to the first target where that carries none), so the share is 0 or 1. targets:
-        RayTargets. rays, if given (n,) int64, gets how many rays each share is of. Each ray to
+        RayTargets. With column and `unlit` (a value), a pair no VPL of whose node lights the
+        texel casts no ray and gets that value. rays, if given (n,) int64, gets how many rays
+        each share is of. Each ray to
         a quantile VPL counts with its geometric term (kernels.rays.node_rays)."""
         share = np.empty(len(texel), dtype=np.float32)
         ends = (texels.position, texels.normal, targets.texel_end, targets.representatives, targets.extremes,
@@ -140,10 +143,19 @@ class Occluder:
             t, m = texel[pair], node[pair]
             if column is not None:
                 start, unit, length = _rays(len(t))
-                probe_rays(t, m, column[pair], quantile_vpl, *ends, start, unit, length)
-                share[pair] = self._passes(start, unit, length)
+                lit = np.empty(len(t), dtype=bool)
+                probe_rays(t, m, column[pair], quantile_vpl, *ends, targets.node_vpl_start, targets.node_vpl_stop,
+                           targets.node_box, start, unit, length, lit)
+                if unlit is None or lit.all():
+                    share[pair] = self._passes(start, unit, length)
+                    lit[:] = True
+                else:
+                    cast = np.flatnonzero(lit)
+                    answers = np.full(len(t), unlit, dtype=np.float32)
+                    answers[cast] = self._passes(start[cast], unit[cast], length[cast])
+                    share[pair] = answers
                 if rays is not None:
-                    rays[pair] = 1
+                    rays[pair] = lit
                 continue
             mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
             node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets.vpl_position,

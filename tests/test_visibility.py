@@ -190,6 +190,21 @@ def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
     assert share.tolist() == [1.0, 1.0, 0.0]
 
 
+def test_probes_a_node_does_not_light_have_no_say():
+    # Nine probes per cut node, NaN where the node lights the probe texel not at all: the lit
+    # ones decide (agreeing: their share; differing: mixed), and a node lighting none is
+    # evaluated as seen with all its light in the estimate (NO_PROBE_LIT).
+    from baker.kernels.cut_pairs import NO_PROBE_LIT, probe_verdicts
+
+    nan = np.nan
+    share = np.array([[nan] * 9, [nan, 1, 1, nan, 1, 1, 1, 1, 1], [0, nan, 1, 1, 1, 1, 1, 1, 1], [0] * 9],
+                     dtype=np.float32)
+    visible = np.empty((1, 4), dtype=np.float32)
+    mixed, mixed_row, mixed_start, blocked, dark = probe_verdicts(share, np.array([4]), visible)
+    assert visible.tolist() == [[NO_PROBE_LIT, 1.0, -1.0, 0.0]]
+    assert mixed.tolist() == [2] and mixed_start.tolist() == [0, 1] and blocked == 1 and dark == 1
+
+
 def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     """Slow reference for the visibility estimate: a texel of each of `tiles` random texel
     tiles, and for each its bake's own cut (the same nodes, exact or approximated) with every
@@ -290,10 +305,11 @@ def test_the_visibility_estimate_holds_against_one_ray_per_vpl(asset):
 def test_light_nodes_under_one_coarse_ancestor_share_a_ray_per_texel(tmp_path):
     # A roof tile's beams half-block most paths: most nodes its tiles' probes disagree on are
     # light ones, one ray per texel each. Sharing that ray among the light nodes under one
-    # ancestor the tile sees under 0.4 rad casts 2.5x fewer of them (measured at 128²: 1.10e6
-    # texel pairs, 4.5e5 rays) at the error a ray per node has against one ray per VPL of the
-    # cut (relative RMSE 27.1% both, mean absolute 5.33% alone, 5.31% shared; at 512², 8.8x
-    # fewer, 26.2% both, 3.66% and 3.71%).
+    # ancestor the tile sees under 0.4 rad casts 1.7x fewer of them (measured at 128²: 2.9e5
+    # texel pairs, 1.7e5 rays; before nodes that light no probe stopped counting as disagreed
+    # on, 1.10e6 and 4.5e5) at the error a ray per node has against one ray per VPL of the
+    # cut (then: relative RMSE 27.1% both, mean absolute 5.33% alone, 5.31% shared; at 512², 8.8x
+    # fewer, 26.2% both, 3.66% and 3.71%). The rays saved are the light rays saved.
     import json
 
     from tools.bench_real import rig
@@ -314,7 +330,7 @@ def test_light_nodes_under_one_coarse_ancestor_share_a_ray_per_texel(tmp_path):
     assert alone["light_texel_rays"] == alone["light_texel_pairs"] > 10**5
     assert shared["light_texel_pairs"] == alone["light_texel_pairs"]
     assert shared["light_texel_rays"] < 0.6 * shared["light_texel_pairs"]
-    assert shared["rays"] < 0.8 * alone["rays"]
+    assert alone["rays"] - shared["rays"] >= 0.9 * (alone["light_texel_rays"] - shared["light_texel_rays"])
     for measure in (0, 1):
         assert errors[0.4][measure] <= 1.05 * errors[0.0][measure] + 0.002, errors
 

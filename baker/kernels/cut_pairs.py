@@ -14,35 +14,53 @@ def _offsets(counts):
     return out
 
 
+# visible[g, k] of a cut node that lights none of its tile's probe texels (NO_PROBE_LIT):
+# evaluated as seen, its whole light in the visibility estimate. Such nodes light almost no
+# texel at all (the milk truck: 76% of its probed cut nodes, and 0.03% of their tiles' texels).
+NO_PROBE_LIT = 2.0
+
+
 @njit(cache=True)
 def probe_verdicts(share, cut_count, visible):
-    """From the probes' answers (cut nodes x probes, row g's nodes in cut order): visible[g, k] = the
-    share all of tile g's probes agree on for its cut node k, or -1 where they differ.
-    Returns (the pairs that differ, numbered as the cut nodes in that order; the row of
-    each; the first of each row's in that list, (G + 1,); how many agree on 0)."""
+    """From the probes' answers (cut nodes x probes, row g's nodes in cut order; NaN where the
+    node lights no probe texel): visible[g, k] = the share all of tile g's probes that it
+    lights agree on for its cut node k, -1 where they differ, NO_PROBE_LIT where it lights
+    none. Returns (the pairs that differ, numbered as the cut nodes in that order; the row of
+    each; the first of each row's in that list, (G + 1,); how many agree on 0; how many light
+    no probe)."""
     n_probes = share.shape[1]
     mixed, mixed_row = np.empty(share.shape[0], np.int64), np.empty(share.shape[0], np.int64)
     mixed_start = np.zeros(cut_count.shape[0] + 1, np.int64)
     n_mixed = 0
     blocked = 0
+    dark = 0
     pair = 0
     for g in range(cut_count.shape[0]):
         mixed_start[g] = n_mixed
         for k in range(cut_count[g]):
             agree = True
-            for p in range(1, n_probes):
-                if share[pair, p] != share[pair, 0]:
+            first = np.nan
+            for p in range(n_probes):
+                value = share[pair, p]
+                if np.isnan(value):
+                    continue
+                if np.isnan(first):
+                    first = value
+                elif value != first:
                     agree = False
-            if agree:
-                visible[g, k] = share[pair, 0]
-                blocked += share[pair, 0] == 0.0
+            if np.isnan(first):
+                visible[g, k] = NO_PROBE_LIT
+                dark += 1
+            elif agree:
+                visible[g, k] = first
+                blocked += first == 0.0
             else:
                 visible[g, k] = -1.0
                 mixed[n_mixed], mixed_row[n_mixed] = pair, g
                 n_mixed += 1
             pair += 1
     mixed_start[cut_count.shape[0]] = n_mixed
-    return mixed[:n_mixed], mixed_row[:n_mixed], mixed_start, blocked
+    return mixed[:n_mixed], mixed_row[:n_mixed], mixed_start, blocked, dark
 
 
 @njit(parallel=True, cache=True)

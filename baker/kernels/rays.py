@@ -67,6 +67,19 @@ def _in_front(px, py, pz, nx, ny, nz, box):
     return highest > 0.0
 
 
+@njit(cache=True, inline="always")
+def _any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, vpl_start, vpl_stop, node_box):
+    """Does any VPL of node m carry light to the point p with normal n? (Its box first: where
+    it lies behind p's plane, none does.)"""
+    if not _in_front(px, py, pz, nx, ny, nz, node_box[m]):
+        return False
+    for k in range(vpl_start[m], vpl_stop[m]):
+        if _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
+                    vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+            return True
+    return False
+
+
 @njit(parallel=True, cache=True)
 def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_position, vpl_normal, vpl_start,
                    vpl_stop, node_box, mask, count):
@@ -93,12 +106,9 @@ def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_
                         vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
                 bits |= 1 << (s + 1)
                 n += 1
-        if bits == 0 and _in_front(px, py, pz, nx, ny, nz, node_box[m]):
-            for k in range(vpl_start[m], vpl_stop[m]):
-                if _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
-                            vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
-                    bits, n = 1, 1
-                    break
+        if bits == 0 and _any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, vpl_start, vpl_stop,
+                                      node_box):
+            bits, n = 1, 1
         mask[i] = bits
         count[i] = n
 
@@ -148,17 +158,21 @@ def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_
 
 @njit(parallel=True, cache=True)
 def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
-               extremes, vpl_position, vpl_normal, vpl_end, start, unit, length):
+               extremes, vpl_position, vpl_normal, vpl_end, vpl_start, vpl_stop, node_box, start, unit, length, lit):
     """One segment per pair (node_ray_masks and node_rays for one quantile, fused): from
     texel[i] to node[i]'s VPL at quantile column[i] where that carries light to the texel,
-    else to the node's first target."""
+    else to the node's first target; lit[i]: does any VPL of the node carry light to the
+    texel (node_ray_masks' test)?"""
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
         k = quantile_vpl[m, column[i]]
-        if not _carries(texel_position[t, 0], texel_position[t, 1], texel_position[t, 2], texel_normal[t, 0],
-                        texel_normal[t, 1], texel_normal[t, 2], vpl_position[k, 0], vpl_position[k, 1],
-                        vpl_position[k, 2], vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+        px, py, pz = texel_position[t, 0], texel_position[t, 1], texel_position[t, 2]
+        nx, ny, nz = texel_normal[t, 0], texel_normal[t, 1], texel_normal[t, 2]
+        lit[i] = True
+        if not _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
+                        vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
             k = _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position, vpl_normal)
+            lit[i] = _any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, vpl_start, vpl_stop, node_box)
         _store(i, texel_end[t, 0], texel_end[t, 1], texel_end[t, 2], vpl_end[k, 0], vpl_end[k, 1], vpl_end[k, 2],
                start, unit, length)
 

@@ -39,6 +39,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from .cut_pairs import NO_PROBE_LIT
 from .gather import BLOCK, physical_term, seed_term
 
 MODE_TREE = 0
@@ -480,7 +481,8 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
                  texel_masks, texel_square_error, mixed_kind, agreed_share, tile_error, out, bound, unoccluded,
                  error_terms):
     """Evaluate the cuts tree_cut found for `group`: node k of tile g counts times visible[g, k]
-    (the share of it the tile sees) for every texel, or, where that is -1, times each texel j's
+    (the share of it the tile sees; NO_PROBE_LIT: all of it, and all of it in the estimate)
+    for every texel, or, where that is -1, times each texel j's
     own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k),
     whose squared error is texel_square_error[row, j] in expectation (mixed_kind[row] 0: the
     texel's own rays to S quantiles of the node; 1: one ray; 2: one ray shared with other nodes).
@@ -508,15 +510,17 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
             for k in range(cut_count[g]):
                 m = cut_nodes[g, k]
                 share = visible[g, k]
+                error_share = agreed_share[g]
+                if share == NO_PROBE_LIT:
+                    share, error_share = 1.0, 1.0
                 if share < 0.0:
                     _add_masked(m, cut_exact[g, k], texel_masks[row], texel_square_error[row], 5 + mixed_kind[row],
                                 tiles, tree, params, t, texel_rows, node_light, acc)
                     row += 1
                 elif cut_exact[g, k]:  # blocked nodes too: their light is in the unoccluded sum
-                    n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, agreed_share[g])
+                    n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, error_share)
                 else:
-                    n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc, share,
-                                                  agreed_share[g])
+                    n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc, share, error_share)
             _finish_tile(t, tiles, params, batch, n_batch, acc, tile_error[g], out, bound)
             first = tile_start[t]
             for j in range(tile_start[t + 1] - first):
