@@ -17,16 +17,19 @@ each cut node each texel sees:
   under --shared-ray-angle share that ray, to the median VPL of the one of them with the most
   VPLs (on a roof tile's beams at 512², one ray where there were 8.8, its error against one
   ray per VPL alike).
-Rays are therefore bounded by the coarse cut and the mixed nodes, not by texels x VPLs. Nine
-probes resolve what five did not (one ray to one chosen VPL from five probes erred by 48%
-beside the Cornell box's blocks).
+A probe or texel that no VPL of the node lights (kernels.rays.any_carries proves it) casts no
+ray and has no say; a node that lights none of its tile's probes is taken as seen
+(kernels.cut_pairs.NO_PROBE_LIT). Rays are therefore bounded by the coarse cut and the mixed
+nodes, not by texels x VPLs. Nine probes resolve what five did not (one ray to one chosen VPL
+from five probes erred by 48% beside the Cornell box's blocks).
 
-The visibility error is estimated, not certified, per texel from two parts:
+The visibility error is estimated, not certified, per texel from three parts:
 - nodes whose probes agree: the share of each one's light the probes misjudge, expected from
   how many of the tile's nodes its texels see in different shares (agreed_error_share);
 - mixed nodes: each texel's share of rays has an expected squared error (_texel_masks);
-  these add over the nodes, and VISIBILITY_Z times their root is the estimate.
-Both models are calibrated on the bake itself: a random sample of the pairs they judged is
+  these add over the nodes, and VISIBILITY_Z times their root is the estimate;
+- nodes that light no probe: all of their light (they light almost no texel).
+The first two models are calibrated on the bake itself: a random sample of the pairs they judged is
 traced again with CHECK_RAYS rays each, and each model is scaled to what that sample measured
 (_Calibration).
 """
@@ -51,7 +54,7 @@ from .kernels.tree_gather import (
     tree_cut,
     tree_gather,
 )
-from .visibility import RayTargets
+from .visibility import NodeReach, RayTargets
 
 _MODES = {"tree": MODE_TREE, "intensity": MODE_INTENSITY, "distance": MODE_DISTANCE}
 _LEAF_PAIR_COST, _BOUND_COST, _APPROX_COST = 1.0, 600.0, 1.0
@@ -138,9 +141,10 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
             unoccluded, visibility_error = into.unoccluded, into.visibility_error
             unoccluded[rows], visibility_error[rows] = light[rows].sum(axis=1), 0.0
     else:
-        # agreed error, mixed nodes' variance with rays of their own per texel, with one, with one shared
+        # agreed error, mixed nodes' variance with rays of their own per texel, with one, with one
+        # shared, the light of nodes that light no probe
         unoccluded = np.zeros(n) if into is None else into.unoccluded
-        error_terms = np.zeros((n, 4), dtype=np.float32)
+        error_terms = np.zeros((n, 5), dtype=np.float32)
         info["visibility"] = _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder,
                                                vpl_triangle, options, light, bound, unoccluded, error_terms, stats)
         light[rows] *= scale
@@ -155,6 +159,7 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
         estimate = np.sqrt(variance, out=variance)
         estimate *= VISIBILITY_Z
         estimate += factors["agreed_factor"] * terms[:, 0]
+        estimate += terms[:, 4]  # all of it: its share seen is not measured
         estimate *= scale
         if into is None:
             visibility_error = estimate
@@ -211,8 +216,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
                          vpl_end=occluder.lifted(world, tree.normal, vpl_triangle),
                          vpl_area=tree.source.area[tree.order],
                          representatives=np.stack([tree.rep_vpl, tree.central_vpl], axis=1),
-                         extremes=tree.extreme_vpl, node_vpl_start=tree.vpl_start, node_vpl_stop=tree.vpl_stop,
-                         node_box=np.stack([tree.box_min, tree.box_max], axis=1) * tree.frame.size + tree.frame.centre)
+                         extremes=tree.extreme_vpl, nodes=_node_reach(tree))
     samples = options.visibility_samples
     texel_quantiles = tree.quantile_vpls(samples)
     median_vpls = tree.quantile_vpls(1)
@@ -297,6 +301,16 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     factors = calibration.factors(occluder, texels, targets, tree)
     return {**counts, "probes_per_tile": int(probes.shape[1]), "rays_per_texel_where_mixed": samples,
             "estimate_calibration": factors}
+
+
+def _node_reach(tree) -> NodeReach:
+    """The tree's nodes in world units, for proving a node lights a texel not at all."""
+    narrow = tree.cone_angle < 0.5 * math.pi  # wider cones prove nothing (and may have no axis)
+    return NodeReach(vpl_start=tree.vpl_start, vpl_stop=tree.vpl_stop, child_start=tree.child_start.astype(np.int64),
+                     child_count=tree.child_count.astype(np.int64), parent=tree.parent,
+                     box=np.stack([tree.box_min, tree.box_max], axis=1) * tree.frame.size + tree.frame.centre,
+                     cone_axis=np.where(narrow[:, None], tree.cone_axis, 0.0),
+                     cone_lean=np.where(narrow, 2.0 * np.sin(0.5 * np.minimum(tree.cone_angle, math.pi)), np.inf))
 
 
 def _texel_ends(texels, order, occluder) -> np.ndarray:

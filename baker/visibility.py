@@ -41,9 +41,21 @@ class RayTargets(NamedTuple):
     vpl_area: np.ndarray  # (K,) float64 patch area A, world units²
     representatives: np.ndarray  # (M, 2) int64 each node's brightest and central VPL
     extremes: np.ndarray  # (M, 6) int64 each node's VPLs farthest along -x +x -y +y -z +z
-    node_vpl_start: np.ndarray  # (M,) int64 each node's first VPL (tree order)
-    node_vpl_stop: np.ndarray  # (M,) int64 one past its last
-    node_box: np.ndarray  # (M, 2, 3) float64 world: the box of each node's VPLs (lowest, highest corner)
+    nodes: "NodeReach"  # what proves a node lights a texel not at all
+
+
+class NodeReach(NamedTuple):
+    """The light tree's nodes as kernels.rays.any_carries takes them, in world units: enough
+    to prove that no VPL of a node carries light to a point (M nodes, tree order for VPLs)."""
+
+    vpl_start: np.ndarray  # (M,) int64 each node's first VPL
+    vpl_stop: np.ndarray  # (M,) int64 one past its last
+    child_start: np.ndarray  # (M,) int64 first child node
+    child_count: np.ndarray  # (M,) int64, 0 for a leaf
+    parent: np.ndarray  # (M,) int64, -1 for a root
+    box: np.ndarray  # (M, 2, 3) float64 world: the box of its VPLs (lowest, highest corner)
+    cone_axis: np.ndarray  # (M, 3) float64 unit: its VPLs' normals lie within
+    cone_lean: np.ndarray  # (M,) float64 |normal - axis| of them at most (inf: any normal)
 
 
 def embree_missing() -> str | None:
@@ -144,8 +156,7 @@ class Occluder:
             if column is not None:
                 start, unit, length = _rays(len(t))
                 lit = np.empty(len(t), dtype=bool)
-                probe_rays(t, m, column[pair], quantile_vpl, *ends, targets.node_vpl_start, targets.node_vpl_stop,
-                           targets.node_box, start, unit, length, lit)
+                probe_rays(t, m, column[pair], quantile_vpl, *ends, targets.nodes, start, unit, length, lit)
                 if unlit is None or lit.all():
                     share[pair] = self._passes(start, unit, length)
                     lit[:] = True
@@ -159,8 +170,7 @@ class Occluder:
                 continue
             mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
             node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets.vpl_position,
-                           targets.vpl_normal, targets.node_vpl_start, targets.node_vpl_stop, targets.node_box, mask,
-                           count)
+                           targets.vpl_normal, targets.nodes, mask, count)
             first_ray = np.zeros(len(t) + 1, dtype=np.int64)
             np.cumsum(count, out=first_ray[1:])
             start, unit, length = _rays(int(first_ray[-1]))

@@ -173,21 +173,51 @@ def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
     # but whose second VPL lights the texel. Only the third casts a ray (to its first target);
     # a pair that casts none sees all of the node (nothing it sends is blocked).
     from baker.kernels.rays import node_ray_masks, ray_shares
+    from baker.visibility import NodeReach
 
     texel_position, texel_normal = np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]])
     vpl_position = np.array([[0, 0, -1], [1, 0, -1], [0, 0, 1], [1, 0, 1], [0, 0, -1], [1, 0, 1]], dtype=float)
     vpl_normal = np.array([[0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, 1], [0, 0, -1]], dtype=float)
     start, stop = np.array([0, 2, 4]), np.array([2, 4, 6])
     box = np.stack([[vpl_position[a:b].min(0), vpl_position[a:b].max(0)] for a, b in zip(start, stop)])
+    leaves = np.zeros(3, dtype=np.int64)
+    nodes = NodeReach(start, stop, leaves, leaves, np.full(3, -1), box, np.zeros((3, 3)), np.full(3, np.inf))
     quantile = start[:, None].copy()  # one sample: each node's first VPL
     mask, count = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
     node_ray_masks(np.zeros(3, dtype=np.int64), np.arange(3), quantile, texel_position, texel_normal, vpl_position,
-                   vpl_normal, start, stop, box, mask, count)
+                   vpl_normal, nodes, mask, count)
     assert mask.tolist() == [0, 0, 1] and count.tolist() == [0, 0, 1]
     share = np.empty(3, dtype=np.float32)
     first_ray = np.r_[0, np.cumsum(count)]
     ray_shares(first_ray, np.zeros(1, dtype=np.float32), np.ones(1), share)
     assert share.tolist() == [1.0, 1.0, 0.0]
+
+
+def test_a_node_is_proved_dark_down_its_subtree():
+    # A floor texel at the origin facing +z; node 0 has leaves 1 (VPLs on the floor, facing up
+    # as the texel: a plane's own VPLs, which its box cannot tell) and 2 (below the floor).
+    # Neither lights the texel; adding a ceiling VPL facing down to leaf 2 lights it.
+    from baker.kernels.rays import any_carries
+    from baker.visibility import NodeReach
+
+    up, down = [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]
+
+    def reach(position, normal, start, stop, flat):
+        box = np.stack([[position[a:b].min(0), position[a:b].max(0)] for a, b in zip(start, stop)])
+        axis = np.array([up, up, up if flat else down])
+        return NodeReach(np.array(start), np.array(stop), np.array([1, 0, 0]), np.array([2, 0, 0]),
+                         np.array([-1, 0, 0]), box, axis,
+                         np.array([1e-7 if flat else np.inf, 1e-7, 1e-7 if flat else 1.0]))
+
+    position = np.array([[-1, 0, 0], [1, 1, 0], [0, 0, -1], [1, 0, -2]], dtype=float)
+    normal = np.array([up, up, up, up])
+    nodes = reach(position, normal, [0, 0, 2], [4, 2, 4], True)
+    assert not any_carries(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0, position, normal, nodes)
+    position = np.vstack([position, [[0.5, 0.0, 2.0]]])
+    normal = np.vstack([normal, [down]])
+    nodes = reach(position, normal, [0, 0, 2], [5, 2, 5], False)
+    assert any_carries(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0, position, normal, nodes)
+    assert not any_carries(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1, position, normal, nodes)
 
 
 def test_probes_a_node_does_not_light_have_no_say():

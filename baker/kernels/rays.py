@@ -54,41 +54,69 @@ def _first_target(t, m, texel_position, texel_normal, representatives, extremes,
     return representatives[m, 0]
 
 
-@njit(cache=True, inline="always")
-def _in_front(px, py, pz, nx, ny, nz, box):
-    """Does any corner of the box (2, 3) lie in front of the plane through p with normal n?
-    (Where none does, no point in it does, and nothing there carries light to p.)"""
-    highest = -math.inf
-    for k in range(8):
-        x = box[k & 1, 0] - px
-        y = box[(k >> 1) & 1, 1] - py
-        z = box[(k >> 2) & 1, 2] - pz
-        highest = max(highest, nx * x + ny * y + nz * z)
-    return highest > 0.0
+# Nodes any_carries visits before it gives up and calls the node lit (its rays then decide).
+_REACH_VISITS = 64
 
 
-@njit(cache=True, inline="always")
-def _any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, vpl_start, vpl_stop, node_box):
-    """Does any VPL of node m carry light to the point p with normal n? (Its box first: where
-    it lies behind p's plane, none does.)"""
-    if not _in_front(px, py, pz, nx, ny, nz, node_box[m]):
-        return False
-    for k in range(vpl_start[m], vpl_stop[m]):
-        if _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
-                    vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+@njit(cache=True)
+def any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
+    """Could any VPL of node m carry light to the point p with normal n (visibility.NodeReach)?
+    False only where that is proved: down the node's subtree, a node is passed over whose box
+    lies behind p's plane, or in front of every VPL's plane (its normal cone narrow: each
+    normal within cone_lean of the axis), or whose normals are all n's; a leaf's VPLs are
+    tested one by one. True where
+    some VPL does, or after _REACH_VISITS nodes (a big node spread around p: its rays decide)."""
+    box, axis, lean = nodes.box, nodes.cone_axis, nodes.cone_lean
+    node = m
+    visits = 0
+    while True:
+        visits += 1
+        if visits > _REACH_VISITS:
             return True
-    return False
+        # the box's corners: highest above p's plane; lowest above the node's (lean-widened) plane
+        highest, facing, farthest = -math.inf, math.inf, 0.0
+        for k in range(8):
+            x = box[node, k & 1, 0] - px
+            y = box[node, (k >> 1) & 1, 1] - py
+            z = box[node, (k >> 2) & 1, 2] - pz
+            highest = max(highest, nx * x + ny * y + nz * z)
+            facing = min(facing, axis[node, 0] * x + axis[node, 1] * y + axis[node, 2] * z)
+            farthest = max(farthest, x * x + y * y + z * z)
+        # p lies in front of a VPL q (normal m) only if m . (q - p) < 0, and m . (q - p) >=
+        # axis . (q - p) - lean |q - p|; and both carry light only if (n - m) . (q - p) > 2
+        # CARRIES |q - p|, so not where |n - m| <= |n - axis| + lean is at most 2 CARRIES (a
+        # plane and the VPLs on it, which the box cannot tell: p lies in it)
+        ex, ey, ez = nx - axis[node, 0], ny - axis[node, 1], nz - axis[node, 2]
+        passed = (highest <= 0.0 or facing >= lean[node] * math.sqrt(farthest)
+                  or math.sqrt(ex * ex + ey * ey + ez * ez) + lean[node] <= 2.0 * CARRIES)
+        if not passed:
+            if nodes.child_count[node] == 0:
+                for k in range(nodes.vpl_start[node], nodes.vpl_stop[node]):
+                    if _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
+                                vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+                        return True
+            else:
+                node = nodes.child_start[node]
+                continue
+        # the next node of m's subtree: a later sibling of the node or of an ancestor below m
+        while node != m:
+            up = nodes.parent[node]
+            if node + 1 < nodes.child_start[up] + nodes.child_count[up]:
+                node += 1
+                break
+            node = up
+        if node == m:
+            return False
 
 
 @njit(parallel=True, cache=True)
-def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_position, vpl_normal, vpl_start,
-                   vpl_stop, node_box, mask, count):
+def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_position, vpl_normal, nodes, mask,
+                   count):
     """Which rays pair i (texel[i], node[i]) casts, as bits of mask[i]: bit s (1..S) for the
     VPL at the node's weight quantile (s - 0.5) / S (quantile_vpl (M, S)) where it carries
     light to the texel, so the share of the node's light that is blocked can be estimated, not
-    only whether one VPL is; bit 0 alone where none does but another of its VPLs (vpl_start,
-    vpl_stop: the node's range; node_box (M, 2, 3) its box, which proves it first where it lies
-    behind the texel's plane) does (then one ray to the node's first target decides: a path
+    only whether one VPL is; bit 0 alone where none does but another of its VPLs may
+    (any_carries, nodes: visibility.NodeReach) (then one ray to the node's first target decides: a path
     that carries no light says nothing about the others); none (mask 0) where no VPL of the
     node carries light to the texel, which is most texel-node pairs the probes disagree on
     (the node lies behind the texel's plane: measured on the milk truck, 93% of them, 56% of
@@ -106,8 +134,7 @@ def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_
                         vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
                 bits |= 1 << (s + 1)
                 n += 1
-        if bits == 0 and _any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, vpl_start, vpl_stop,
-                                      node_box):
+        if bits == 0 and any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
             bits, n = 1, 1
         mask[i] = bits
         count[i] = n
@@ -158,11 +185,11 @@ def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_
 
 @njit(parallel=True, cache=True)
 def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
-               extremes, vpl_position, vpl_normal, vpl_end, vpl_start, vpl_stop, node_box, start, unit, length, lit):
+               extremes, vpl_position, vpl_normal, vpl_end, nodes, start, unit, length, lit):
     """One segment per pair (node_ray_masks and node_rays for one quantile, fused): from
     texel[i] to node[i]'s VPL at quantile column[i] where that carries light to the texel,
-    else to the node's first target; lit[i]: does any VPL of the node carry light to the
-    texel (node_ray_masks' test)?"""
+    else to the node's first target; lit[i]: may any VPL of the node carry light to the
+    texel (any_carries)?"""
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
         k = quantile_vpl[m, column[i]]
@@ -172,7 +199,7 @@ def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, 
         if not _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
                         vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
             k = _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position, vpl_normal)
-            lit[i] = _any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, vpl_start, vpl_stop, node_box)
+            lit[i] = any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes)
         _store(i, texel_end[t, 0], texel_end[t, 1], texel_end[t, 2], vpl_end[k, 0], vpl_end[k, 1], vpl_end[k, 2],
                start, unit, length)
 

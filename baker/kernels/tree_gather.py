@@ -277,9 +277,11 @@ def _heap_pop(keys, items, lows, highs, size):
 BATCH = 16 * BLOCK  # cut entries (representatives or single VPLs) evaluated together
 # With visibility's estimates a batch entry also carries its unoccluded and error weights
 # (rows 10, 11), and a texel's accumulator the unoccluded sum, the agreed nodes' expected
-# error and the mixed nodes' variance, of S texel rays, of one and of one shared (columns 3 to 7).
+# error, the mixed nodes' variance, of S texel rays, of one and of one shared (columns 3 to 7),
+# and the light of the nodes that light no probe (column 8).
 ESTIMATE_ROWS = 12
-ESTIMATE_COLUMNS = 8
+ESTIMATE_COLUMNS = 9
+_UNPROBED_COLUMN = 8
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
@@ -488,10 +490,10 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
     texel's own rays to S quantiles of the node; 1: one ray; 2: one ray shared with other nodes).
 
     Per texel, channels added: unoccluded (N,) float64 gets the unoccluded sum of the cut;
-    error_terms (N, 4) (float32: estimates, summed in float64 here, stored rounded) the expected
+    error_terms (N, 5) (float32: estimates, summed in float64 here, stored rounded) the expected
     visibility error of the nodes whose probes agreed, agreed_share[g] of each one's unoccluded
-    light (tile g's), and the mixed nodes' expected squared error, each one's light squared
-    times that of its share, of each kind."""
+    light (tile g's), the mixed nodes' expected squared error, each one's light squared
+    times that of its share, of each kind, and the light of the nodes that light no probe."""
     tile_start = tiles.tile_start
     n = group.shape[0]
     max_count = _max_tile(tile_start)
@@ -500,27 +502,31 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
         acc = np.empty((max_count, ESTIMATE_COLUMNS))
         texel_rows = np.empty((6, max_count), dtype=np.float32)  # a tile's texels, for _add_masked
         node_light = np.empty((3, max_count), dtype=np.float32)
+        ones = np.ones(max_count, dtype=np.float32)
         for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             t = group[g]
             acc[:tile_start[t + 1] - tile_start[t]] = 0.0
             n_batch = 0
             row = mixed_start[g]
-            if row < mixed_start[g + 1]:
-                _tile_texel_rows(t, tiles, texel_rows)
+            rows_read = False
             for k in range(cut_count[g]):
                 m = cut_nodes[g, k]
                 share = visible[g, k]
-                error_share = agreed_share[g]
-                if share == NO_PROBE_LIT:
-                    share, error_share = 1.0, 1.0
+                if (share < 0.0 or share == NO_PROBE_LIT) and not rows_read:
+                    _tile_texel_rows(t, tiles, texel_rows)
+                    rows_read = True
                 if share < 0.0:
                     _add_masked(m, cut_exact[g, k], texel_masks[row], texel_square_error[row], 5 + mixed_kind[row],
-                                tiles, tree, params, t, texel_rows, node_light, acc)
+                                True, tiles, tree, params, t, texel_rows, node_light, acc)
                     row += 1
+                elif share == NO_PROBE_LIT:  # seen, its whole light in the estimate
+                    _add_masked(m, cut_exact[g, k], ones, ones, _UNPROBED_COLUMN, False, tiles, tree, params, t,
+                                texel_rows, node_light, acc)
                 elif cut_exact[g, k]:  # blocked nodes too: their light is in the unoccluded sum
-                    n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, error_share)
+                    n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, agreed_share[g])
                 else:
-                    n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc, share, error_share)
+                    n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc, share,
+                                                  agreed_share[g])
             _finish_tile(t, tiles, params, batch, n_batch, acc, tile_error[g], out, bound)
             first = tile_start[t]
             for j in range(tile_start[t + 1] - first):
@@ -543,13 +549,14 @@ def _tile_texel_rows(t, tiles, rows):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
-def _add_masked(m, exact, mask, square_error, column, tiles, tree, params, t, texel_rows, node_light, acc):
+def _add_masked(m, exact, mask, square_error, column, squared, tiles, tree, params, t, texel_rows, node_light,
+                acc):
     """Node m (its VPLs, or its representative) for the texels of tile t, times each one's
-    share of it in `mask`, with the estimates (see evaluate_cut; the squared error goes to
-    acc's `column`). The node's light is summed per texel over its entries in float32 with
-    the exact gather's terms, VPL by VPL in a loop over the tile's texels (texel_rows, from
-    _tile_texel_rows), which LLVM vectorizes as _flush's loop over entries; node_light is its
-    scratch."""
+    share of it in `mask`, with the estimates (see evaluate_cut; the light squared times
+    square_error goes to acc's `column`, or, not `squared`, the light times it). The node's
+    light is summed per texel over its entries in float32 with the exact gather's terms, VPL
+    by VPL in a loop over the tile's texels (texel_rows, from _tile_texel_rows), which LLVM
+    vectorizes as _flush's loop over entries; node_light is its scratch."""
     count = tiles.tile_start[t + 1] - tiles.tile_start[t]
     c = tiles.centre[t]
     physical = params.seed_exponent == 0.0
@@ -583,7 +590,7 @@ def _add_masked(m, exact, mask, square_error, column, tiles, tree, params, t, te
         acc[j, 2] += mask[j] * c2
         light = c0 + c1 + c2
         acc[j, 3] += light
-        acc[j, column] += light * light * square_error[j]
+        acc[j, column] += (light * light if squared else light) * square_error[j]
 
 
 @njit(cache=True)
