@@ -18,7 +18,7 @@ each cut node each texel sees:
   VPLs (on a roof tile's beams at 512², one ray where there were 8.8, its error against one
   ray per VPL alike).
 A probe or texel that no VPL of the node lights (kernels.rays.any_carries proves it) casts no
-ray and has no say; a node that lights none of its tile's probes is taken as seen
+ray and has no say; a node that lights none of its tile's probes is taken as blocked
 (kernels.cut_pairs.NO_PROBE_LIT). Rays are therefore bounded by the coarse cut and the mixed
 nodes, not by texels x VPLs. Nine probes resolve what five did not (one ray to one chosen VPL
 from five probes erred by 48% beside the Cornell box's blocks).

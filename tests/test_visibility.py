@@ -223,7 +223,7 @@ def test_a_node_is_proved_dark_down_its_subtree():
 def test_probes_a_node_does_not_light_have_no_say():
     # Nine probes per cut node, NaN where the node lights the probe texel not at all: the lit
     # ones decide (agreeing: their share; differing: mixed), and a node lighting none is
-    # evaluated as seen with all its light in the estimate (NO_PROBE_LIT).
+    # evaluated as blocked with all its light in the estimate (NO_PROBE_LIT).
     from baker.kernels.cut_pairs import NO_PROBE_LIT, probe_verdicts
 
     nan = np.nan

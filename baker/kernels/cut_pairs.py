@@ -15,8 +15,10 @@ def _offsets(counts):
 
 
 # visible[g, k] of a cut node that lights none of its tile's probe texels (NO_PROBE_LIT):
-# evaluated as seen, its whole light in the visibility estimate. Such nodes light almost no
-# texel at all (the milk truck: 76% of its probed cut nodes, and 0.03% of their tiles' texels).
+# evaluated as blocked, its whole light in the visibility estimate. Such nodes light almost no
+# texel at all (the milk truck: 76% of its probed cut nodes, and 0.03% of their tiles'
+# texels), and the paths to those they light are mostly blocked (traced: 89% on the truck,
+# 76% on Wall_1; taken as seen they brightened 412 of Wall_1's texels by more than 10%).
 NO_PROBE_LIT = 2.0
 
 

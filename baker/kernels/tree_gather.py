@@ -483,7 +483,7 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
                  texel_masks, texel_square_error, mixed_kind, agreed_share, tile_error, out, bound, unoccluded,
                  error_terms):
     """Evaluate the cuts tree_cut found for `group`: node k of tile g counts times visible[g, k]
-    (the share of it the tile sees; NO_PROBE_LIT: all of it, and all of it in the estimate)
+    (the share of it the tile sees; NO_PROBE_LIT: none, and all of it in the estimate)
     for every texel, or, where that is -1, times each texel j's
     own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k),
     whose squared error is texel_square_error[row, j] in expectation (mixed_kind[row] 0: the
@@ -502,7 +502,7 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
         acc = np.empty((max_count, ESTIMATE_COLUMNS))
         texel_rows = np.empty((6, max_count), dtype=np.float32)  # a tile's texels, for _add_masked
         node_light = np.empty((3, max_count), dtype=np.float32)
-        ones = np.ones(max_count, dtype=np.float32)
+        none, ones = np.zeros(max_count, dtype=np.float32), np.ones(max_count, dtype=np.float32)
         for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             t = group[g]
             acc[:tile_start[t + 1] - tile_start[t]] = 0.0
@@ -519,8 +519,8 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
                     _add_masked(m, cut_exact[g, k], texel_masks[row], texel_square_error[row], 5 + mixed_kind[row],
                                 True, tiles, tree, params, t, texel_rows, node_light, acc)
                     row += 1
-                elif share == NO_PROBE_LIT:  # seen, its whole light in the estimate
-                    _add_masked(m, cut_exact[g, k], ones, ones, _UNPROBED_COLUMN, False, tiles, tree, params, t,
+                elif share == NO_PROBE_LIT:  # blocked, its whole light in the estimate
+                    _add_masked(m, cut_exact[g, k], none, ones, _UNPROBED_COLUMN, False, tiles, tree, params, t,
                                 texel_rows, node_light, acc)
                 elif cut_exact[g, k]:  # blocked nodes too: their light is in the unoccluded sum
                     n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, agreed_share[g])
