@@ -199,7 +199,9 @@ def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, 
         if not _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
                         vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
             k = _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position, vpl_normal)
-            lit[i] = any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes)
+            lit[i] = _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
+                              vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]) or any_carries(
+                px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes)
         _store(i, texel_end[t, 0], texel_end[t, 1], texel_end[t, 2], vpl_end[k, 0], vpl_end[k, 1], vpl_end[k, 2],
                start, unit, length)
 
