@@ -4,12 +4,13 @@ traversal with or without Embree visibility, and the cost model `auto` uses.
 Visibility runs the traversal in two passes over groups of tiles: the cut of every tile
 (nodes to evaluate exactly, nodes to approximate) is recorded; then rays decide what share of
 each cut node each texel sees:
-- probes: from each of the tile's nine probe texels one ray to the node, each probe's to its
-  own weight quantile of it (see kernels/rays.py); where all nine arrive (or none), the tile
-  sees the whole node (or none of it). They ask first of the node's highest ancestor that the
-  tile sees under --visibility-angle (parents of the illumination cut, as Lightcuts'
-  clusters): once for all the cut nodes under it, which take its answer where all nine agree
-  and one of its rays went to one of their own VPLs; the others are probed themselves;
+- probes: from each of the tile's nine probe texels that the node lights one ray to the node,
+  each probe's to its own weight quantile of it (see kernels/rays.py); where all of them
+  arrive (or none), the tile sees the whole node (or none of it). They ask first of the node's
+  highest ancestor that the tile sees under --visibility-angle (parents of the illumination
+  cut, as Lightcuts' clusters): once for all the cut nodes under it, which take its answer
+  where its probes agree and one of its rays went to one of their own VPLs; the others are
+  probed themselves;
 - where the probes disagree (a mixed node), every texel of the tile casts --visibility-samples
   rays to the node's quantiles and takes the share of the node's light that arrives, each ray
   weighed by its geometric term; a node carrying less than --texel-rays-share of the tile's
@@ -42,7 +43,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .kernels.cut_pairs import mixed_pairs, probe_texels, probe_verdicts, share_models, visibility_ancestors
+from .kernels.cut_pairs import (NO_PROBE_LIT, mixed_pairs, probe_texels, probe_verdicts, share_models,
+                                visibility_ancestors)
 from .kernels.tree_gather import (
     MODE_DISTANCE,
     MODE_INTENSITY,
@@ -72,7 +74,7 @@ _MINORITY_GIVEN_AGREED = 1.0 / 110.0
 # The mixed nodes' expected squared errors are added (the nodes' shares err independently)
 # and their root scaled by this much (measured against one ray per VPL on the bundled assets,
 # tests/test_visibility.py: with nodes that light no probe agreeing on nothing, 2.0 covered
-# 89.8% of the Cornell box's texels, 2.25 covers 93-94% of every asset's at 2.2-2.7x the
+# 89.8% of the Cornell box's texels, 2.25 covers 93-97% of every asset's at 1.9-2.6x the
 # mean error).
 VISIBILITY_Z = 2.25
 # A shared ray's answer is another node's, so its errors have the longer tail: their expected
@@ -342,8 +344,9 @@ def _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent,
                   probe_quantiles, counts) -> np.ndarray:
     """(P, 9) float32: the answers of each cut node's probes (one ray from each probe texel of
     its tile). Each node's coarse ancestor (kernels.cut_pairs.visibility_ancestors, within
-    --visibility-angle of the tile) is probed first, once per tile; where all nine agree, the
-    node takes the ancestor's answers; where they differ, the node is probed itself."""
+    --visibility-angle of the tile) is probed first, once per tile; where all of the nine it
+    lights agree, the node takes the ancestor's answers; where they differ, the node is probed
+    itself. NaN where the node lights the probe texel not at all (_probe)."""
     tile = group[pair_row]
     ancestor = np.empty(len(pair_node), dtype=np.int64)
     visibility_ancestors(tile, pair_node, tile_arrays.centre, tile_arrays.radius, parent, tree.sphere_centre,
@@ -351,36 +354,41 @@ def _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent,
     key = tile * len(parent) + ancestor
     coarse, member = np.unique(key, return_inverse=True)
     coarse_node = coarse % len(parent)
-    answers = _probe(coarse // len(parent), coarse_node, probes, occluder, texels, targets, probe_quantiles)
+    answers, reached = _probe(coarse // len(parent), coarse_node, probes, occluder, texels, targets,
+                              probe_quantiles)
     share = answers[member]
-    # A node takes its ancestor's answers where all nine that it lights agree and one of the
-    # nine rays went to one of its own VPLs: a node none of them sampled may be the part they
-    # all missed. Where the ancestor lights no probe, neither does the node (its VPLs are some
-    # of the ancestor's).
+    # A node takes its ancestor's answers where all those of the nine it lights agree and one
+    # of the rays went to one of its own VPLs (a quantile VPL of the ancestor that lights its
+    # probe, not a stand-in): a node none of them sampled may be the part they all missed.
+    # Where the ancestor lights no probe, neither does the node (its VPLs are some of the
+    # ancestor's).
     lowest, highest = np.fmin.reduce(answers, axis=1), np.fmax.reduce(answers, axis=1)
     agree, dark = (lowest == highest) | np.isnan(lowest), np.isnan(lowest)
     sampled = np.zeros(len(pair_node), dtype=bool)
     aimed = probe_quantiles[ancestor]  # (P, 9) the VPLs the ancestor's probes aimed at
+    reached = reached[member]
     for column in range(aimed.shape[1]):
         sampled |= ((aimed[:, column] >= tree.vpl_start[pair_node]) & (aimed[:, column] < tree.vpl_stop[pair_node])
-                    & ~np.isnan(share[:, column]))
+                    & reached[:, column])
     again = (~agree[member] | ~(sampled | dark[member])) & (ancestor != pair_node)
     if again.any():
-        share[again] = _probe(tile[again], pair_node[again], probes, occluder, texels, targets, probe_quantiles)
+        share[again], _ = _probe(tile[again], pair_node[again], probes, occluder, texels, targets, probe_quantiles)
     counts["probed_coarse"] += len(coarse)
     counts["probed_fine"] += int(again.sum())
     return share
 
 
-def _probe(tiles, nodes, probes, occluder, texels, targets, probe_quantiles) -> np.ndarray:
+def _probe(tiles, nodes, probes, occluder, texels, targets, probe_quantiles) -> tuple[np.ndarray, np.ndarray]:
     """(n, 9) float32: one ray from each probe texel of tile tiles[i] to node nodes[i]; NaN,
-    and no ray, where no VPL of the node lights the probe texel (it has nothing to tell)."""
+    and no ray, where no VPL of the node lights the probe texel (it has nothing to tell). And
+    (n, 9) bool: did the ray go to the probe's quantile VPL itself?"""
     n_probes = probes.shape[1]
     texel = probes[tiles].reshape(-1)
     node = np.repeat(nodes, n_probes)
     column = np.tile(np.arange(n_probes, dtype=np.int64), len(nodes))
-    return occluder.visible_share(texel, node, texels, targets, probe_quantiles, column,
-                                  unlit=np.nan).reshape(-1, n_probes)
+    aimed = np.empty(len(texel), dtype=bool)
+    share = occluder.visible_share(texel, node, texels, targets, probe_quantiles, column, unlit=np.nan, aimed=aimed)
+    return share.reshape(-1, n_probes), aimed.reshape(-1, n_probes)
 
 
 def _carries_share(group, mixed_row, mixed_node, pair_row, pair_node, tile_arrays, tree, least) -> np.ndarray:
@@ -517,7 +525,7 @@ class _Calibration:
     def add_agreed(self, group, cut_nodes, cut_count, visible, agreed_share, order, tile_start):
         rows = np.repeat(np.arange(len(group)), cut_count)
         columns = np.arange(len(rows)) - np.repeat(np.cumsum(cut_count) - cut_count, cut_count)
-        agreed = (visible[rows, columns] >= 0) & (visible[rows, columns] <= 1)  # not mixed, nor lighting no probe
+        agreed = (visible[rows, columns] >= 0) & (visible[rows, columns] != NO_PROBE_LIT)
         rows, columns = rows[agreed], columns[agreed]
         tile = group[rows]
         count = tile_start[tile + 1] - tile_start[tile]

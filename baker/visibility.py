@@ -18,7 +18,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .kernels.rays import carries as carries_light
-from .kernels.rays import lift_points, node_ray_masks, node_rays, probe_rays, ray_shares, segments
+from .kernels.rays import (REACH_NONE, REACH_QUANTILE, lift_points, node_ray_masks, node_rays, probe_rays, ray_shares,
+                           segments)
 from .see_through import SeeThrough
 
 RAY_OFFSET = 1e-5  # of the scene's size, along the surface normal at both ends of a ray
@@ -135,18 +136,19 @@ class Occluder:
                  self._centroids, self.centre, self.size, RAY_OFFSET, start, unit, length)
         return self._passes(start, unit, length)
 
-    def visible_share(self, texel, node, texels, targets, quantile_vpl, column=None, rays=None,
-                      unlit=None) -> np.ndarray:
+    def visible_share(self, texel, node, texels, targets, quantile_vpl, column=None, rays=None, unlit=None,
+                      aimed=None) -> np.ndarray:
         """(n,) float32: the share of light-tree node node[i]'s light texel[i] sees, estimated by
         rays to its VPLs at weight quantiles (quantile_vpl (M, S)): visible ones over those
         that carry light, or one ray to its first target's answer where none does
         (kernels.rays.node_ray_masks), or no ray and 1 where none of the node's VPLs carries
-        light to the texel (nothing it sends can be blocked); with column, one ray to quantile column[i] alone (or
-        to the first target where that carries none), so the share is 0 or 1. targets:
-        RayTargets. With column and `unlit` (a value), a pair no VPL of whose node lights the
-        texel casts no ray and gets that value. rays, if given (n,) int64, gets how many rays
-        each share is of. Each ray to
-        a quantile VPL counts with its geometric term (kernels.rays.node_rays)."""
+        light to the texel (nothing it sends can be blocked). With column, one ray to quantile
+        column[i] alone (or to the first target where that carries none), so the share is 0 or
+        1; with `unlit` (a value) too, a pair no VPL of whose node lights the texel casts no ray
+        and gets that value; aimed, if given (n,) bool, gets whether the ray went to the
+        quantile VPL itself. targets: RayTargets. rays, if given (n,) int64, gets how many rays
+        each share is of. Each ray to a quantile VPL counts with its geometric term
+        (kernels.rays.node_rays)."""
         share = np.empty(len(texel), dtype=np.float32)
         ends = (texels.position, texels.normal, targets.texel_end, targets.representatives, targets.extremes,
                 targets.vpl_position, targets.vpl_normal, targets.vpl_end)
@@ -155,11 +157,12 @@ class Occluder:
             t, m = texel[pair], node[pair]
             if column is not None:
                 start, unit, length = _rays(len(t))
-                lit = np.empty(len(t), dtype=bool)
-                probe_rays(t, m, column[pair], quantile_vpl, *ends, targets.nodes, start, unit, length, lit)
-                if unlit is None or lit.all():
+                reach = np.empty(len(t), dtype=np.uint8)
+                probe_rays(t, m, column[pair], quantile_vpl, *ends, targets.nodes, unlit is not None, start, unit,
+                           length, reach)
+                lit = reach != REACH_NONE
+                if lit.all():
                     share[pair] = self._passes(start, unit, length)
-                    lit[:] = True
                 else:
                     cast = np.flatnonzero(lit)
                     answers = np.full(len(t), unlit, dtype=np.float32)
@@ -167,6 +170,8 @@ class Occluder:
                     share[pair] = answers
                 if rays is not None:
                     rays[pair] = lit
+                if aimed is not None:
+                    aimed[pair] = reach == REACH_QUANTILE
                 continue
             mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
             node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets.vpl_position,

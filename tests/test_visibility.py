@@ -181,7 +181,8 @@ def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
     start, stop = np.array([0, 2, 4]), np.array([2, 4, 6])
     box = np.stack([[vpl_position[a:b].min(0), vpl_position[a:b].max(0)] for a, b in zip(start, stop)])
     leaves = np.zeros(3, dtype=np.int64)
-    nodes = NodeReach(start, stop, leaves, leaves, np.full(3, -1), box, np.zeros((3, 3)), np.full(3, np.inf))
+    nodes = NodeReach(vpl_start=start, vpl_stop=stop, child_start=leaves, child_count=leaves, parent=np.full(3, -1),
+                      box=box, cone_axis=np.zeros((3, 3)), cone_lean=np.full(3, np.inf))
     quantile = start[:, None].copy()  # one sample: each node's first VPL
     mask, count = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
     node_ray_masks(np.zeros(3, dtype=np.int64), np.arange(3), quantile, texel_position, texel_normal, vpl_position,
@@ -195,27 +196,32 @@ def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
 
 def test_a_node_is_proved_dark_down_its_subtree():
     # A floor texel at the origin facing +z; node 0 has leaves 1 (VPLs on the floor, facing up
-    # as the texel: a plane's own VPLs, which its box cannot tell) and 2 (below the floor).
-    # Neither lights the texel; adding a ceiling VPL facing down to leaf 2 lights it.
+    # as the texel: a plane's own VPLs, which their box cannot tell) and 2 (VPLs above the
+    # floor facing up: the texel lies behind their plane). Node 0's box spans the floor and
+    # its cone is wide, so only its leaves prove it dark. A ceiling VPL facing down, added to
+    # leaf 2, lights the texel; leaf 1 stays dark.
     from baker.kernels.rays import any_carries
     from baker.visibility import NodeReach
 
-    up, down = [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]
+    up, down = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])
 
-    def reach(position, normal, start, stop, flat):
+    def reach(position, normal, start, stop):
         box = np.stack([[position[a:b].min(0), position[a:b].max(0)] for a, b in zip(start, stop)])
-        axis = np.array([up, up, up if flat else down])
-        return NodeReach(np.array(start), np.array(stop), np.array([1, 0, 0]), np.array([2, 0, 0]),
-                         np.array([-1, 0, 0]), box, axis,
-                         np.array([1e-7 if flat else np.inf, 1e-7, 1e-7 if flat else 1.0]))
+        axis = np.stack([normal[a:b].mean(0) / np.linalg.norm(normal[a:b].mean(0)) for a, b in zip(start, stop)])
+        lean = np.array([np.linalg.norm(normal[a:b] - axis[i], axis=1).max() + 1e-7
+                         for i, (a, b) in enumerate(zip(start, stop))])
+        lean[0] = np.inf  # the root: any normal
+        return NodeReach(vpl_start=np.array(start), vpl_stop=np.array(stop), child_start=np.array([1, 0, 0]),
+                         child_count=np.array([2, 0, 0]), parent=np.array([-1, 0, 0]), box=box, cone_axis=axis,
+                         cone_lean=lean)
 
-    position = np.array([[-1, 0, 0], [1, 1, 0], [0, 0, -1], [1, 0, -2]], dtype=float)
+    position = np.array([[-1, 0, 0], [1, 1, 0], [0, 0, 1], [1, 0, 2]], dtype=float)
     normal = np.array([up, up, up, up])
-    nodes = reach(position, normal, [0, 0, 2], [4, 2, 4], True)
+    nodes = reach(position, normal, [0, 0, 2], [4, 2, 4])
     assert not any_carries(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0, position, normal, nodes)
     position = np.vstack([position, [[0.5, 0.0, 2.0]]])
     normal = np.vstack([normal, [down]])
-    nodes = reach(position, normal, [0, 0, 2], [5, 2, 5], False)
+    nodes = reach(position, normal, [0, 0, 2], [5, 2, 5])
     assert any_carries(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0, position, normal, nodes)
     assert not any_carries(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1, position, normal, nodes)
 

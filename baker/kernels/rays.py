@@ -183,25 +183,31 @@ def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_
             row += 1
 
 
+# What probe_rays says of a pair's ray (its `reach`).
+REACH_NONE, REACH_QUANTILE, REACH_OTHER = 0, 1, 2
+
+
 @njit(parallel=True, cache=True)
 def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
-               extremes, vpl_position, vpl_normal, vpl_end, nodes, start, unit, length, lit):
+               extremes, vpl_position, vpl_normal, vpl_end, nodes, prove, start, unit, length, reach):
     """One segment per pair (node_ray_masks and node_rays for one quantile, fused): from
-    texel[i] to node[i]'s VPL at quantile column[i] where that carries light to the texel,
-    else to the node's first target; lit[i]: may any VPL of the node carry light to the
-    texel (any_carries)?"""
+    texel[i] to node[i]'s VPL at quantile column[i] where that carries light to the texel
+    (reach[i] REACH_QUANTILE), else to the node's first target (REACH_OTHER), or, with
+    `prove`, REACH_NONE where any_carries proves no VPL of the node lights the texel."""
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
         k = quantile_vpl[m, column[i]]
         px, py, pz = texel_position[t, 0], texel_position[t, 1], texel_position[t, 2]
         nx, ny, nz = texel_normal[t, 0], texel_normal[t, 1], texel_normal[t, 2]
-        lit[i] = True
+        reach[i] = REACH_QUANTILE
         if not _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
                         vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
             k = _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position, vpl_normal)
-            lit[i] = _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
-                              vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]) or any_carries(
-                px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes)
+            reach[i] = REACH_OTHER
+            if prove and not _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1],
+                                      vpl_position[k, 2], vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+                if not any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
+                    reach[i] = REACH_NONE
         _store(i, texel_end[t, 0], texel_end[t, 1], texel_end[t, 2], vpl_end[k, 0], vpl_end[k, 1], vpl_end[k, 2],
                start, unit, length)
 

@@ -502,6 +502,7 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
         acc = np.empty((max_count, ESTIMATE_COLUMNS))
         texel_rows = np.empty((6, max_count), dtype=np.float32)  # a tile's texels, for _add_masked
         node_light = np.empty((3, max_count), dtype=np.float32)
+        node_sums = np.empty((3, max_count))
         none, ones = np.zeros(max_count, dtype=np.float32), np.ones(max_count, dtype=np.float32)
         for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             t = group[g]
@@ -517,11 +518,11 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
                     rows_read = True
                 if share < 0.0:
                     _add_masked(m, cut_exact[g, k], texel_masks[row], texel_square_error[row], 5 + mixed_kind[row],
-                                True, tiles, tree, params, t, texel_rows, node_light, acc)
+                                True, tiles, tree, params, t, texel_rows, node_light, node_sums, acc)
                     row += 1
                 elif share == NO_PROBE_LIT:  # blocked, its whole light in the estimate
                     _add_masked(m, cut_exact[g, k], none, ones, _UNPROBED_COLUMN, False, tiles, tree, params, t,
-                                texel_rows, node_light, acc)
+                                texel_rows, node_light, node_sums, acc)
                 elif cut_exact[g, k]:  # blocked nodes too: their light is in the unoccluded sum
                     n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, agreed_share[g])
                 else:
@@ -550,13 +551,14 @@ def _tile_texel_rows(t, tiles, rows):
 
 @njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
 def _add_masked(m, exact, mask, square_error, column, squared, tiles, tree, params, t, texel_rows, node_light,
-                acc):
+                node_sums, acc):
     """Node m (its VPLs, or its representative) for the texels of tile t, times each one's
     share of it in `mask`, with the estimates (see evaluate_cut; the light squared times
     square_error goes to acc's `column`, or, not `squared`, the light times it). The node's
-    light is summed per texel over its entries in float32 with the exact gather's terms, VPL
-    by VPL in a loop over the tile's texels (texel_rows, from _tile_texel_rows), which LLVM
-    vectorizes as _flush's loop over entries; node_light is its scratch."""
+    light is summed per texel with the exact gather's terms, VPL by VPL in a loop over the
+    tile's texels (texel_rows, from _tile_texel_rows), which LLVM vectorizes as _flush's loop
+    over entries: in float32 over blocks of BLOCK VPLs (node_light), the block sums in float64
+    (node_sums)."""
     count = tiles.tile_start[t + 1] - tiles.tile_start[t]
     c = tiles.centre[t]
     physical = params.seed_exponent == 0.0
@@ -564,27 +566,34 @@ def _add_masked(m, exact, mask, square_error, column, squared, tiles, tree, para
     px, py, pz, nx, ny, nz = texel_rows[0], texel_rows[1], texel_rows[2], texel_rows[3], texel_rows[4], texel_rows[5]
     s0, s1, s2 = node_light[0], node_light[1], node_light[2]
     for j in range(count):
-        s0[j], s1[j], s2[j] = 0.0, 0.0, 0.0
+        node_sums[0, j], node_sums[1, j], node_sums[2, j] = 0.0, 0.0, 0.0
     first, last = (tree.vpl_start[m], tree.vpl_stop[m]) if exact else (0, 1)
-    for k in range(first, last):
-        if exact:
-            x, y, z, mx, my, mz, w0, w1, w2, a = _vpl(tree, k)
-        else:
-            x, y, z = tree.rep_position[m, 0], tree.rep_position[m, 1], tree.rep_position[m, 2]
-            mx, my, mz = tree.cone_axis[m, 0], tree.cone_axis[m, 1], tree.cone_axis[m, 2]
-            w0, w1, w2, a = tree.weight_sum[m, 0], tree.weight_sum[m, 1], tree.weight_sum[m, 2], tree.rep_disk[m]
-        qx, qy, qz = np.float32(x - c[0]), np.float32(y - c[1]), np.float32(z - c[2])
-        qnx, qny, qnz, qa = np.float32(mx), np.float32(my), np.float32(mz), np.float32(a)
-        v0, v1, v2 = np.float32(w0), np.float32(w1), np.float32(w2)
+    for block in range(first, last, BLOCK):
         for j in range(count):
-            g = _entry_term(physical, px[j], py[j], pz[j], nx[j], ny[j], nz[j], qx, qy, qz, qnx, qny, qnz, qa,
-                            half_exponent)
-            s0[j] += v0 * g
-            s1[j] += v1 * g
-            s2[j] += v2 * g
+            s0[j], s1[j], s2[j] = 0.0, 0.0, 0.0
+        for k in range(block, min(block + BLOCK, last)):
+            if exact:
+                x, y, z, mx, my, mz, w0, w1, w2, a = _vpl(tree, k)
+            else:
+                x, y, z = tree.rep_position[m, 0], tree.rep_position[m, 1], tree.rep_position[m, 2]
+                mx, my, mz = tree.cone_axis[m, 0], tree.cone_axis[m, 1], tree.cone_axis[m, 2]
+                w0, w1, w2, a = tree.weight_sum[m, 0], tree.weight_sum[m, 1], tree.weight_sum[m, 2], tree.rep_disk[m]
+            qx, qy, qz = np.float32(x - c[0]), np.float32(y - c[1]), np.float32(z - c[2])
+            qnx, qny, qnz, qa = np.float32(mx), np.float32(my), np.float32(mz), np.float32(a)
+            v0, v1, v2 = np.float32(w0), np.float32(w1), np.float32(w2)
+            for j in range(count):
+                g = _entry_term(physical, px[j], py[j], pz[j], nx[j], ny[j], nz[j], qx, qy, qz, qnx, qny, qnz, qa,
+                                half_exponent)
+                s0[j] += v0 * g
+                s1[j] += v1 * g
+                s2[j] += v2 * g
+        for j in range(count):
+            node_sums[0, j] += s0[j]
+            node_sums[1, j] += s1[j]
+            node_sums[2, j] += s2[j]
     scale = 1.0 / math.pi if physical else 1.0
     for j in range(count):
-        c0, c1, c2 = s0[j] * scale, s1[j] * scale, s2[j] * scale
+        c0, c1, c2 = node_sums[0, j] * scale, node_sums[1, j] * scale, node_sums[2, j] * scale
         acc[j, 0] += mask[j] * c0
         acc[j, 1] += mask[j] * c1
         acc[j, 2] += mask[j] * c2
