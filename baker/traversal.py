@@ -264,8 +264,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         # the estimate's column: rays of its own, one ray, one shared ray
         kind = np.where(heavy, 0, np.where(shared, 2, 1)).astype(np.uint8)
         # of the cut nodes that light some probe: the others agree on nothing
-        probed = cut_count - np.bincount(pair_row, weights=np.isnan(share).all(axis=1), minlength=len(group))
-        agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), probed)
+        agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), cut_count - dark)
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
                      unoccluded, error_terms)
@@ -273,7 +272,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         counts["mixed_with_texel_rays"] += int(heavy.sum())
         counts["cut_nodes"] += int(cut_count.sum())
         counts["blocked"] += int(blocked)
-        counts["lighting_no_probe"] += int(dark)
+        counts["lighting_no_probe"] += int(dark.sum())
         counts["mixed"] += len(mixed)
 
     first, group_tiles = 0, _FIRST_GROUP_TILES

@@ -238,7 +238,7 @@ def test_probes_a_node_does_not_light_have_no_say():
     visible = np.empty((1, 4), dtype=np.float32)
     mixed, mixed_row, mixed_start, blocked, dark = probe_verdicts(share, np.array([4]), visible)
     assert visible.tolist() == [[NO_PROBE_LIT, 1.0, -1.0, 0.0]]
-    assert mixed.tolist() == [2] and mixed_start.tolist() == [0, 1] and blocked == 1 and dark == 1
+    assert mixed.tolist() == [2] and mixed_start.tolist() == [0, 1] and blocked == 1 and dark.tolist() == [1]
 
 
 def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):

@@ -28,14 +28,14 @@ def probe_verdicts(share, cut_count, visible):
     node lights no probe texel): visible[g, k] = the share all of tile g's probes that it
     lights agree on for its cut node k, -1 where they differ, NO_PROBE_LIT where it lights
     none. Returns (the pairs that differ, numbered as the cut nodes in that order; the row of
-    each; the first of each row's in that list, (G + 1,); how many agree on 0; how many light
-    no probe)."""
+    each; the first of each row's in that list, (G + 1,); how many agree on 0; (G,) how many of
+    each row's light no probe)."""
     n_probes = share.shape[1]
     mixed, mixed_row = np.empty(share.shape[0], np.int64), np.empty(share.shape[0], np.int64)
     mixed_start = np.zeros(cut_count.shape[0] + 1, np.int64)
     n_mixed = 0
     blocked = 0
-    dark = 0
+    dark = np.zeros(cut_count.shape[0], np.int64)
     pair = 0
     for g in range(cut_count.shape[0]):
         mixed_start[g] = n_mixed
@@ -52,7 +52,7 @@ def probe_verdicts(share, cut_count, visible):
                     agree = False
             if np.isnan(first):
                 visible[g, k] = NO_PROBE_LIT
-                dark += 1
+                dark[g] += 1
             elif agree:
                 visible[g, k] = first
                 blocked += first == 0.0

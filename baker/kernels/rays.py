@@ -23,6 +23,13 @@ def _carries(px, py, pz, nx, ny, nz, qx, qy, qz, mx, my, mz):
     return (nx * dx + ny * dy + nz * dz) > CARRIES * d and (mx * dx + my * dy + mz * dz) < -CARRIES * d
 
 
+@njit(cache=True, inline="always")
+def _carries_vpl(px, py, pz, nx, ny, nz, k, vpl_position, vpl_normal):
+    """_carries from the point p (normal n) to VPL k."""
+    return _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
+                    vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2])
+
+
 @njit(parallel=True, cache=True)
 def carries(position, normal, other_position, other_normal, out):
     """out[i]: does the path from point i (position, normal) to other point i carry light?"""
@@ -48,8 +55,7 @@ def _first_target(t, m, texel_position, texel_normal, representatives, extremes,
     side = texel_normal[t, axis] > 0.0
     for c in range(3):
         q = representatives[m, c] if c < 2 else extremes[m, 2 * axis + (1 if side else 0)]
-        if _carries(px, py, pz, nx, ny, nz, vpl_position[q, 0], vpl_position[q, 1], vpl_position[q, 2],
-                    vpl_normal[q, 0], vpl_normal[q, 1], vpl_normal[q, 2]):
+        if _carries_vpl(px, py, pz, nx, ny, nz, q, vpl_position, vpl_normal):
             return q
     return representatives[m, 0]
 
@@ -64,8 +70,8 @@ def any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
     False only where that is proved: down the node's subtree, a node is passed over whose box
     lies behind p's plane, or in front of every VPL's plane (its normal cone narrow: each
     normal within cone_lean of the axis), or whose normals are all n's; a leaf's VPLs are
-    tested one by one. True where
-    some VPL does, or after _REACH_VISITS nodes (a big node spread around p: its rays decide)."""
+    tested one by one. True where some VPL does, or after _REACH_VISITS nodes (a big node
+    spread around p: its rays decide)."""
     box, axis, lean = nodes.box, nodes.cone_axis, nodes.cone_lean
     node = m
     visits = 0
@@ -92,8 +98,7 @@ def any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
         if not passed:
             if nodes.child_count[node] == 0:
                 for k in range(nodes.vpl_start[node], nodes.vpl_stop[node]):
-                    if _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
-                                vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+                    if _carries_vpl(px, py, pz, nx, ny, nz, k, vpl_position, vpl_normal):
                         return True
             else:
                 node = nodes.child_start[node]
@@ -116,8 +121,8 @@ def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_
     VPL at the node's weight quantile (s - 0.5) / S (quantile_vpl (M, S)) where it carries
     light to the texel, so the share of the node's light that is blocked can be estimated, not
     only whether one VPL is; bit 0 alone where none does but another of its VPLs may
-    (any_carries, nodes: visibility.NodeReach) (then one ray to the node's first target decides: a path
-    that carries no light says nothing about the others); none (mask 0) where no VPL of the
+    (any_carries, nodes: visibility.NodeReach), then one ray to the node's first target decides
+    (a path that carries no light says nothing about the others); none (mask 0) where no VPL of the
     node carries light to the texel, which is most texel-node pairs the probes disagree on
     (the node lies behind the texel's plane: measured on the milk truck, 93% of them, 56% of
     all its rays). count[i]: how many bits are set."""
@@ -130,8 +135,7 @@ def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_
         n = 0
         for s in range(samples):
             k = quantile_vpl[m, s]
-            if _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
-                        vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+            if _carries_vpl(px, py, pz, nx, ny, nz, k, vpl_position, vpl_normal):
                 bits |= 1 << (s + 1)
                 n += 1
         if bits == 0 and any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
@@ -200,12 +204,10 @@ def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, 
         px, py, pz = texel_position[t, 0], texel_position[t, 1], texel_position[t, 2]
         nx, ny, nz = texel_normal[t, 0], texel_normal[t, 1], texel_normal[t, 2]
         reach[i] = REACH_QUANTILE
-        if not _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1], vpl_position[k, 2],
-                        vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+        if not _carries_vpl(px, py, pz, nx, ny, nz, k, vpl_position, vpl_normal):
             k = _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position, vpl_normal)
             reach[i] = REACH_OTHER
-            if prove and not _carries(px, py, pz, nx, ny, nz, vpl_position[k, 0], vpl_position[k, 1],
-                                      vpl_position[k, 2], vpl_normal[k, 0], vpl_normal[k, 1], vpl_normal[k, 2]):
+            if prove and not _carries_vpl(px, py, pz, nx, ny, nz, k, vpl_position, vpl_normal):
                 if not any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
                     reach[i] = REACH_NONE
         _store(i, texel_end[t, 0], texel_end[t, 1], texel_end[t, 2], vpl_end[k, 0], vpl_end[k, 1], vpl_end[k, 2],
