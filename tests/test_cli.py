@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ASSETS
+from conftest import ASSETS, real_asset
 
 from baker.cli import main
 from baker.export import read_exr
@@ -288,3 +288,22 @@ def test_compare_reference_puts_the_error_against_monte_carlo_in_the_report(tmp_
     assert reference["bounces"] == 3 and reference["relative_rmse_noise_removed"] < 0.01
     assert main([str(path), "--out", str(tmp_path / "x.exr"), *SMALL, "--no-mesh", "--compare-reference",
                  "--falloff", "seed"]) == 2
+
+
+def test_bench_variants_reads_a_variant_as_the_bake_reads_its_flags():
+    # tools/bench_variants.py judges a default by baking variants given as the bake's own flags:
+    # they must mean what they mean to `bake` (the defaults elsewhere), and bad ones are one line.
+    sys.path.insert(0, str(ASSETS.parent / "tools"))
+    from bench_variants import asset_path, options_of
+
+    import baker
+    from baker.errors import BakeError
+
+    assert options_of("") == baker.BakeOptions().validated()
+    variant = options_of("--texel-rays-share 0.003 --resolution 128 --indirect-visibility none")
+    assert (variant.texel_rays_share, variant.resolution, variant.indirect_visibility) == (0.003, 128, "none")
+    for bad in ("--texel-rays-share 7", "--no-such-flag 1"):
+        with pytest.raises(BakeError):
+            options_of(bad)
+    assert asset_path("cornell_box.glb") == (ASSETS / "cornell_box.glb", False)
+    assert asset_path(str(real_asset("kenney_city_builder/pavement.glb")))[1]  # lit by bench_real's rig

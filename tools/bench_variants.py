@@ -57,11 +57,10 @@ def options_of(flags: str) -> baker.BakeOptions:
 
 def asset_path(name: str) -> tuple[Path, bool]:
     """The asset's file, and whether it is a shared real asset (lit by the rig)."""
-    for folder, real in ((ROOT / "assets", False), (REAL, True)):
-        if (folder / name).is_file():
-            return folder / name, real
-    path = Path(name)
-    return path, REAL.resolve() in path.resolve().parents
+    for path in (ROOT / "assets" / name, REAL / name, Path(name)):  # a path given whole: the last
+        if path.is_file():
+            return path, REAL.resolve() in path.resolve().parents
+    return Path(name), False
 
 
 def bake_variant(asset: Path, lights: Path | None, name: str, options: baker.BakeOptions) -> tuple[dict, object]:
@@ -91,12 +90,15 @@ def main() -> None:
         variants = [(name, options_of(flags)) for name, flags in args.variant]
     except BakeError as error:
         parser.error(str(error))
+    assets = [asset_path(name) for name in args.assets]
+    for (asset, _), name in zip(assets, args.assets):
+        if not asset.is_file():
+            parser.error(f"{name}: no such asset (a bundled asset's name, a real asset's path under {REAL}, or a path)")
     warnings.simplefilter("ignore", BakeWarning)
     baker.bake(ROOT / "assets" / "cornell_box.glb", baker.BakeOptions(resolution=64))  # numba's cache, warm
     rows = []
     with tempfile.TemporaryDirectory() as folder:
-        for name in args.assets:
-            asset, real = asset_path(name)
+        for asset, real in assets:
             lights = rig(asset, Path(folder)) if real else None
             truth = None
             for variant, options in variants:
