@@ -174,8 +174,8 @@ class Occluder:
                     aimed[pair] = reach == REACH_QUANTILE
                 continue
             mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
-            node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets.vpl_position,
-                           targets.vpl_normal, targets.nodes, mask, count)
+            node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets.representatives,
+                           targets.extremes, targets.vpl_position, targets.vpl_normal, targets.nodes, mask, count)
             first_ray = np.zeros(len(t) + 1, dtype=np.int64)
             np.cumsum(count, out=first_ray[1:])
             start, unit, length = _rays(int(first_ray[-1]))

@@ -185,8 +185,9 @@ def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
                       box=box, cone_axis=np.zeros((3, 3)), cone_lean=np.full(3, np.inf))
     quantile = start[:, None].copy()  # one sample: each node's first VPL
     mask, count = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
-    node_ray_masks(np.zeros(3, dtype=np.int64), np.arange(3), quantile, texel_position, texel_normal, vpl_position,
-                   vpl_normal, nodes, mask, count)
+    first_vpls = np.repeat(start[:, None], 2, axis=1), np.repeat(start[:, None], 6, axis=1)  # first targets: unlit
+    node_ray_masks(np.zeros(3, dtype=np.int64), np.arange(3), quantile, texel_position, texel_normal, *first_vpls,
+                   vpl_position, vpl_normal, nodes, mask, count)
     assert mask.tolist() == [0, 0, 1] and count.tolist() == [0, 0, 1]
     share = np.empty(3, dtype=np.float32)
     first_ray = np.r_[0, np.cumsum(count)]

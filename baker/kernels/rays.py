@@ -114,14 +114,22 @@ def any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
             return False
 
 
+@njit(cache=True, inline="always")
+def _may_light(px, py, pz, nx, ny, nz, target, m, vpl_position, vpl_normal, nodes):
+    """Could node m light the point p (normal n)? Yes where its VPL `target` (its first target,
+    _first_target) does, which spares the subtree's walk; else as any_carries proves."""
+    return (_carries_vpl(px, py, pz, nx, ny, nz, target, vpl_position, vpl_normal)
+            or any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes))
+
+
 @njit(parallel=True, cache=True)
-def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_position, vpl_normal, nodes, mask,
-                   count):
+def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, representatives, extremes, vpl_position,
+                   vpl_normal, nodes, mask, count):
     """Which rays pair i (texel[i], node[i]) casts, as bits of mask[i]: bit s (1..S) for the
     VPL at the node's weight quantile (s - 0.5) / S (quantile_vpl (M, S)) where it carries
     light to the texel, so the share of the node's light that is blocked can be estimated, not
     only whether one VPL is; bit 0 alone where none does but another of its VPLs may
-    (any_carries, nodes: visibility.NodeReach), then one ray to the node's first target decides
+    (_may_light, nodes: visibility.NodeReach), then one ray to the node's first target decides
     (a path that carries no light says nothing about the others); none (mask 0) where no VPL of the
     node carries light to the texel, which is most texel-node pairs the probes disagree on
     (the node lies behind the texel's plane: measured on the milk truck, 93% of them, 56% of
@@ -138,7 +146,10 @@ def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, vpl_
             if _carries_vpl(px, py, pz, nx, ny, nz, k, vpl_position, vpl_normal):
                 bits |= 1 << (s + 1)
                 n += 1
-        if bits == 0 and any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
+        if bits == 0 and _may_light(px, py, pz, nx, ny, nz, _first_target(t, m, texel_position, texel_normal,
+                                                                          representatives, extremes, vpl_position,
+                                                                          vpl_normal), m, vpl_position, vpl_normal,
+                                    nodes):
             bits, n = 1, 1
         mask[i] = bits
         count[i] = n
@@ -197,7 +208,7 @@ def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, 
     """One segment per pair (node_ray_masks and node_rays for one quantile, fused): from
     texel[i] to node[i]'s VPL at quantile column[i] where that carries light to the texel
     (reach[i] REACH_QUANTILE), else to the node's first target (REACH_OTHER), or, with
-    `prove`, REACH_NONE where any_carries proves no VPL of the node lights the texel."""
+    `prove`, REACH_NONE where _may_light proves no VPL of the node lights the texel."""
     for i in prange(texel.shape[0]):
         t, m = texel[i], node[i]
         k = quantile_vpl[m, column[i]]
@@ -207,9 +218,8 @@ def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, 
         if not _carries_vpl(px, py, pz, nx, ny, nz, k, vpl_position, vpl_normal):
             k = _first_target(t, m, texel_position, texel_normal, representatives, extremes, vpl_position, vpl_normal)
             reach[i] = REACH_OTHER
-            if prove and not _carries_vpl(px, py, pz, nx, ny, nz, k, vpl_position, vpl_normal):
-                if not any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes):
-                    reach[i] = REACH_NONE
+            if prove and not _may_light(px, py, pz, nx, ny, nz, k, m, vpl_position, vpl_normal, nodes):
+                reach[i] = REACH_NONE
         _store(i, texel_end[t, 0], texel_end[t, 1], texel_end[t, 2], vpl_end[k, 0], vpl_end[k, 1], vpl_end[k, 2],
                start, unit, length)
 
