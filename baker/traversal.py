@@ -236,8 +236,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         # VPL at its own weight quantile of the node: where all arrive, or none, the whole tile
         # sees all of the node, or none of it. Asked of the nodes' coarse ancestors first.
         pair_row = np.repeat(np.arange(len(group)), cut_count)
-        pair_node = cut_nodes[pair_row, np.arange(len(pair_row)) - np.repeat(np.cumsum(cut_count) - cut_count,
-                                                                             cut_count)].astype(np.int64)
+        pair_column = np.arange(len(pair_row)) - np.repeat(np.cumsum(cut_count) - cut_count, cut_count)
+        pair_node = cut_nodes[pair_row, pair_column].astype(np.int64)
         share = _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent, options, occluder,
                               texels, targets, probe_quantiles, counts)
         visible = np.empty(cut_nodes.shape, dtype=np.float32)
@@ -268,7 +268,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
                      unoccluded, error_terms)
-        calibration.add_agreed(group, cut_nodes, cut_count, visible, agreed_share, order, tile_start)
+        calibration.add_agreed(group, pair_row, pair_column, pair_node, visible, agreed_share, order, tile_start)
         counts["mixed_with_texel_rays"] += int(heavy.sum())
         counts["cut_nodes"] += int(cut_count.sum())
         counts["blocked"] += int(blocked)
@@ -521,15 +521,16 @@ class _Calibration:
             rows = drawn[kind == which]
             self._keep(texel[rows], node[rows], share[rows].astype(np.float64), square_error[rows], which)
 
-    def add_agreed(self, group, cut_nodes, cut_count, visible, agreed_share, order, tile_start):
-        rows = np.repeat(np.arange(len(group)), cut_count)
-        columns = np.arange(len(rows)) - np.repeat(np.cumsum(cut_count) - cut_count, cut_count)
-        agreed = (visible[rows, columns] >= 0) & (visible[rows, columns] != NO_PROBE_LIT)
-        rows, columns = rows[agreed], columns[agreed]
+    def add_agreed(self, group, pair_row, pair_column, pair_node, visible, agreed_share, order, tile_start):
+        """The cut's pairs (row of group, place in the row's cut, node) that the probes agreed
+        on: each with a random texel of its tile."""
+        share = visible[pair_row, pair_column]
+        agreed = (share >= 0) & (share != NO_PROBE_LIT)
+        rows = pair_row[agreed]
         tile = group[rows]
         count = tile_start[tile + 1] - tile_start[tile]
         texel = order[tile_start[tile] + (self.rng.random(len(tile)) * count).astype(np.int64)]
-        self._keep(texel, cut_nodes[rows, columns], visible[rows, columns].astype(np.float64), agreed_share[rows], 1)
+        self._keep(texel, pair_node[agreed], share[agreed].astype(np.float64), agreed_share[rows], 1)
 
     def factors(self, occluder, texels, targets, tree) -> dict:
         kind = np.concatenate(self.kind) if self.kind else np.zeros(0)
