@@ -22,6 +22,7 @@ from .errors import UnwrapError
 from .kernels.texel_raster import count_centre_coverage
 from .options import BakeOptions
 from .scene import Scene
+from .xatlas_atlas import XatlasAtlas
 
 
 @dataclass(frozen=True)
@@ -315,9 +316,9 @@ def _xatlas_pages(scene: Scene, members: list[int], options: BakeOptions, side: 
     merged_positions = np.ascontiguousarray(np.concatenate(positions), dtype=np.float32)
     merged_triangles = np.ascontiguousarray(np.concatenate(triangles), dtype=np.uint32)
 
-    def generate(resolution: int, texels_per_unit: float):
-        atlas = xatlas.Atlas()
-        atlas.add_mesh(merged_positions, merged_triangles)
+    def generate(resolution: int, texels_per_unit: float) -> XatlasAtlas:
+        made = XatlasAtlas()
+        made.atlas.add_mesh(merged_positions, merged_triangles)
         pack = xatlas.PackOptions()
         pack.resolution = resolution
         pack.texels_per_unit = texels_per_unit
@@ -325,41 +326,54 @@ def _xatlas_pages(scene: Scene, members: list[int], options: BakeOptions, side: 
         pack.bilinear = True
         pack.bruteForce = False
         try:
-            atlas.generate(pack_options=pack)
+            made.atlas.generate(pack_options=pack)
         except Exception as exc:  # xatlas reports failures as RuntimeError
+            made.close()
             raise UnwrapError(f"{scene.source.name}: xatlas failed ({exc})") from None
-        return atlas
+        return made
+
+    def regenerate(previous: XatlasAtlas, resolution: int, texels_per_unit: float) -> XatlasAtlas:
+        previous.close()
+        return generate(resolution, texels_per_unit)
 
     if side is None:
-        atlas = generate(0, options.texel_density * extent)
-        if max(atlas.width, atlas.height) > options.max_resolution:
+        made = generate(0, options.texel_density * extent)
+        if max(made.atlas.width, made.atlas.height) > options.max_resolution:
             # Too large for one page: xatlas packs the charts into pages of the largest size.
-            atlas = generate(options.max_resolution, options.texel_density * extent)
-        width, height = atlas.width, atlas.height
+            made = regenerate(made, options.max_resolution, options.texel_density * extent)
+        width, height = made.atlas.width, made.atlas.height
     else:
         width = height = side
         # xatlas's own estimate of texels per unit overshoots the resolution; shrink the
         # density until every chart fits one page of exactly resolution² texels.
-        atlas = generate(side, 0.0)
-        density = atlas.texels_per_unit * min(1.0, 0.98 * side / max(atlas.width, atlas.height))
+        made = generate(side, 0.0)
+        density = made.atlas.texels_per_unit * min(1.0, 0.98 * side / max(made.atlas.width, made.atlas.height))
         for _ in range(12):
-            atlas = generate(side, density)
-            if atlas.atlas_count == 1 and atlas.width <= width and atlas.height <= height:
+            made = regenerate(made, side, density)
+            if made.atlas.atlas_count == 1 and made.atlas.width <= width and made.atlas.height <= height:
                 break
             density *= 0.9
         else:
+            made.close()
             raise UnwrapError(
                 f"{scene.source.name}: the charts do not fit one {width}x{height} atlas with "
                 f"padding {options.padding}; raise --resolution or lower --padding"
             )
-    vmapping, tris, uv = atlas[0]
+    with made:
+        atlas = made.atlas
+        vmapping, tris, uv = atlas[0]
+        # A vertex xatlas placed in no chart (of a face it left out, such as a zero-area one)
+        # has atlas 2^32 - 1: such a face takes the page of a corner that has one, or page 0.
+        vertex_page = np.asarray(atlas.get_mesh_vertex_assignment(0)[0], dtype=np.int64)
+        atlas_size = (atlas.width, atlas.height)
+        page_count = max(int(atlas.atlas_count), 1)
+        chart_count = int(atlas.chart_count)
+        texels_per_unit = float(atlas.texels_per_unit)
+        del atlas
     vmapping = np.asarray(vmapping, dtype=np.int64)
     tris = np.asarray(tris, dtype=np.int64)
-    uv = np.asarray(uv, dtype=np.float64) * [atlas.width / width, atlas.height / height]
-    # A vertex xatlas placed in no chart (of a face it left out, such as a zero-area one) has
-    # atlas 2^32 - 1: such a face takes the page of a corner that has one, or page 0.
-    vertex_page = np.asarray(atlas.get_mesh_vertex_assignment(0)[0], dtype=np.int64)
-    vertex_page[vertex_page >= max(int(atlas.atlas_count), 1)] = -1
+    uv = np.asarray(uv, dtype=np.float64) * [atlas_size[0] / width, atlas_size[1] / height]
+    vertex_page[vertex_page >= page_count] = -1
     # Split the merged result back per instance: faces keep their order, and xatlas emits
     # each output vertex for the faces of one input vertex, so vertices follow faces.
     all_used = np.concatenate(used_vertices)
@@ -373,8 +387,8 @@ def _xatlas_pages(scene: Scene, members: list[int], options: BakeOptions, side: 
         charted.append(ChartedInstance(vertex_source=all_used[vmapping[own]], uv=uv[own], triangles=local[inst_tris],
                                        page=np.maximum(corner_pages.max(axis=1), 0)))
         first_face += faces
-    pages = [(width, height)] * max(int(atlas.atlas_count), 1)
-    return pages, charted, int(atlas.chart_count), float(atlas.texels_per_unit) / extent
+    pages = [(width, height)] * page_count
+    return pages, charted, chart_count, texels_per_unit / extent
 
 
 def _area(points: np.ndarray, triangles: np.ndarray) -> float:

@@ -1,5 +1,9 @@
 """Unwrap and texel G-buffer: samples lie in their triangles, charts never share texels."""
 
+import threading
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import ASSETS, real_asset
@@ -149,3 +153,40 @@ def test_no_texel_samples_a_room_corner_edge(tmp_path):
     on_planes = (np.abs(texels.position) < 1e-9) | (np.abs(texels.position - 2) < 1e-9)
     assert on_planes.sum(axis=1).min() == 1  # every sample on its own wall ...
     assert on_planes.sum(axis=1).max() == 1  # ... and none on two at once
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="thread states are read from /proc")
+def test_an_atlas_is_destroyed_only_once_its_workers_sleep():
+    # xatlas's scheduler loses the destructor's wake-up of a worker on its way back to sleep,
+    # and the destructor then joins it forever (baker/xatlas_atlas.py). The atlas notes its
+    # workers, and closing it waits until they sleep, then destroys it (they end).
+    from baker import xatlas_atlas
+
+    made = xatlas_atlas.XatlasAtlas()
+    workers = set(made._workers)
+    assert workers and xatlas_atlas.wait_until_asleep(workers, timeout=5.0)
+    made.close()
+    assert made.atlas is None and all(xatlas_atlas._state(tid) is None for tid in workers)
+
+    # The wait itself: a thread that runs is waited for until it sleeps, or until the timeout.
+    asleep, stop_running = threading.Event(), threading.Event()
+    ids = []
+
+    def busy_then_sleep():
+        ids.append(threading.get_native_id())
+        while not stop_running.is_set():
+            pass
+        asleep.wait()
+
+    thread = threading.Thread(target=busy_then_sleep)
+    thread.start()
+    while not ids:
+        time.sleep(0.001)
+    assert not xatlas_atlas.wait_until_asleep(ids, timeout=0.05)
+    threading.Timer(0.2, stop_running.set).start()
+    started = time.monotonic()
+    assert xatlas_atlas.wait_until_asleep(ids, timeout=5.0)
+    assert time.monotonic() - started > 0.15 and xatlas_atlas._state(ids[0]) == "S"
+    asleep.set()
+    thread.join()
+    assert xatlas_atlas.wait_until_asleep(ids, timeout=0.05)  # an ended thread counts as asleep
