@@ -1,5 +1,6 @@
 """Unwrap and texel G-buffer: samples lie in their triangles, charts never share texels."""
 
+import sys
 import threading
 import time
 from pathlib import Path
@@ -190,3 +191,15 @@ def test_an_atlas_is_destroyed_only_once_its_workers_sleep():
     asleep.set()
     thread.join()
     assert xatlas_atlas.wait_until_asleep(ids, timeout=0.05)  # an ended thread counts as asleep
+
+
+def test_stress_unwrap_tells_a_finished_process_from_a_hung_one(capsys):
+    # tools/stress_unwrap.py is how a change to xatlas or to xatlas_atlas.py is judged: unwraps
+    # that finish are reported finished (exit 0); one that outlasts --hung-after, hung (exit 1).
+    sys.path.insert(0, str(ASSETS.parent / "tools"))
+    from stress_unwrap import main
+
+    assert main(["--processes", "1", "--unwraps", "20"]) == 0
+    assert "| 0 | 20 | finished |" in capsys.readouterr().out
+    assert main(["--processes", "1", "--unwraps", "20", "--hung-after", "0.0001"]) == 1
+    assert "| hung |" in capsys.readouterr().out
