@@ -150,16 +150,14 @@ class Occluder:
         each share is of. Each ray to a quantile VPL counts with its geometric term
         (kernels.rays.node_rays)."""
         share = np.empty(len(texel), dtype=np.float32)
-        ends = (texels.position, texels.normal, targets.texel_end, targets.representatives, targets.extremes,
-                targets.vpl_position, targets.vpl_normal, targets.vpl_end)
         for a in range(0, len(texel), _CHUNK_PAIRS):  # a chunk's rays fit in memory at any cut size
             pair = slice(a, min(a + _CHUNK_PAIRS, len(texel)))
             t, m = texel[pair], node[pair]
             if column is not None:
                 start, unit, length = _rays(len(t))
                 reach = np.empty(len(t), dtype=np.uint8)
-                probe_rays(t, m, column[pair], quantile_vpl, *ends, targets.nodes, unlit is not None, start, unit,
-                           length, reach)
+                probe_rays(t, m, column[pair], quantile_vpl, texels.position, texels.normal, targets,
+                           unlit is not None, start, unit, length, reach)
                 lit = reach != REACH_NONE
                 if lit.all():
                     share[pair] = self._passes(start, unit, length)
@@ -174,13 +172,13 @@ class Occluder:
                     aimed[pair] = reach == REACH_QUANTILE
                 continue
             mask, count = np.empty(len(t), dtype=np.int64), np.empty(len(t), dtype=np.int64)
-            node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets.representatives,
-                           targets.extremes, targets.vpl_position, targets.vpl_normal, targets.nodes, mask, count)
+            node_ray_masks(t, m, quantile_vpl, texels.position, texels.normal, targets, mask, count)
             first_ray = np.zeros(len(t) + 1, dtype=np.int64)
             np.cumsum(count, out=first_ray[1:])
             start, unit, length = _rays(int(first_ray[-1]))
             weight = np.empty(len(length))
-            node_rays(t, m, mask, first_ray, quantile_vpl, *ends, targets.vpl_area, start, unit, length, weight)
+            node_rays(t, m, mask, first_ray, quantile_vpl, texels.position, texels.normal, targets, start, unit,
+                      length, weight)
             ray_shares(first_ray, self._passes(start, unit, length), weight, share[pair])
             if rays is not None:
                 rays[pair] = count

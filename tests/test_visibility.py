@@ -173,7 +173,7 @@ def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
     # but whose second VPL lights the texel. Only the third casts a ray (to its first target);
     # a pair that casts none sees all of the node (nothing it sends is blocked).
     from baker.kernels.rays import node_ray_masks, ray_shares
-    from baker.visibility import NodeReach
+    from baker.visibility import NodeReach, RayTargets
 
     texel_position, texel_normal = np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]])
     vpl_position = np.array([[0, 0, -1], [1, 0, -1], [0, 0, 1], [1, 0, 1], [0, 0, -1], [1, 0, 1]], dtype=float)
@@ -185,9 +185,13 @@ def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
                       box=box, cone_axis=np.zeros((3, 3)), cone_lean=np.full(3, np.inf))
     quantile = start[:, None].copy()  # one sample: each node's first VPL
     mask, count = np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64)
-    first_vpls = np.repeat(start[:, None], 2, axis=1), np.repeat(start[:, None], 6, axis=1)  # first targets: unlit
-    node_ray_masks(np.zeros(3, dtype=np.int64), np.arange(3), quantile, texel_position, texel_normal, *first_vpls,
-                   vpl_position, vpl_normal, nodes, mask, count)
+    targets = RayTargets(  # first targets, each node's first VPL: unlit; no ray ends are needed
+        texel_end=np.zeros((1, 3), dtype=np.float32), vpl_position=vpl_position, vpl_normal=vpl_normal,
+        vpl_end=np.zeros((6, 3), dtype=np.float32), vpl_area=np.zeros(6),
+        representatives=np.repeat(start[:, None], 2, axis=1), extremes=np.repeat(start[:, None], 6, axis=1),
+        nodes=nodes)
+    node_ray_masks(np.zeros(3, dtype=np.int64), np.arange(3), quantile, texel_position, texel_normal, targets, mask,
+                   count)
     assert mask.tolist() == [0, 0, 1] and count.tolist() == [0, 0, 1]
     share = np.empty(3, dtype=np.float32)
     first_ray = np.r_[0, np.cumsum(count)]

@@ -122,9 +122,16 @@ def _may_light(px, py, pz, nx, ny, nz, target, m, vpl_position, vpl_normal, node
             or any_carries(px, py, pz, nx, ny, nz, m, vpl_position, vpl_normal, nodes))
 
 
+@njit(cache=True)
+def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, targets, mask, count):
+    """_node_ray_masks with the node's targets (visibility.RayTargets) by name."""
+    _node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, targets.representatives,
+                    targets.extremes, targets.vpl_position, targets.vpl_normal, targets.nodes, mask, count)
+
+
 @njit(parallel=True, cache=True)
-def node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, representatives, extremes, vpl_position,
-                   vpl_normal, nodes, mask, count):
+def _node_ray_masks(texel, node, quantile_vpl, texel_position, texel_normal, representatives, extremes, vpl_position,
+                    vpl_normal, nodes, mask, count):
     """Which rays pair i (texel[i], node[i]) casts, as bits of mask[i]: bit s (1..S) for the
     VPL at the node's weight quantile (s - 0.5) / S (quantile_vpl (M, S)) where it carries
     light to the texel, so the share of the node's light that is blocked can be estimated, not
@@ -164,9 +171,18 @@ def lift_points(position, normal, triangle, centroids, centre, size, offset, out
                                                 offset)
 
 
+@njit(cache=True)
+def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_normal, targets, start, unit, length,
+              weight):
+    """_node_rays with the node's targets (visibility.RayTargets) by name."""
+    _node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_normal, targets.texel_end,
+               targets.representatives, targets.extremes, targets.vpl_position, targets.vpl_normal, targets.vpl_end,
+               targets.vpl_area, start, unit, length, weight)
+
+
 @njit(parallel=True, cache=True)
-def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
-              extremes, vpl_position, vpl_normal, vpl_end, vpl_area, start, unit, length, weight):
+def _node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
+               extremes, vpl_position, vpl_normal, vpl_end, vpl_area, start, unit, length, weight):
     """The segments node_ray_masks chose, pair i's from row first_ray[i] on, in bit order,
     between ends already lifted (texel_end, vpl_end, from lift_points); weight[row] the
     geometric term cos θp cos θc / (d² + A / pi) of the texel and the ray's quantile VPL (1 for
@@ -202,9 +218,18 @@ def node_rays(texel, node, mask, first_ray, quantile_vpl, texel_position, texel_
 REACH_NONE, REACH_QUANTILE, REACH_OTHER = 0, 1, 2
 
 
+@njit(cache=True)
+def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, targets, prove, start, unit, length,
+               reach):
+    """_probe_rays with the node's targets (visibility.RayTargets) by name."""
+    _probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, targets.texel_end,
+                targets.representatives, targets.extremes, targets.vpl_position, targets.vpl_normal, targets.vpl_end,
+                targets.nodes, prove, start, unit, length, reach)
+
+
 @njit(parallel=True, cache=True)
-def probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
-               extremes, vpl_position, vpl_normal, vpl_end, nodes, prove, start, unit, length, reach):
+def _probe_rays(texel, node, column, quantile_vpl, texel_position, texel_normal, texel_end, representatives,
+                extremes, vpl_position, vpl_normal, vpl_end, nodes, prove, start, unit, length, reach):
     """One segment per pair (node_ray_masks and node_rays for one quantile, fused): from
     texel[i] to node[i]'s VPL at quantile column[i] where that carries light to the texel
     (reach[i] REACH_QUANTILE), else to the node's first target (REACH_OTHER), or, with
