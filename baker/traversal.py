@@ -224,7 +224,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     median_vpls = tree.quantile_vpls(1)
     longest = int(np.diff(tile_start).max())
     counts = {"cut_nodes": 0, "probed_coarse": 0, "probed_fine": 0, "blocked": 0, "lighting_no_probe": 0, "mixed": 0,
-              "mixed_with_texel_rays": 0, "light_texel_pairs": 0, "light_texel_rays": 0}
+              "mixed_with_texel_rays": 0, "light_texel_pairs": 0, "light_texel_rays": 0,
+              "light_pairs_in_too_heavy_groups": 0}
     parent = tree.parent
     node_size = tree.vpl_stop - tree.vpl_start
     capacity = _CUT_CAPACITY
@@ -245,8 +246,9 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         # Where they differ (-1, mixed), every texel of the tile finds its own share with
         # --visibility-samples rays where the node carries --texel-rays-share of the tile's
         # light or more; with one ray, to the node's median VPL, where it carries less.
-        heavy = _carries_share(group, mixed_row, pair_node[mixed], pair_row, pair_node, tile_arrays, tree,
-                               options.texel_rays_share)
+        node_light, tile_light = _mixed_light(group, mixed_row, pair_node[mixed], pair_row, pair_node, tile_arrays,
+                                              tree)
+        heavy = node_light >= options.texel_rays_share * tile_light
         ray_node = pair_node[mixed].copy()  # light nodes share their texels' ray by coarse ancestor
         if options.shared_ray_angle > 0 and (~heavy).any():
             light = np.flatnonzero(~heavy)
@@ -254,7 +256,12 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             visibility_ancestors(group[mixed_row[light]], ray_node[light], tile_arrays.centre, tile_arrays.radius,
                                  parent, tree.sphere_centre, tree.sphere_radius, math.tan(options.shared_ray_angle),
                                  ancestor)
-            ray_node[light] = ancestor
+            chosen = _within_group_share(mixed_row[light], ancestor, ray_node[light],
+                                         node_light[light] / np.maximum(tile_light[light], 1e-300),
+                                         options.shared_ray_group_share)
+            counts["light_pairs_in_too_heavy_groups"] += int(((ancestor != ray_node[light]) &
+                                                             (chosen == ray_node[light])).sum())
+            ray_node[light] = chosen
         texel_masks, texel_square_error, light_rays, shared = _texel_masks(
             texels, order, tile_start, group, mixed_row, mixed_start, pair_node[mixed], ray_node, node_size,
             np.nanmean(share[mixed], axis=1), targets, texel_quantiles, median_vpls, occluder, longest, heavy,
@@ -390,12 +397,13 @@ def _probe(tiles, nodes, probes, occluder, texels, targets, probe_quantiles) -> 
     return share.reshape(-1, n_probes), aimed.reshape(-1, n_probes)
 
 
-def _carries_share(group, mixed_row, mixed_node, pair_row, pair_node, tile_arrays, tree, least) -> np.ndarray:
-    """(n,) bool: does mixed node mixed_node[i] carry at least `least` of its tile's light (tile
-    group[mixed_row[i]])? A node's light is its weight times the gather's term from the tile's
-    centre and axis to its representative; the tile's, all of its cut's."""
-    if len(mixed_node) == 0 or least <= 0.0:
-        return np.ones(len(mixed_node), dtype=bool)
+def _mixed_light(group, mixed_row, mixed_node, pair_row, pair_node, tile_arrays, tree):
+    """((n,), (n,)) float64: the light mixed node mixed_node[i] carries to its tile (tile
+    group[mixed_row[i]]), and the tile's whole light. A node's light is its weight times the
+    gather's term from the tile's centre and axis to its representative; the tile's, all of
+    its cut's."""
+    if len(mixed_node) == 0:
+        return np.zeros(0), np.zeros(0)
 
     def light(tiles, nodes):
         d = tree.rep_position[nodes] - tile_arrays.centre[tiles]
@@ -406,7 +414,21 @@ def _carries_share(group, mixed_row, mixed_node, pair_row, pair_node, tile_array
         return tree.weight_sum[nodes].sum(axis=1) * cos_p * cos_c / (math.pi * (d2 + tree.rep_disk[nodes]))
 
     total = np.bincount(pair_row, weights=light(group[pair_row], pair_node), minlength=len(group))
-    return light(group[mixed_row], mixed_node) >= least * total[mixed_row]
+    return light(group[mixed_row], mixed_node), total[mixed_row]
+
+
+def _within_group_share(row, ancestor, own, share, most) -> np.ndarray:
+    """The node each light pair's texels cast their ray to: the coarse `ancestor` it shares
+    with the tile's (row's) other light pairs under it, while together they carry at most
+    `most` of the tile's light; its `own` node where they carry more. One shared answer for
+    many nodes errs all of them alike (no averaging over nodes), which shows on coarse
+    lightmaps, whose tiles' cuts hold many light nodes. most >= 1: always the ancestor."""
+    if len(row) == 0 or most >= 1.0:
+        return ancestor
+    key = row.astype(np.int64) * (int(ancestor.max()) + 1) + ancestor
+    _, group_of = np.unique(key, return_inverse=True)
+    together = np.bincount(group_of, weights=share)[group_of]
+    return np.where(together <= most, ancestor, own)
 
 
 def _texel_masks(texels, order, tile_start, group, mixed_row, mixed_start, nodes, ray_node, node_size, probe_arrival,

@@ -167,6 +167,36 @@ def test_a_node_partly_behind_a_box_counts_for_the_share_of_rays_that_reach_it()
     assert errors[4] < 0.015, errors
 
 
+def test_light_nodes_share_a_ray_only_while_together_they_are_light():
+    # One shared answer for many light nodes errs them all alike. A coarse lightmap's tiles hold
+    # many light nodes (at 128² with --texel-rays-share 0.003 they carry 5.6% of a tile's light,
+    # 1.4% at 1024²), so there a group that carries more than --shared-ray-group-share of its
+    # tile's light casts a ray per node. Against one ray per texel and VPL: measured 3.9% RMSE
+    # always shared, 1.8% with groups of at most 1% (the defaults, 0.001 and always: 1.1%).
+    from baker.traversal import _within_group_share
+
+    row, ancestor, own = np.array([0, 0, 0, 1]), np.array([5, 5, 6, 5]), np.array([1, 2, 3, 4])
+    share = np.array([0.004, 0.005, 0.02, 0.002])
+    assert _within_group_share(row, ancestor, own, share, 0.01).tolist() == [5, 5, 3, 5]
+    assert _within_group_share(row, ancestor, own, share, 0.005).tolist() == [1, 2, 3, 5]
+    assert _within_group_share(row, ancestor, own, share, 1.0).tolist() == [5, 5, 6, 5]
+
+    errors = {}
+    for most in (1.0, 0.01):
+        result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(
+            SMALL, resolution=128, light_resolution=128, indirect_visibility="embree", texel_rays_share=0.003,
+            shared_ray_group_share=most))
+        if not errors:
+            rows = np.random.default_rng(0).choice(result.texels.count, 400, replace=False)
+            exact = _exactly_visible(result, rows)
+        total = exact + result.direct[rows].sum(1)
+        lit = total > 0
+        errors[most] = np.sqrt(np.mean(((result.indirect[rows].sum(1) - exact)[lit] / total[lit]) ** 2))
+        split = result.report["second_bounce"]["visibility"]["light_pairs_in_too_heavy_groups"]
+        assert (split > 0) == (most < 1.0), split  # the report says how many pairs lost their shared ray
+    assert errors[0.01] < 0.6 * errors[1.0], errors
+
+
 def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
     # A texel on the floor (z = 0, facing +z) and three nodes of two VPLs each: one below the
     # floor, one above it facing away, one whose quantile VPL (the first) lies below the floor
