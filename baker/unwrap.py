@@ -369,7 +369,7 @@ def _xatlas_pages(scene: Scene, members: list[int], options: BakeOptions, side: 
         page_count = max(int(atlas.atlas_count), 1)
         chart_count = int(atlas.chart_count)
         texels_per_unit = float(atlas.texels_per_unit)
-        del atlas
+        del atlas  # so that closing `made` drops the last reference
     vmapping = np.asarray(vmapping, dtype=np.int64)
     tris = np.asarray(tris, dtype=np.int64)
     uv = np.asarray(uv, dtype=np.float64) * [atlas_size[0] / width, atlas_size[1] / height]

@@ -5,9 +5,9 @@ destroyed: its task scheduler's destructor sets each worker's wake-up flag and n
 worker's condition variable without holding the worker's mutex, so a worker that has just
 checked the flag and not yet begun to wait misses the notification, and the destructor joins
 it forever, holding the GIL. A worker is in that window only while it runs, on its way back to
-sleep after a parallel section. Found under load: one in some 10^4 destructions, in CI and in a
-loop of unwraps (gdb: the main thread in ~TaskScheduler's join, a worker in its condition
-variable's wait).
+sleep after a parallel section. It hung a CI run, and every one of three loops of unwraps run
+side by side within 1,500-22,500 unwraps (tools/stress_unwrap.py; gdb: the main thread in
+~TaskScheduler's join, a worker in its condition variable's wait).
 
 So every Atlas is made here, which notes the threads its scheduler starts, and destroyed here
 once all of them are asleep (Linux: their state in /proc). A worker asleep in its wait has
