@@ -171,7 +171,9 @@ class BakeOptions:
         metadata={"help": "second bounce with embree: the light nodes under one ancestor share their texels' ray "
                   "(--shared-ray-angle) only while together they carry at most this share of the tile's light; "
                   "where they carry more, each casts its own (1: always shared). With --texel-rays-share 0.003, "
-                  "0.01 keeps coarse lightmaps as accurate as the defaults with 1.3-2.3x fewer rays at 1024²"},
+                  "0.01 brought the Cornell box at 128² back to the defaults' error against the Monte Carlo "
+                  "reference (2.58%% against 2.64%%, 3.01%% always shared), and cast 1.2-2.3x fewer rays than "
+                  "the defaults at 1024²"},
     )
     direct_shadows: str = field(
         default="auto",

@@ -172,7 +172,7 @@ def test_light_nodes_share_a_ray_only_while_together_they_are_light():
     # many light nodes (at 128² with --texel-rays-share 0.003 they carry 5.6% of a tile's light,
     # 1.4% at 1024²), so there a group that carries more than --shared-ray-group-share of its
     # tile's light casts a ray per node. Against one ray per texel and VPL: measured 3.9% RMSE
-    # always shared, 1.8% with groups of at most 1% (the defaults, 0.001 and always: 1.1%).
+    # always shared, 1.8% with groups of at most 1% (the defaults, 0.001 and always: 1.26%).
     from baker.traversal import _within_group_share
 
     row, ancestor, own = np.array([0, 0, 0, 1]), np.array([5, 5, 6, 5]), np.array([1, 2, 3, 4])
