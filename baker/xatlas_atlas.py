@@ -57,14 +57,13 @@ def wait_until_asleep(thread_ids, timeout: float) -> bool:
         return True
     deadline = time.monotonic() + timeout
     pending = set(thread_ids)
-    while pending:
+    while True:
         pending = {tid for tid in pending if _state(tid) not in ("S", None)}
         if not pending:
-            break
+            return True
         if time.monotonic() > deadline:
             return False
         time.sleep(0.0002)
-    return True
 
 
 def _thread_ids() -> set[int]:

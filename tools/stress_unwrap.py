@@ -4,8 +4,8 @@
 
 xatlas 0.0.11 deadlocks now and then when an atlas is destroyed (baker/xatlas_atlas.py says
 why and how baker avoids it); the processes load each other, which widens the race's window
-as a loaded CI machine does. Before that fix, 3 processes of 40,000 unwraps each all hung
-within 5,500; run this after upgrading xatlas, or after touching baker/xatlas_atlas.py.
+as a loaded CI machine does. Before that fix, 3 processes of 40,000 unwraps each all hung,
+within 1,500-22,500; run this after upgrading xatlas, or after touching baker/xatlas_atlas.py.
 A process counts as hung when one unwrap has taken --hung-after seconds; it then prints every
 thread's stack (faulthandler) and ends. Exits 1 if any hung.
 """
@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 _WORKER = """
-import faulthandler, sys, time
+import faulthandler, sys
 sys.path.insert(0, {root!r})
 import baker
 from baker.scene import load_scene
@@ -62,8 +62,9 @@ def main(argv=None) -> int:
         if worker.returncode == 0:
             print(f"| {k} | {done} | finished |")
             continue
-        hung += "Timeout" in err
-        print(f"| {k} | over {done} | {'hung' if 'Timeout' in err else f'failed, exit {worker.returncode}'} |")
+        stalled = "Timeout" in err  # faulthandler's words when --hung-after ran out
+        hung += stalled
+        print(f"| {k} | over {done} | {'hung' if stalled else f'failed, exit {worker.returncode}'} |")
         print(err, file=sys.stderr)
     print(f"\n{args.processes} processes x {args.unwraps} unwraps in {time.perf_counter() - began:.0f} s: {hung} hung")
     return 1 if hung or any(w.returncode for w in workers) else 0
