@@ -153,6 +153,13 @@ class BakeOptions:
                   "under it, and of the nodes themselves only where their answers disagree; 0 probes every "
                   "cut node"},
     )
+    own_probes_share: float = field(
+        default=0.001,
+        metadata={"help": "second bounce with embree: a cut node whose coarse ancestor's probes agree takes "
+                  "their answer where one of them went to one of its own VPLs; where none did, it is probed "
+                  "itself if it carries at least this share of its tile's light, and a lighter one takes the "
+                  "answer all the same (0: probed itself always)"},
+    )
     texel_rays_share: float = field(
         default=0.001,
         metadata={"help": "second bounce with embree: a node its tile's probes disagree on gets "
@@ -317,6 +324,7 @@ class BakeOptions:
         _require(0 <= self.shared_ray_angle < 1.5,
                  f"--shared-ray-angle must be 0 to 1.5 radians, got {self.shared_ray_angle}")
         _require(0 <= self.texel_rays_share <= 1, f"--texel-rays-share must be 0 to 1, got {self.texel_rays_share}")
+        _require(0 <= self.own_probes_share <= 1, f"--own-probes-share must be 0 to 1, got {self.own_probes_share}")
         _require(0 <= self.shared_ray_group_share <= 1,
                  f"--shared-ray-group-share must be 0 to 1, got {self.shared_ray_group_share}")
         _require(isinstance(self.visibility_samples, int) and 1 <= self.visibility_samples <= 64,

@@ -9,7 +9,8 @@ each cut node each texel sees:
   arrive (or none), the tile sees the whole node (or none of it). They ask first of the node's
   highest ancestor that the tile sees under --visibility-angle (parents of the illumination
   cut, as Lightcuts' clusters): once for all the cut nodes under it, which take its answer
-  where its probes agree and one of its rays went to one of their own VPLs; the others are
+  where its probes agree and one of its rays went to one of their own VPLs, or where they
+  agree and the node carries less than --own-probes-share of the tile's light; the others are
   probed themselves;
 - where the probes disagree (a mixed node), every texel of the tile casts --visibility-samples
   rays to the node's quantiles and takes the share of the node's light that arrives, each ray
@@ -225,7 +226,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     longest = int(np.diff(tile_start).max())
     counts = {"cut_nodes": 0, "probed_coarse": 0, "probed_fine": 0, "blocked": 0, "lighting_no_probe": 0, "mixed": 0,
               "mixed_with_texel_rays": 0, "light_texel_pairs": 0, "light_texel_rays": 0,
-              "light_pairs_in_too_heavy_groups": 0}
+              "light_pairs_in_too_heavy_groups": 0, "unsampled_light_nodes": 0}
     parent = tree.parent
     node_size = tree.vpl_stop - tree.vpl_start
     capacity = _CUT_CAPACITY
@@ -239,16 +240,17 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         pair_row = np.repeat(np.arange(len(group)), cut_count)
         pair_column = np.arange(len(pair_row)) - np.repeat(np.cumsum(cut_count) - cut_count, cut_count)
         pair_node = cut_nodes[pair_row, pair_column].astype(np.int64)
-        share = _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent, options, occluder,
-                              texels, targets, probe_quantiles, counts)
+        pair_light, tile_light = _pair_light(group, pair_row, pair_node, tile_arrays, tree)
+        light_pair = pair_light < options.own_probes_share * tile_light
+        share = _probe_shares(group, pair_row, pair_node, light_pair, probes, tile_arrays, tree, parent, options,
+                              occluder, texels, targets, probe_quantiles, counts)
         visible = np.empty(cut_nodes.shape, dtype=np.float32)
         mixed, mixed_row, mixed_start, blocked, dark = probe_verdicts(share, cut_count, visible)
         # Where they differ (-1, mixed), every texel of the tile finds its own share with
         # --visibility-samples rays where the node carries --texel-rays-share of the tile's
         # light or more; with one ray, to the node's median VPL, where it carries less.
-        node_light, tile_light = _mixed_light(group, mixed_row, pair_node[mixed], pair_row, pair_node, tile_arrays,
-                                              tree)
-        heavy = node_light >= options.texel_rays_share * tile_light
+        node_light, node_tile_light = pair_light[mixed], tile_light[mixed]
+        heavy = node_light >= options.texel_rays_share * node_tile_light
         ray_node = pair_node[mixed].copy()  # light nodes share their texels' ray by coarse ancestor
         if options.shared_ray_angle > 0 and (~heavy).any():
             light = np.flatnonzero(~heavy)
@@ -257,7 +259,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
                                  parent, tree.sphere_centre, tree.sphere_radius, math.tan(options.shared_ray_angle),
                                  ancestor)
             chosen = _within_group_share(mixed_row[light], ancestor, ray_node[light],
-                                         node_light[light] / np.maximum(tile_light[light], 1e-300),
+                                         node_light[light] / np.maximum(node_tile_light[light], 1e-300),
                                          options.shared_ray_group_share)
             counts["light_pairs_in_too_heavy_groups"] += int(((ancestor != ray_node[light]) &
                                                              (chosen == ray_node[light])).sum())
@@ -346,13 +348,14 @@ def _runs(counts: np.ndarray, most: int) -> list[tuple[int, int]]:
     return runs
 
 
-def _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent, options, occluder, texels, targets,
-                  probe_quantiles, counts) -> np.ndarray:
+def _probe_shares(group, pair_row, pair_node, light_pair, probes, tile_arrays, tree, parent, options, occluder,
+                  texels, targets, probe_quantiles, counts) -> np.ndarray:
     """(P, 9) float32: the answers of each cut node's probes (one ray from each probe texel of
     its tile). Each node's coarse ancestor (kernels.cut_pairs.visibility_ancestors, within
     --visibility-angle of the tile) is probed first, once per tile; where all of the nine it
     lights agree, the node takes the ancestor's answers; where they differ, the node is probed
-    itself. NaN where the node lights the probe texel not at all (_probe)."""
+    itself. NaN where the node lights the probe texel not at all (_probe). light_pair (P,) bool:
+    the nodes that carry less than --own-probes-share of their tile's light (_pair_light)."""
     tile = group[pair_row]
     ancestor = np.empty(len(pair_node), dtype=np.int64)
     visibility_ancestors(tile, pair_node, tile_arrays.centre, tile_arrays.radius, parent, tree.sphere_centre,
@@ -376,11 +379,18 @@ def _probe_shares(group, pair_row, pair_node, probes, tile_arrays, tree, parent,
     for column in range(aimed.shape[1]):
         sampled |= ((aimed[:, column] >= tree.vpl_start[pair_node]) & (aimed[:, column] < tree.vpl_stop[pair_node])
                     & reached[:, column])
-    again = (~agree[member] | ~(sampled | dark[member])) & (ancestor != pair_node)
+    below = ancestor != pair_node
+    # A node none of the rays went to but this light errs its tile by little even where they all
+    # missed it, and probing it costs nine rays and their proofs (FloorTile_Basic, 1024²: 94% of
+    # the nodes probed again were such, and 99.2% of those got the ancestor's answer).
+    unsampled = agree[member] & ~(sampled | dark[member]) & below
+    taken = unsampled & light_pair
+    again = (~agree[member] & below) | (unsampled & ~taken)
     if again.any():
         share[again], _ = _probe(tile[again], pair_node[again], probes, occluder, texels, targets, probe_quantiles)
     counts["probed_coarse"] += len(coarse)
     counts["probed_fine"] += int(again.sum())
+    counts["unsampled_light_nodes"] += int(taken.sum())
     return share
 
 
@@ -397,24 +407,19 @@ def _probe(tiles, nodes, probes, occluder, texels, targets, probe_quantiles) -> 
     return share.reshape(-1, n_probes), aimed.reshape(-1, n_probes)
 
 
-def _mixed_light(group, mixed_row, mixed_node, pair_row, pair_node, tile_arrays, tree):
-    """((n,), (n,)) float64: the light mixed node mixed_node[i] carries to its tile (tile
-    group[mixed_row[i]]), and the tile's whole light. A node's light is its weight times the
+def _pair_light(group, pair_row, pair_node, tile_arrays, tree):
+    """((P,), (P,)) float64: the light cut node pair_node[i] carries to its tile (tile
+    group[pair_row[i]]), and the tile's whole light. A node's light is its weight times the
     gather's term from the tile's centre and axis to its representative; the tile's, all of
     its cut's."""
-    if len(mixed_node) == 0:
-        return np.zeros(0), np.zeros(0)
-
-    def light(tiles, nodes):
-        d = tree.rep_position[nodes] - tile_arrays.centre[tiles]
-        d2 = np.einsum("nc,nc->n", d, d)
-        length = np.sqrt(np.maximum(d2, 1e-300))
-        cos_p = np.clip(np.einsum("nc,nc->n", tile_arrays.axis[tiles], d) / length, 0.0, None)
-        cos_c = np.clip(-np.einsum("nc,nc->n", tree.cone_axis[nodes], d) / length, 0.0, None)
-        return tree.weight_sum[nodes].sum(axis=1) * cos_p * cos_c / (math.pi * (d2 + tree.rep_disk[nodes]))
-
-    total = np.bincount(pair_row, weights=light(group[pair_row], pair_node), minlength=len(group))
-    return light(group[mixed_row], mixed_node), total[mixed_row]
+    tiles = group[pair_row]
+    d = tree.rep_position[pair_node] - tile_arrays.centre[tiles]
+    d2 = np.einsum("nc,nc->n", d, d)
+    length = np.sqrt(np.maximum(d2, 1e-300))
+    cos_p = np.clip(np.einsum("nc,nc->n", tile_arrays.axis[tiles], d) / length, 0.0, None)
+    cos_c = np.clip(-np.einsum("nc,nc->n", tree.cone_axis[pair_node], d) / length, 0.0, None)
+    light = tree.weight_sum[pair_node].sum(axis=1) * cos_p * cos_c / (math.pi * (d2 + tree.rep_disk[pair_node]))
+    return light, np.bincount(pair_row, weights=light, minlength=len(group))[pair_row]
 
 
 def _within_group_share(row, ancestor, own, share, most) -> np.ndarray:

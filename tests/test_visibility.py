@@ -197,6 +197,34 @@ def test_light_nodes_share_a_ray_only_while_together_they_are_light():
     assert errors[0.01] < 0.6 * errors[1.0], errors
 
 
+def test_a_light_node_its_ancestors_probes_missed_takes_their_answer():
+    # A cut node under a coarse ancestor whose probes agree, none of whose rays went to one of
+    # its own VPLs, may be the part they all missed: it is probed itself where it carries at
+    # least --own-probes-share of its tile's light, and a lighter one takes the ancestor's
+    # answer (FloorTile_Basic at 1024²: 94% of the nodes probed again were such, 99.2% of them
+    # got the ancestor's answer). Against one ray per texel and VPL at 128², measured: 1.2598%
+    # RMSE probing every such node (0), 1.2606% at the default 0.001, 2.17% taking the answer
+    # always (1).
+    errors, visibility = {}, {}
+    for share in (0.0, 0.001, 1.0):
+        result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(
+            SMALL, resolution=128, light_resolution=128, indirect_visibility="embree", own_probes_share=share))
+        if not errors:
+            rows = np.random.default_rng(0).choice(result.texels.count, 400, replace=False)
+            exact = _exactly_visible(result, rows)
+        total = exact + result.direct[rows].sum(1)
+        lit = total > 0
+        errors[share] = np.sqrt(np.mean(((result.indirect[rows].sum(1) - exact)[lit] / total[lit]) ** 2))
+        visibility[share] = result.report["second_bounce"]["visibility"]
+    taken = {share: v["unsampled_light_nodes"] for share, v in visibility.items()}
+    assert taken[0.0] == 0 < taken[0.001] < taken[1.0], taken
+    for share in (0.001, 1.0):  # each node taken is one probed the less, and its nine rays spared
+        assert visibility[0.0]["probed_fine"] - visibility[share]["probed_fine"] == taken[share]
+        assert visibility[share]["rays"] < visibility[0.0]["rays"]
+    assert errors[0.001] < 1.02 * errors[0.0], errors
+    assert errors[1.0] > 1.3 * errors[0.0], errors  # the rule is what keeps the heavier ones right
+
+
 def test_a_texel_no_vpl_of_the_node_lights_casts_no_ray():
     # A texel on the floor (z = 0, facing +z) and three nodes of two VPLs each: one below the
     # floor, one above it facing away, one whose quantile VPL (the first) lies below the floor
