@@ -144,6 +144,24 @@ def _exactly_visible(result, rows):
     return out
 
 
+def _against_one_ray_per_vpl(variants: dict) -> tuple[dict, dict]:
+    """Bake the Cornell box at 128² (light images 128²) with rays, once per variant (key: its
+    BakeOptions fields), and compare 400 random texels with _exactly_visible, relative to each
+    texel's total light: (key: relative RMSE, key: the report's second_bounce.visibility)."""
+    errors, visibility = {}, {}
+    for key, fields in variants.items():
+        result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(
+            SMALL, resolution=128, light_resolution=128, indirect_visibility="embree", **fields))
+        if not errors:
+            rows = np.random.default_rng(0).choice(result.texels.count, 400, replace=False)
+            exact = _exactly_visible(result, rows)
+        total = exact + result.direct[rows].sum(1)
+        lit = total > 0
+        errors[key] = np.sqrt(np.mean(((result.indirect[rows].sum(1) - exact)[lit] / total[lit]) ** 2))
+        visibility[key] = result.report["second_bounce"]["visibility"]
+    return errors, visibility
+
+
 def test_a_node_partly_behind_a_box_counts_for_the_share_of_rays_that_reach_it():
     # The Cornell box's two blocks hide parts of the light-tree nodes the cut keeps. Against
     # one ray per texel and VPL, the visible bake errs (relative to each texel's total light)
@@ -152,17 +170,7 @@ def test_a_node_partly_behind_a_box_counts_for_the_share_of_rays_that_reach_it()
     # listed row by row rather than in Morton order: 80 texels, which this test took before,
     # read 0.6% or 0.9% for the same two orders, too few to tell; one ray to one chosen VPL
     # from five probes erred by 48% at some texels of a 64² bake).
-    rng = np.random.default_rng(0)
-    errors = {}
-    for samples in (1, 4):
-        result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(
-            SMALL, resolution=128, light_resolution=128, indirect_visibility="embree", visibility_samples=samples))
-        if not errors:
-            rows = rng.choice(result.texels.count, 400, replace=False)
-            exact = _exactly_visible(result, rows)
-        total = exact + result.direct[rows].sum(1)
-        lit = total > 0
-        errors[samples] = np.sqrt(np.mean(((result.indirect[rows].sum(1) - exact)[lit] / total[lit]) ** 2))
+    errors, _ = _against_one_ray_per_vpl({samples: {"visibility_samples": samples} for samples in (1, 4)})
     assert errors[4] < errors[1]
     assert errors[4] < 0.015, errors
 
@@ -181,18 +189,10 @@ def test_light_nodes_share_a_ray_only_while_together_they_are_light():
     assert _within_group_share(row, ancestor, own, share, 0.005).tolist() == [1, 2, 3, 5]
     assert _within_group_share(row, ancestor, own, share, 1.0).tolist() == [5, 5, 6, 5]
 
-    errors = {}
-    for most in (1.0, 0.01):
-        result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(
-            SMALL, resolution=128, light_resolution=128, indirect_visibility="embree", texel_rays_share=0.003,
-            shared_ray_group_share=most))
-        if not errors:
-            rows = np.random.default_rng(0).choice(result.texels.count, 400, replace=False)
-            exact = _exactly_visible(result, rows)
-        total = exact + result.direct[rows].sum(1)
-        lit = total > 0
-        errors[most] = np.sqrt(np.mean(((result.indirect[rows].sum(1) - exact)[lit] / total[lit]) ** 2))
-        split = result.report["second_bounce"]["visibility"]["light_pairs_in_too_heavy_groups"]
+    errors, visibility = _against_one_ray_per_vpl(
+        {most: {"texel_rays_share": 0.003, "shared_ray_group_share": most} for most in (1.0, 0.01)})
+    for most, seen in visibility.items():
+        split = seen["light_pairs_in_too_heavy_groups"]
         assert (split > 0) == (most < 1.0), split  # the report says how many pairs lost their shared ray
     assert errors[0.01] < 0.6 * errors[1.0], errors
 
@@ -205,17 +205,7 @@ def test_a_light_node_its_ancestors_probes_missed_takes_their_answer():
     # got the ancestor's answer). Against one ray per texel and VPL at 128², measured: 1.2598%
     # RMSE probing every such node (0, the default), 1.2606% at 0.001, 2.17% taking the answer
     # always (1).
-    errors, visibility = {}, {}
-    for share in (0.0, 0.001, 1.0):
-        result = baker.bake(ASSETS / "cornell_box.glb", dataclasses.replace(
-            SMALL, resolution=128, light_resolution=128, indirect_visibility="embree", own_probes_share=share))
-        if not errors:
-            rows = np.random.default_rng(0).choice(result.texels.count, 400, replace=False)
-            exact = _exactly_visible(result, rows)
-        total = exact + result.direct[rows].sum(1)
-        lit = total > 0
-        errors[share] = np.sqrt(np.mean(((result.indirect[rows].sum(1) - exact)[lit] / total[lit]) ** 2))
-        visibility[share] = result.report["second_bounce"]["visibility"]
+    errors, visibility = _against_one_ray_per_vpl({share: {"own_probes_share": share} for share in (0.0, 0.001, 1.0)})
     taken = {share: v["unsampled_light_nodes"] for share, v in visibility.items()}
     assert taken[0.0] == 0 < taken[0.001] < taken[1.0], taken
     for share in (0.001, 1.0):  # each node taken is one probed the less, and its nine rays spared
