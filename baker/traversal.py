@@ -277,7 +277,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
                      visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
                      unoccluded, error_terms)
-        calibration.add_agreed(group, pair_row, pair_column, pair_node, visible, agreed_share, order, tile_start)
+        calibration.add_agreed(group, pair_row, pair_column, pair_node, visible, agreed_share, order, tile_start,
+                               pair_light / np.maximum(tile_light, 1e-300))
         counts["mixed_with_texel_rays"] += int(heavy.sum())
         counts["cut_nodes"] += int(cut_count.sum())
         counts["blocked"] += int(blocked)
@@ -520,20 +521,24 @@ def _shared_rays(entry_tile, entry_node, ray_node, light, size, entry, slot, ord
 
 class _Calibration:
     """The visibility estimate's model, measured on the bake itself: a random sample of the
-    (texel, node) pairs whose share it gave (mixed nodes: the texel's own rays; agreed nodes: the
-    probes' verdict), each traced again with CHECK_RAYS rays at fresh quantiles of the node. The
-    model's squared errors (mixed) and expected misjudged shares (agreed) are scaled so that
-    they add up to what the sample measured."""
+    (texel, node) pairs whose share it gave (mixed nodes: the texel's own rays, drawn alike;
+    agreed nodes: the probes' verdict, drawn by light), each traced again with CHECK_RAYS rays
+    at fresh quantiles of the node. The model's squared errors (mixed) and expected misjudged
+    shares (agreed) are scaled so that they add up to what the sample measured."""
 
     def __init__(self):
         self.rng = np.random.default_rng(0)
-        self.texel, self.node, self.share, self.model, self.kind = [], [], [], [], []
+        self.texel, self.node, self.share, self.model, self.kind, self.weight = [], [], [], [], [], []
 
-    def _keep(self, texel, node, share, model, kind):
-        pick = self.rng.choice(len(texel), min(len(texel), _CHECKS_PER_GROUP), replace=False)
+    def _keep(self, texel, node, share, model, kind, pick=None, weight=1.0):
+        """Pairs `pick` (a uniform draw of _CHECKS_PER_GROUP where None), each counting `weight`
+        in the factor's sums."""
+        if pick is None:
+            pick = self.rng.choice(len(texel), min(len(texel), _CHECKS_PER_GROUP), replace=False)
         for store, values in zip((self.texel, self.node, self.share, self.model), (texel, node, share, model)):
             store.append(np.asarray(values)[pick])
         self.kind.append(np.full(len(pick), kind))
+        self.weight.append(np.full(len(pick), weight))
 
     def add_mixed(self, texel, node, share, square_error, entry_kind, entry, rays):
         """Pairs i (texel, node, share, square_error) of the mixed entries entry[i], of kind
@@ -548,21 +553,33 @@ class _Calibration:
             rows = drawn[kind == which]
             self._keep(texel[rows], node[rows], share[rows].astype(np.float64), square_error[rows], which)
 
-    def add_agreed(self, group, pair_row, pair_column, pair_node, visible, agreed_share, order, tile_start):
+    def add_agreed(self, group, pair_row, pair_column, pair_node, visible, agreed_share, order, tile_start,
+                   light_share):
         """The cut's pairs (row of group, place in the row's cut, node) that the probes agreed
-        on: each with a random texel of its tile."""
+        on: each with a random texel of its tile. A texel's agreed estimate is the factor times
+        its nodes' light times the model, so the factor is Σ light |share - truth| / Σ light
+        model: pairs are drawn in proportion to light_share (P,) (the node's share of its
+        tile's light, _pair_light), each draw counting the group's agreed light over the draws.
+        (Drawn alike, the many light nodes, whose misjudged shares weigh little in any texel,
+        set the factor for the heavy ones.)"""
         share = visible[pair_row, pair_column]
-        agreed = (share >= 0) & (share != NO_PROBE_LIT)
-        rows = pair_row[agreed]
+        agreed = np.flatnonzero((share >= 0) & (share != NO_PROBE_LIT))
+        weight = light_share[agreed]
+        total = float(weight.sum())
+        if len(agreed) == 0 or not total > 0:
+            return
+        drawn = agreed[self.rng.choice(len(agreed), min(len(agreed), _CHECKS_PER_GROUP), p=weight / total)]
+        rows = pair_row[drawn]
         tile = group[rows]
         count = tile_start[tile + 1] - tile_start[tile]
         texel = order[tile_start[tile] + (self.rng.random(len(tile)) * count).astype(np.int64)]
-        self._keep(texel, pair_node[agreed], share[agreed].astype(np.float64), agreed_share[rows], 1)
+        self._keep(texel, pair_node[drawn], share[drawn].astype(np.float64), agreed_share[rows], 1,
+                   np.arange(len(drawn)), total / len(drawn))
 
     def factors(self, occluder, texels, targets, tree) -> dict:
         kind = np.concatenate(self.kind) if self.kind else np.zeros(0)
-        texel, node, share, model = (np.concatenate(v) if v else np.zeros(0) for v in
-                                     (self.texel, self.node, self.share, self.model))
+        texel, node, share, model, weight = (np.concatenate(v) if v else np.zeros(0) for v in
+                                             (self.texel, self.node, self.share, self.model, self.weight))
         truth, rays = np.zeros(len(texel)), np.zeros(len(texel), dtype=np.int64)
         if len(texel):
             truth = occluder.visible_share(texel.astype(np.int64), node.astype(np.int64), texels, targets,
@@ -571,7 +588,8 @@ class _Calibration:
         mixed, agreed, single, shared = (kind == 0) & lit, (kind == 1) & lit, (kind == 2) & lit, (kind == 3) & lit
 
         def factor(measured, which):
-            return float(measured[which].sum() / model[which].sum()) if model[which].sum() > 0 else 1.0
+            expected = (weight * model)[which].sum()
+            return float((weight * measured)[which].sum() / expected) if expected > 0 else 1.0
 
         return {"pairs_checked": int(lit.sum()), "rays_per_pair": CHECK_RAYS,
                 "mixed_factor": factor((share - truth) ** 2, mixed),
