@@ -44,8 +44,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .kernels.cut_pairs import (NO_PROBE_LIT, mixed_pairs, probe_texels, probe_verdicts, share_models,
-                                visibility_ancestors)
+from .kernels.cut_pairs import (NO_PROBE_LIT, coarse_verdicts, cut_node_light, mixed_pairs, probe_texels,
+                                probe_verdicts, sampled_by_ancestor, share_models, visibility_ancestors)
 from .kernels.tree_gather import (
     MODE_DISTANCE,
     MODE_INTENSITY,
@@ -372,14 +372,10 @@ def _probe_shares(group, pair_row, pair_node, light_pair, probes, tile_arrays, t
     # probe, not a stand-in): a node none of them sampled may be the part they all missed.
     # Where the ancestor lights no probe, neither does the node (its VPLs are some of the
     # ancestor's).
-    lowest, highest = np.fmin.reduce(answers, axis=1), np.fmax.reduce(answers, axis=1)
-    agree, dark = (lowest == highest) | np.isnan(lowest), np.isnan(lowest)
-    sampled = np.zeros(len(pair_node), dtype=bool)
-    aimed = probe_quantiles[ancestor]  # (P, 9) the VPLs the ancestor's probes aimed at
-    reached = reached[member]
-    for column in range(aimed.shape[1]):
-        sampled |= ((aimed[:, column] >= tree.vpl_start[pair_node]) & (aimed[:, column] < tree.vpl_stop[pair_node])
-                    & reached[:, column])
+    agree, dark = np.empty(len(coarse), dtype=bool), np.empty(len(coarse), dtype=bool)
+    coarse_verdicts(answers, agree, dark)
+    sampled = np.empty(len(pair_node), dtype=bool)
+    sampled_by_ancestor(member, ancestor, pair_node, reached, probe_quantiles, tree.vpl_start, tree.vpl_stop, sampled)
     below = ancestor != pair_node
     # A node none of the rays went to but this light errs its tile by little even where they all
     # missed it, and probing it costs nine rays and their proofs (FloorTile_Basic, 1024²: 94% of
@@ -413,13 +409,9 @@ def _pair_light(group, pair_row, pair_node, tile_arrays, tree):
     group[pair_row[i]]), and the tile's whole light. A node's light is its weight times the
     gather's term from the tile's centre and axis to its representative; the tile's, all of
     its cut's."""
-    tiles = group[pair_row]
-    d = tree.rep_position[pair_node] - tile_arrays.centre[tiles]
-    d2 = np.einsum("nc,nc->n", d, d)
-    length = np.sqrt(np.maximum(d2, 1e-300))
-    cos_p = np.clip(np.einsum("nc,nc->n", tile_arrays.axis[tiles], d) / length, 0.0, None)
-    cos_c = np.clip(-np.einsum("nc,nc->n", tree.cone_axis[pair_node], d) / length, 0.0, None)
-    light = tree.weight_sum[pair_node].sum(axis=1) * cos_p * cos_c / (math.pi * (d2 + tree.rep_disk[pair_node]))
+    light = np.empty(len(pair_node))
+    cut_node_light(group[pair_row], pair_node, tile_arrays.centre, tile_arrays.axis, tree.rep_position, tree.cone_axis,
+                   tree.weight_sum, tree.rep_disk, light)
     return light, np.bincount(pair_row, weights=light, minlength=len(group))[pair_row]
 
 

@@ -199,3 +199,52 @@ def share_models(entry, slot, share, rays, light, least, fallback, pair_tile, n_
         square_error[e, slot[i]] = value
         model[i] = value
     return model
+
+
+@njit(parallel=True, cache=True)
+def cut_node_light(pair_tile, pair_node, tile_centre, tile_axis, rep_position, cone_axis, weight_sum, rep_disk, out):
+    """out[i]: the light cut node pair_node[i] carries to tile pair_tile[i]: its weight times
+    the gather's term from the tile's centre and axis to its representative (cosines clipped
+    at 0, the representative's disk in the falloff)."""
+    for i in prange(pair_node.shape[0]):
+        t, m = pair_tile[i], pair_node[i]
+        dx = rep_position[m, 0] - tile_centre[t, 0]
+        dy = rep_position[m, 1] - tile_centre[t, 1]
+        dz = rep_position[m, 2] - tile_centre[t, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        length = np.sqrt(max(d2, 1e-300))
+        cos_p = max((tile_axis[t, 0] * dx + tile_axis[t, 1] * dy + tile_axis[t, 2] * dz) / length, 0.0)
+        cos_c = max(-(cone_axis[m, 0] * dx + cone_axis[m, 1] * dy + cone_axis[m, 2] * dz) / length, 0.0)
+        weight = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
+        out[i] = weight * cos_p * cos_c / (np.pi * (d2 + rep_disk[m]))
+
+
+@njit(cache=True)
+def coarse_verdicts(answers, agree, dark):
+    """Per probed node (row of answers (C, 9), NaN where the probe is unlit): do the lit
+    probes agree (or is none lit), and is none lit?"""
+    for c in range(answers.shape[0]):
+        low, high = np.inf, -np.inf
+        for p in range(answers.shape[1]):
+            a = answers[c, p]
+            if not np.isnan(a):
+                low, high = min(low, a), max(high, a)
+        dark[c] = low > high
+        agree[c] = dark[c] or low == high
+
+
+@njit(parallel=True, cache=True)
+def sampled_by_ancestor(member, ancestor, pair_node, reached, quantile_vpl, vpl_start, vpl_stop, out):
+    """out[i]: did one of the rays of pair i's coarse ancestor (probed as row member[i] of
+    reached (C, 9): did probe p's ray go to its quantile VPL quantile_vpl[ancestor[i], p]) go
+    to one of node pair_node[i]'s own VPLs?"""
+    for i in prange(pair_node.shape[0]):
+        c, a = member[i], ancestor[i]
+        low, high = vpl_start[pair_node[i]], vpl_stop[pair_node[i]]
+        hit = False
+        for p in range(reached.shape[1]):
+            v = quantile_vpl[a, p]
+            if reached[c, p] and low <= v < high:
+                hit = True
+                break
+        out[i] = hit
