@@ -154,7 +154,7 @@ class BakeOptions:
                   "cut node"},
     )
     own_probes_share: float = field(
-        default=0.0,
+        default=0.001,
         metadata={"help": "second bounce with embree: a cut node whose coarse ancestor's probes agree takes "
                   "their answer where one of them went to one of its own VPLs; where none did, it is probed "
                   "itself if it carries at least this share of its tile's light, and a lighter one takes the "

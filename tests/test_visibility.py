@@ -203,7 +203,7 @@ def test_a_light_node_its_ancestors_probes_missed_takes_their_answer():
     # least --own-probes-share of its tile's light, and a lighter one takes the ancestor's
     # answer (FloorTile_Basic at 1024²: 94% of the nodes probed again were such, 99.2% of them
     # got the ancestor's answer). Against one ray per texel and VPL at 128², measured: 1.2598%
-    # RMSE probing every such node (0, the default), 1.2606% at 0.001, 2.17% taking the answer
+    # RMSE probing every such node (0), 1.2606% at 0.001 (the default), 2.17% taking the answer
     # always (1).
     errors, visibility = _against_one_ray_per_vpl({share: {"own_probes_share": share} for share in (0.0, 0.001, 1.0)})
     taken = {share: v["unsampled_light_nodes"] for share, v in visibility.items()}
