@@ -441,3 +441,31 @@ def test_the_error_report_holds_texels_darker_than_the_floor_to_the_floor():
     assert estimate["mean_relative"] == pytest.approx((0.02 + 1e-4 / floor) / 2)
     assert report["certified"]["texels_below_floor"] == 1
     assert report["certified"]["mean_relative"] == pytest.approx(0.01)
+
+
+def test_the_agreed_calibration_draws_its_pairs_by_light():
+    # A texel's agreed estimate sums the model times each node's light, so the calibration
+    # checks agreed pairs drawn by their share of the tile's light, each draw counting the
+    # group's agreed light over the draws: a node that carries none is never checked, and
+    # neither are mixed nodes (-1) or nodes that light no probe. Drawn alike, the many light
+    # nodes set the factor for the heavy ones (grass-trees-tall at 1024²: estimate 21% -> 46%
+    # with --own-probes-share 0.001 drawn alike, 10.5% -> 12.8% drawn by light).
+    from baker.kernels.cut_pairs import NO_PROBE_LIT
+    from baker.traversal import _Calibration
+
+    calibration = _Calibration()
+    visible = np.array([[1.0, 0.0, 1.0, -1.0, NO_PROBE_LIT]], dtype=np.float32)
+    row, column, node = np.zeros(5, dtype=np.int64), np.arange(5), np.array([10, 11, 12, 13, 14])
+    light_share = np.array([0.6, 0.0, 0.2, 0.15, 0.05])
+    order, tile_start = np.arange(4), np.array([0, 4])
+    for _ in range(200):
+        calibration.add_agreed(np.array([0]), row, column, node, visible, np.full(1, 0.01), order, tile_start,
+                               light_share)
+    drawn, weight = np.concatenate(calibration.node), np.concatenate(calibration.weight)
+    assert set(drawn.tolist()) == {10, 12}  # agreed and lit
+    assert abs(np.mean(drawn == 10) - 0.75) < 0.05  # 0.6 of the 0.8 of agreed light
+    assert np.allclose(weight, 0.8 / 3)  # three agreed pairs, three draws, 0.8 of the light
+    before = len(calibration.node)
+    calibration.add_agreed(np.array([0]), row, column, node, visible, np.full(1, 0.01), order, tile_start,
+                           np.zeros(5))
+    assert len(calibration.node) == before  # no agreed light: nothing to weigh
