@@ -240,7 +240,8 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         pair_row = np.repeat(np.arange(len(group)), cut_count)
         pair_column = np.arange(len(pair_row)) - np.repeat(np.cumsum(cut_count) - cut_count, cut_count)
         pair_node = cut_nodes[pair_row, pair_column].astype(np.int64)
-        pair_light, tile_light = _pair_light(group, pair_row, pair_node, tile_arrays, tree)
+        pair_light, tile_light = _pair_light(group, pair_row, pair_node, tile_arrays, tree_arrays)
+        light_share = pair_light / np.maximum(tile_light, 1e-300)  # of its tile's light
         light_pair = pair_light < options.own_probes_share * tile_light
         share = _probe_shares(group, pair_row, pair_node, light_pair, probes, tile_arrays, tree, parent, options,
                               occluder, texels, targets, probe_quantiles, counts)
@@ -249,8 +250,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         # Where they differ (-1, mixed), every texel of the tile finds its own share with
         # --visibility-samples rays where the node carries --texel-rays-share of the tile's
         # light or more; with one ray, to the node's median VPL, where it carries less.
-        node_light, node_tile_light = pair_light[mixed], tile_light[mixed]
-        heavy = node_light >= options.texel_rays_share * node_tile_light
+        heavy = pair_light[mixed] >= options.texel_rays_share * tile_light[mixed]
         ray_node = pair_node[mixed].copy()  # light nodes share their texels' ray by coarse ancestor
         if options.shared_ray_angle > 0 and (~heavy).any():
             light = np.flatnonzero(~heavy)
@@ -258,8 +258,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
             visibility_ancestors(group[mixed_row[light]], ray_node[light], tile_arrays.centre, tile_arrays.radius,
                                  parent, tree.sphere_centre, tree.sphere_radius, math.tan(options.shared_ray_angle),
                                  ancestor)
-            chosen = _within_group_share(mixed_row[light], ancestor, ray_node[light],
-                                         node_light[light] / np.maximum(node_tile_light[light], 1e-300),
+            chosen = _within_group_share(mixed_row[light], ancestor, ray_node[light], light_share[mixed][light],
                                          options.shared_ray_group_share)
             counts["light_pairs_in_too_heavy_groups"] += int(((ancestor != ray_node[light]) &
                                                              (chosen == ray_node[light])).sum())
@@ -278,7 +277,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
                      visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
                      unoccluded, error_terms)
         calibration.add_agreed(group, pair_row, pair_column, pair_node, visible, agreed_share, order, tile_start,
-                               pair_light / np.maximum(tile_light, 1e-300))
+                               light_share)
         counts["mixed_with_texel_rays"] += int(heavy.sum())
         counts["cut_nodes"] += int(cut_count.sum())
         counts["blocked"] += int(blocked)
@@ -404,14 +403,13 @@ def _probe(tiles, nodes, probes, occluder, texels, targets, probe_quantiles) -> 
     return share.reshape(-1, n_probes), aimed.reshape(-1, n_probes)
 
 
-def _pair_light(group, pair_row, pair_node, tile_arrays, tree):
+def _pair_light(group, pair_row, pair_node, tile_arrays, tree_arrays):
     """((P,), (P,)) float64: the light cut node pair_node[i] carries to its tile (tile
     group[pair_row[i]]), and the tile's whole light. A node's light is its weight times the
     gather's term from the tile's centre and axis to its representative; the tile's, all of
     its cut's."""
     light = np.empty(len(pair_node))
-    cut_node_light(group[pair_row], pair_node, tile_arrays.centre, tile_arrays.axis, tree.rep_position, tree.cone_axis,
-                   tree.weight_sum, tree.rep_disk, light)
+    cut_node_light(group[pair_row], pair_node, tile_arrays, tree_arrays, light)
     return light, np.bincount(pair_row, weights=light, minlength=len(group))[pair_row]
 
 
@@ -522,15 +520,17 @@ class _Calibration:
         self.rng = np.random.default_rng(0)
         self.texel, self.node, self.share, self.model, self.kind, self.weight = [], [], [], [], [], []
 
-    def _keep(self, texel, node, share, model, kind, pick=None, weight=1.0):
-        """Pairs `pick` (a uniform draw of _CHECKS_PER_GROUP where None), each counting `weight`
-        in the factor's sums."""
-        if pick is None:
-            pick = self.rng.choice(len(texel), min(len(texel), _CHECKS_PER_GROUP), replace=False)
+    def _store(self, texel, node, share, model, kind, weight):
+        """Pairs to check, each counting `weight` in the factor's sums."""
         for store, values in zip((self.texel, self.node, self.share, self.model), (texel, node, share, model)):
-            store.append(np.asarray(values)[pick])
-        self.kind.append(np.full(len(pick), kind))
-        self.weight.append(np.full(len(pick), weight))
+            store.append(np.asarray(values))
+        self.kind.append(np.full(len(texel), kind))
+        self.weight.append(np.full(len(texel), weight))
+
+    def _keep(self, texel, node, share, model, kind):
+        """A uniform draw of _CHECKS_PER_GROUP of these pairs, each counting alike."""
+        pick = self.rng.choice(len(texel), min(len(texel), _CHECKS_PER_GROUP), replace=False)
+        self._store(texel[pick], node[pick], share[pick], model[pick], kind, 1.0)
 
     def add_mixed(self, texel, node, share, square_error, entry_kind, entry, rays):
         """Pairs i (texel, node, share, square_error) of the mixed entries entry[i], of kind
@@ -558,15 +558,14 @@ class _Calibration:
         agreed = np.flatnonzero((share >= 0) & (share != NO_PROBE_LIT))
         weight = light_share[agreed]
         total = float(weight.sum())
-        if len(agreed) == 0 or not total > 0:
+        if not total > 0:  # none agreed, or none carries light
             return
         drawn = agreed[self.rng.choice(len(agreed), min(len(agreed), _CHECKS_PER_GROUP), p=weight / total)]
         rows = pair_row[drawn]
         tile = group[rows]
         count = tile_start[tile + 1] - tile_start[tile]
         texel = order[tile_start[tile] + (self.rng.random(len(tile)) * count).astype(np.int64)]
-        self._keep(texel, pair_node[drawn], share[drawn].astype(np.float64), agreed_share[rows], 1,
-                   np.arange(len(drawn)), total / len(drawn))
+        self._store(texel, pair_node[drawn], share[drawn].astype(np.float64), agreed_share[rows], 1, total / len(drawn))
 
     def factors(self, occluder, texels, targets, tree) -> dict:
         kind = np.concatenate(self.kind) if self.kind else np.zeros(0)

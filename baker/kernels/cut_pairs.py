@@ -202,10 +202,13 @@ def share_models(entry, slot, share, rays, light, least, fallback, pair_tile, n_
 
 
 @njit(parallel=True, cache=True)
-def cut_node_light(pair_tile, pair_node, tile_centre, tile_axis, rep_position, cone_axis, weight_sum, rep_disk, out):
+def cut_node_light(pair_tile, pair_node, tiles, tree, out):
     """out[i]: the light cut node pair_node[i] carries to tile pair_tile[i]: its weight times
     the gather's term from the tile's centre and axis to its representative (cosines clipped
-    at 0, the representative's disk in the falloff)."""
+    at 0, the representative's disk in the falloff). tiles, tree: kernels.tree_gather's
+    TileArrays and TreeArrays."""
+    tile_centre, tile_axis = tiles.centre, tiles.axis
+    rep_position, cone_axis, weight_sum, rep_disk = tree.rep_position, tree.cone_axis, tree.weight_sum, tree.rep_disk
     for i in prange(pair_node.shape[0]):
         t, m = pair_tile[i], pair_node[i]
         dx = rep_position[m, 0] - tile_centre[t, 0]
