@@ -16,7 +16,8 @@ ratio r = S_k / S_(k-1) of its last two kept, add S_k r / (1 - r) (the first rul
 leave out 9x the last bounce at albedo 0.9); at the latest after MAX_AUTO_BOUNCES.
 
 Error across bounces. Each gather's certified bound covers its own approximation of the
-unoccluded light of its VPLs, its visibility estimate its own rays. The next bounce's VPLs
+unoccluded light of its VPLs (but those pruned as blocked, traversal.py), its visibility
+estimate its own rays. The next bounce's VPLs
 carry both on: where bounce k's texels err by at most B, its texel VPLs err by at most
 max(ρ) B A, and the gather being positive and linear (visibility only takes light away), the
 unoccluded gather of those errors bounds what they add to bounce k + 1. That gather (one
@@ -243,7 +244,9 @@ def error_report(second: SecondBounce) -> dict:
     relative = bound[above] / unoccluded[above]
     below = (unoccluded > 0) & ~above
     certified = {
-        "covers": "the tree gather's approximation of the unoccluded light of its VPLs (no visibility): the sum "
+        "covers": "the tree gather's approximation of the unoccluded light of its VPLs (no visibility; with rays, "
+                  "but those of the nodes pruned from a tile's cut as blocked, second_bounce.visibility.pruned_*, "
+                  "whose light is in visibility_estimate alone): the sum "
                   "of the intervals of every node it approximated, in exact arithmetic (the float32 evaluation adds "
                   "its rounding, measured under 1e-5 of a texel's value); a worst case for every gathered texel "
                   "(texels interpolated from their neighbours, second_bounce.receivers, carry their neighbours' "

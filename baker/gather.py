@@ -37,7 +37,7 @@ from .options import BakeOptions
 from .receivers import (MOST_GATHERED, checked_texels, grid_steps, interpolate, interpolation_allowed,
                         interpolation_error, receiver_level, texel_grids)
 from .sky_vpls import CELL_PIXELS, merge_sky_vpls, sky_vpl_mask
-from .traversal import TreeSums, choose_method, traverse
+from .traversal import TreeSums, choose_method, exact_kept, prunes, traverse
 from .visibility import decide_indirect_visibility
 
 SEED_NC_PIXELS = 200.0  # the report's captions: nc = |Pc| / 200, read as "divide by |Pc| / 200"
@@ -421,7 +421,7 @@ def evaluate_indirect(plan: IndirectPlan, part: np.ndarray | None = None, occlud
     in_place = into is not None and part is None and plan.round != len(plan.levels)  # the check: apart
     sums, stats = traverse(texels, plan.texel_position, plan.tree, plan.tiles, frame, options, plan.method,
                            tile_subset=part, occluder=occluder, vpl_triangle=plan.vpl_triangle,
-                           into=into if in_place else None)
+                           into=into if in_place else None, prune=_prunes(plan))
     if occluder is not None:
         stats["visibility"] = dict(stats.get("visibility", {}), rays=occluder.rays - rays_before,
                                    ray_seconds=round(occluder.seconds - seconds_before, 4))
@@ -497,22 +497,38 @@ def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> Sec
     measured = {"texels": 0}
     if len(rows):
         source = plan.tree.source
-        exact = np.zeros((len(rows), 3))
-        _exact(plan.texels.position[rows], plan.texels.normal[rows], source.position, source.normal, source.weight,
-               source.area, plan.options, plan.frame, exact)
-        value = exact.sum(axis=1)
+        against = "the exact sum over every VPL, without visibility"
+        if _prunes(plan):
+            value = exact_kept(plan.texels, plan.texel_position, plan.tree, plan.tiles, plan.frame, plan.options,
+                               plan.method, plan.occluder, plan.vpl_triangle, rows)
+            against = ("the exact sum over every VPL but those of the nodes pruned from the texel's tile as "
+                       "blocked (second_bounce.visibility.pruned_*), without visibility")
+        else:
+            exact = np.zeros((len(rows), 3))
+            _exact(plan.texels.position[rows], plan.texels.normal[rows], source.position, source.normal,
+                   source.weight, source.area, plan.options, plan.frame, exact)
+            value = exact.sum(axis=1)
         lit = value > 0
         # Relative to the tree's tolerance floor where a texel is darker (the tree holds those
         # to the floor, not to their own value: a texel at 1e-12 would say nothing else).
         floor = second.info.get("tolerance_floor_irradiance", 0.0)
         relative = np.abs(unoccluded[rows][lit] - value[lit]) / np.maximum(value[lit], floor)
-        measured = {"texels": int(lit.sum()), "against": "the exact sum over every VPL, without visibility",
+        measured = {"texels": int(lit.sum()), "against": against,
                     "relative_to": "each texel's exact sum, or the tree's tolerance floor where that is larger",
                     "texels_below_floor": int((value[lit] < floor).sum()),
                     "rmse_relative": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
                     "max_relative": float(relative.max()) if lit.any() else 0.0}
     second.info["approximation_measured"] = measured
     return second
+
+
+def _prunes(plan: IndirectPlan) -> bool:
+    """Does the plan's round prune blocked nodes from its cuts (traversal.prunes)? Only a round
+    of every texel: sparse receivers' rounds of some of them do not (the unoccluded light their
+    interpolation reads is of every node), and the round that gathers every texel again after
+    them (second_bounce.receivers.fallback) gives what a bake of every texel gives."""
+    every = plan.receivers is None or len(plan.receivers) == plan.texels.count
+    return plan.occluder is not None and every and prunes(plan.options, plan.method)
 
 
 # What traverse() reports that is a setting, the same in every part, not a count.

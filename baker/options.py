@@ -160,6 +160,13 @@ class BakeOptions:
                   "itself if it carries at least this share of its tile's light, and a lighter one takes the "
                   "answer all the same (0: probed itself always)"},
     )
+    prune_blocked: bool = field(
+        default=True,
+        metadata={"help": "second bounce with embree: a node a tile sees under --visibility-angle whose probes all "
+                  "find it blocked (or that lights none of them) is not refined for that tile: taken as blocked, "
+                  "its light counts in the visibility estimate alone, and the tree's tolerance and bound are of "
+                  "the light the tile sees; --no-prune-blocked refines it as any other and probes its parts"},
+    )
     texel_rays_share: float = field(
         default=0.001,
         metadata={"help": "second bounce with embree: a node its tile's probes disagree on gets "

@@ -1,9 +1,15 @@
 """The tree gather's orchestration: kernel inputs from the light trees and texel tiles, the
 traversal with or without Embree visibility, and the cost model `auto` uses.
 
-Visibility runs the traversal in two passes over groups of tiles: the cut of every tile
-(nodes to evaluate exactly, nodes to approximate) is recorded; then rays decide what share of
-each cut node each texel sees:
+Visibility runs the traversal in passes over groups of tiles. With --prune-blocked (the
+default) a first pass stops at the nodes each tile sees under --visibility-angle, and the
+probes (below) ask of them: where all that a node lights find it blocked, or it lights none,
+it is pruned, taken as blocked with its light in the visibility estimate alone, and the tree
+is not refined under it for that tile (FloorTile_Basic at 1024²: 5.9M cut nodes to 1.6M, most
+of them blocked ones refined for an unoccluded sum nobody sees). Then the cut of every tile
+(nodes to evaluate exactly, nodes to approximate, nodes pruned) is recorded, --tolerance now
+of the light the tile's nodes not pruned carry, and the certified bound of that light alone;
+then rays decide what share of each cut node each texel sees:
 - probes: from each of the tile's nine probe texels that the node lights one ray to the node,
   each probe's to its own weight quantile of it (see kernels/rays.py); where all of them
   arrive (or none), the tile sees the whole node (or none of it). They ask first of the node's
@@ -47,6 +53,8 @@ import numpy as np
 from .kernels.cut_pairs import (NO_PROBE_LIT, coarse_verdicts, cut_node_light, mixed_pairs, probe_texels,
                                 probe_verdicts, sampled_by_ancestor, share_models, visibility_ancestors)
 from .kernels.tree_gather import (
+    CUT_COARSE,
+    CUT_PRUNED,
     MODE_DISTANCE,
     MODE_INTENSITY,
     MODE_TREE,
@@ -54,6 +62,7 @@ from .kernels.tree_gather import (
     TraversalParams,
     TreeArrays,
     evaluate_cut,
+    exact_outside,
     tree_cut,
     tree_gather,
 )
@@ -108,31 +117,22 @@ class TreeSums(NamedTuple):
 
 
 def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=None, occluder=None,
-             vpl_triangle=None, into=None) -> tuple[TreeSums, dict]:
+             vpl_triangle=None, into=None, prune=False) -> tuple[TreeSums, dict]:
     """Run the tree gather over all tiles (or `tile_subset`): its sums (TreeSums) and counts;
     position: the texels' in the frame's coordinates. With an occluder, nodes blocked from a
     tile are left out (see the module); vpl_triangle (K,) gives the soup triangle of every
     tree VPL, for the rays' ends. The kernels fill the sums in place, texel by texel, and they
     are scaled in place: a 4096² lightmap holds each per-texel array once. `into`, where given
     (TreeSums' arrays by name: gather.GatherSums), holds the sums of every texel already, and
-    only the tiles' texels are written (a round of sparse receivers, receivers.py)."""
-    tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
-    seed = float(options.exp) if options.falloff == "seed" else 0.0
-    tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
-                                                          tiles.cone_axis, tiles.cone_angle, tiles.thickness)
-    order = tiles.texels_of(tile_subset)
-    if tile_subset is not None:
-        counts = np.diff(tiles.tile_start)[tile_subset]
-        tile_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
-        centre, radius, axis = centre[tile_subset], radius[tile_subset], axis[tile_subset]
-        angle, thickness = angle[tile_subset], thickness[tile_subset]
+    only the tiles' texels are written (a round of sparse receivers, receivers.py). prune:
+    visibility prunes blocked nodes from the cuts (where `prunes` allows it; a gather prunes
+    in every round or in none, gather.py)."""
+    tile_arrays, tree_arrays, params = _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset)
+    order, tile_start, radius = tile_arrays.texel_order, tile_arrays.tile_start, tile_arrays.radius
     n = len(position)
     stats = np.zeros((len(radius), 5), dtype=np.int64)
     light, bound = (np.zeros((n, 3)), np.zeros(n)) if into is None else (into.light, into.bound)
     rows = slice(None) if into is None else order  # the texels written, scaled
-    tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
-    tree_arrays = _tree_arrays(tree)
-    params = TraversalParams(np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
     info = {}
     scale = 1.0 / frame.size**2
     if occluder is None:
@@ -149,7 +149,8 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
         unoccluded = np.zeros(n) if into is None else into.unoccluded
         error_terms = np.zeros((n, 5), dtype=np.float32)
         info["visibility"] = _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder,
-                                               vpl_triangle, options, light, bound, unoccluded, error_terms, stats)
+                                               vpl_triangle, options, light, bound, unoccluded, error_terms, stats,
+                                               prune and prunes(options, method))
         light[rows] *= scale
         unoccluded[rows] *= scale
         terms = error_terms if into is None else error_terms[order]
@@ -190,6 +191,24 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
     }
 
 
+def _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset=None):
+    """The kernels' TileArrays (of every tile, or of `tile_subset`'s, numbered from 0 in its
+    order), TreeArrays and TraversalParams."""
+    tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
+    seed = float(options.exp) if options.falloff == "seed" else 0.0
+    tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
+                                                          tiles.cone_axis, tiles.cone_angle, tiles.thickness)
+    order = tiles.texels_of(tile_subset)
+    if tile_subset is not None:
+        counts = np.diff(tiles.tile_start)[tile_subset]
+        tile_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
+        centre, radius, axis = centre[tile_subset], radius[tile_subset], axis[tile_subset]
+        angle, thickness = angle[tile_subset], thickness[tile_subset]
+    tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
+    params = TraversalParams(np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
+    return tile_arrays, _tree_arrays(tree), params
+
+
 def _tree_arrays(tree) -> TreeArrays:
     return TreeArrays(
         vpl_position=tree.source.position, vpl_normal=tree.source.normal, vpl_weight=tree.source.weight,
@@ -203,11 +222,21 @@ def _tree_arrays(tree) -> TreeArrays:
         vpl_disk_scale=tree.frame.disk_scale)
 
 
-def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder, vpl_triangle, options, out,
-                      bound, unoccluded, error_terms, stats) -> dict:
-    """Both passes of the visible gather (see the module), group of tiles by group."""
+class _Probing(NamedTuple):
+    """What the probe rays of a visible gather need: each tile's probe texels, the VPL each
+    probe aims at in every node, the rays' ends (visibility.RayTargets), the Embree scene."""
+
+    probes: np.ndarray  # (T, 9) int64 texel rows
+    quantiles: np.ndarray  # (M, 9) int64 tree-order VPLs
+    targets: RayTargets
+    occluder: object  # visibility.Occluder
+    texels: object  # gbuffer.TexelGBuffer
+
+
+def _probing(texels, tree, tile_arrays, occluder, vpl_triangle, lift=None) -> _Probing:
+    """lift: the texels whose rays are cast (their ends lifted off the surface; default every
+    texel of the tiles)."""
     position, order, tile_start = tile_arrays.texel_position, tile_arrays.texel_order, tile_arrays.tile_start
-    n_tiles = len(tile_start) - 1
     probes = probe_texels(position, order, tile_start, tile_arrays.centre, tile_arrays.axis)  # (T, 9)
     probe_quantiles = tree.quantile_vpls(probes.shape[1])  # each probe aims at its own part of the node
     # Each node's ray targets, real surface points: its brightest VPL, the VPL nearest its mean,
@@ -215,11 +244,104 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     # the first that carries light to the texel (a path that carries none says nothing about
     # the node's other VPLs), or the brightest where none does.
     world = tree.world_position
-    targets = RayTargets(texel_end=_texel_ends(texels, order, occluder), vpl_position=world, vpl_normal=tree.normal,
+    targets = RayTargets(texel_end=_texel_ends(texels, order if lift is None else lift, occluder),
+                         vpl_position=world, vpl_normal=tree.normal,
                          vpl_end=occluder.lifted(world, tree.normal, vpl_triangle),
                          vpl_area=tree.source.area[tree.order],
                          representatives=np.stack([tree.rep_vpl, tree.central_vpl], axis=1),
                          extremes=tree.extreme_vpl, nodes=_node_reach(tree))
+    return _Probing(probes, probe_quantiles, targets, occluder, texels)
+
+
+def _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats, coarse_tan=0.0, pruned=None,
+                   pruned_start=None):
+    """tree_cut's cuts of the tiles `group` (kernels.tree_gather.tree_cut: its first pass with
+    coarse_tan, its second with `pruned`), in rows as long as `capacity`, longer where one did
+    not fit: (nodes, kinds, counts, bounds, capacity)."""
+    pruned = _NONE if pruned is None else pruned
+    pruned_start = np.zeros(len(group) + 1, np.int64) if pruned_start is None else pruned_start
+    while True:
+        cut_nodes = np.empty((len(group), capacity), dtype=np.int32)  # tree_cut fills each row's cut
+        cut_kind = np.empty((len(group), capacity), dtype=np.uint8)
+        cut_count = np.zeros(len(group), dtype=np.int64)
+        tile_error = np.zeros(len(group))
+        tree_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_kind, cut_count,
+                 tile_error, stats, coarse_tan, pruned, pruned_start)
+        if cut_count.max(initial=0) <= capacity:
+            return cut_nodes, cut_kind, cut_count, tile_error, capacity
+        capacity = int(cut_count.max())
+
+
+def prunes(options, method: str) -> bool:
+    """Does the visible gather prune blocked nodes from its cuts (--prune-blocked)? Not for
+    the intensity discard, whose cut holds every VPL (nothing to stop at)."""
+    return options.prune_blocked and options.visibility_angle > 0 and method != "intensity"
+
+
+def _visible_cuts(group, capacity, tile_arrays, tree_arrays, params, stats, options, probing, n_nodes, counts,
+                  prune):
+    """The cuts of the tiles `group` that the visible gather evaluates (_recorded_cuts' tuple)
+    and the probes' answers asked on the way (ProbedNodes, None without pruning): pruning
+    (`prune`, prunes' decision), a first pass stops at the nodes each tile sees under
+    --visibility-angle, the probes ask of them, and the second pass leaves out those they find
+    blocked."""
+    if not prune:
+        return _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats), None
+    # (stats: the second pass writes each tile's over the first's)
+    coarse_cut = _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats,
+                                math.tan(options.visibility_angle))
+    known, pruned, pruned_start = _prune(group, coarse_cut, probing, n_nodes, counts)
+    return _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats, 0.0, pruned, pruned_start), known
+
+
+def visible_cut(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle, group):
+    """The cuts the visible gather evaluates for the tiles `group` (G,), as traverse finds them
+    where it prunes (a tile's cut is its own alone): (G, C) nodes, (G, C) their CUT_* kinds,
+    (G,) lengths."""
+    group = np.asarray(group, np.int64)
+    tile_arrays, tree_arrays, params = _kernel_inputs(texels, position, tree, tiles, options, method)
+    probing = _probing(texels, tree, tile_arrays, occluder, vpl_triangle, tiles.texels_of(np.unique(group)))
+    counts = {"probed_coarse": 0, "pruned_blocked": 0, "pruned_lighting_no_probe": 0}
+    stats = np.zeros((len(tiles.radius), 5), dtype=np.int64)
+    cut, _ = _visible_cuts(group, _CUT_CAPACITY, tile_arrays, tree_arrays, params, stats, options, probing,
+                           len(tree.parent), counts, prunes(options, method))
+    return cut[0], cut[1], cut[2]
+
+
+def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle, rows):
+    """(n,) float64 the exact unoccluded sum (channels added, the bake's units) of texels
+    `rows` over every VPL but those of the nodes pruned from their tile's cut (visible_cut):
+    what the visible gather's unoccluded sum and bound are about."""
+    tile_of = np.empty(texels.count, dtype=np.int64)
+    tile_of[tiles.texel_order] = np.repeat(np.arange(len(tiles.radius)), np.diff(tiles.tile_start))
+    group, row_tile = np.unique(tile_of[rows], return_inverse=True)
+    nodes, kind, count = visible_cut(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle,
+                                     group)
+    starts, stops = [], []
+    for g in range(len(group)):
+        pruned = nodes[g, :count[g]][kind[g, :count[g]] == CUT_PRUNED]
+        starts.append(np.sort(tree.vpl_start[pruned]))
+        stops.append(np.sort(tree.vpl_stop[pruned]))
+    first = np.r_[0, np.cumsum([len(a) for a in starts])].astype(np.int64)
+    skip_start, skip_stop = np.concatenate(starts + [_NONE]), np.concatenate(stops + [_NONE])
+    per_row = [np.arange(first[t], first[t + 1]) for t in row_tile]  # each row its tile's ranges
+    skip_first = np.r_[0, np.cumsum([len(r) for r in per_row])].astype(np.int64)
+    taken = np.concatenate(per_row + [_NONE]).astype(np.int64)
+    out = np.zeros(len(rows))
+    seed = float(options.exp) if options.falloff == "seed" else 0.0
+    exact_outside(np.asarray(rows, np.int64), position, texels.normal, _tree_arrays(tree), seed,
+                  skip_start[taken].astype(np.int64), skip_stop[taken].astype(np.int64), skip_first, out)
+    return out / frame.size**2
+
+
+def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder, vpl_triangle, options, out,
+                      bound, unoccluded, error_terms, stats, prune) -> dict:
+    """The passes of the visible gather (see the module), group of tiles by group; `prune`:
+    blocked nodes pruned from the cuts (prunes)."""
+    order, tile_start = tile_arrays.texel_order, tile_arrays.tile_start
+    n_tiles = len(tile_start) - 1
+    probing = _probing(texels, tree, tile_arrays, occluder, vpl_triangle)
+    probes, probe_quantiles, targets = probing.probes, probing.quantiles, probing.targets
     samples = options.visibility_samples
     texel_quantiles = tree.quantile_vpls(samples)
     median_vpls = tree.quantile_vpls(1)
@@ -231,8 +353,9 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     node_size = tree.vpl_stop - tree.vpl_start
     capacity = _CUT_CAPACITY
     calibration = _Calibration()
+    counts.update(pruned_blocked=0, pruned_lighting_no_probe=0)
 
-    def resolve(group, cut_nodes, cut_exact, cut_count, tile_error):
+    def resolve(group, cut_nodes, cut_kind, cut_count, tile_error, known):
         """Rays for these tiles' recorded cuts, then their evaluation with what the rays saw."""
         # One ray from each probe texel of the tile (its centre and its extremes), each to a
         # VPL at its own weight quantile of the node: where all arrive, or none, the whole tile
@@ -244,7 +367,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         light_share = pair_light / np.maximum(tile_light, 1e-300)  # of its tile's light
         light_pair = pair_light < options.own_probes_share * tile_light
         share = _probe_shares(group, pair_row, pair_node, light_pair, probes, tile_arrays, tree, parent, options,
-                              occluder, texels, targets, probe_quantiles, counts)
+                              occluder, texels, targets, probe_quantiles, counts, known)
         visible = np.empty(cut_nodes.shape, dtype=np.float32)
         mixed, mixed_row, mixed_start, blocked, dark = probe_verdicts(share, cut_count, visible)
         # Where they differ (-1, mixed), every texel of the tile finds its own share with
@@ -273,7 +396,7 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
         kind = np.where(heavy, 0, np.where(shared, 2, 1)).astype(np.uint8)
         # of the cut nodes that light some probe: the others agree on nothing
         agreed_share = agreed_error_share(_varied_nodes(texel_masks, mixed_start, group, tile_start), cut_count - dark)
-        evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
+        evaluate_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_kind, cut_count,
                      visible, mixed_start, texel_masks, texel_square_error, kind, agreed_share, tile_error, out, bound,
                      unoccluded, error_terms)
         calibration.add_agreed(group, pair_row, pair_column, pair_node, visible, agreed_share, order, tile_start,
@@ -288,21 +411,13 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     while first < n_tiles:
         group = np.arange(first, min(first + group_tiles, n_tiles), dtype=np.int64)
         first += len(group)
-        while True:  # the row length that held the last group's cuts, longer where one did not fit
-            cut_nodes = np.empty((len(group), capacity), dtype=np.int32)  # tree_cut fills each row's cut
-            cut_exact = np.empty((len(group), capacity), dtype=np.uint8)
-            cut_count = np.zeros(len(group), dtype=np.int64)
-            tile_error = np.zeros(len(group))
-            tree_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_exact, cut_count,
-                     tile_error, stats)
-            if cut_count.max(initial=0) <= capacity:
-                break
-            capacity = int(cut_count.max())
+        (cut_nodes, cut_kind, cut_count, tile_error, capacity), known = _visible_cuts(
+            group, capacity, tile_arrays, tree_arrays, params, stats, options, probing, len(parent), counts, prune)
         # A group's rays and mixed texels grow with its cut nodes, not its tiles: its tiles are
         # resolved in runs of about _GROUP_PAIRS cut nodes (a run of tiles with long cuts, the
         # wheels of a truck after its flat sides, took a group of them to 3.2 GB).
         for a, b in _runs(cut_count, _GROUP_PAIRS):
-            resolve(group[a:b], cut_nodes[a:b], cut_exact[a:b], cut_count[a:b], tile_error[a:b])
+            resolve(group[a:b], cut_nodes[a:b], cut_kind[a:b], cut_count[a:b], tile_error[a:b], known)
         # The next group: about _GROUP_PAIRS cut nodes, as this one's tiles had them, in rows as
         # long as its longest cut, and no more of them than _CUT_ENTRIES holds.
         capacity = max(_CUT_CAPACITY, int(cut_count.max(initial=0)))
@@ -348,14 +463,53 @@ def _runs(counts: np.ndarray, most: int) -> list[tuple[int, int]]:
     return runs
 
 
+class ProbedNodes(NamedTuple):
+    """The probes' answers of (tile, node) pairs asked already: key tile x nodes + node,
+    ascending, and _probe's arrays of each."""
+
+    key: np.ndarray  # (C,) int64
+    answers: np.ndarray  # (C, 9) float32
+    reached: np.ndarray  # (C, 9) bool
+
+
+_NONE = np.zeros(0, np.int64)
+
+
+def _prune(group, coarse_cut, probing, n_nodes, counts):
+    """The probes' answers of the coarse nodes of the first pass's cuts (CUT_COARSE: what each
+    tile sees under --visibility-angle), and which of them to prune from the second pass's:
+    where every probe that the node lights finds it blocked, or none is lit. Returns
+    (ProbedNodes, the pruned nodes row by row, ascending, (G + 1,) the first of each row's)."""
+    cut_nodes, cut_kind, cut_count = coarse_cut[:3]
+    inside = np.arange(cut_nodes.shape[1])[None, :] < cut_count[:, None]
+    row, column = np.nonzero(inside & (cut_kind == CUT_COARSE))
+    node = cut_nodes[row, column].astype(np.int64)
+    order = np.lexsort((node, row))
+    row, node = row[order], node[order]
+    answers, reached = _probe(group[row], node, probing.probes, probing.occluder, probing.texels, probing.targets,
+                              probing.quantiles)
+    agree, dark = np.empty(len(node), dtype=bool), np.empty(len(node), dtype=bool)
+    coarse_verdicts(answers, agree, dark)
+    blocked = agree & ~dark & ~(np.nan_to_num(answers, nan=0.0) > 0).any(axis=1)
+    pruned = blocked | dark
+    counts["probed_coarse"] += len(node)
+    counts["pruned_blocked"] += int(blocked.sum())
+    counts["pruned_lighting_no_probe"] += int(dark.sum())
+    pruned_start = np.r_[0, np.cumsum(np.bincount(row[pruned], minlength=len(group)))].astype(np.int64)
+    key = group[row] * n_nodes + node
+    by_key = np.argsort(key, kind="stable")
+    return ProbedNodes(key[by_key], answers[by_key], reached[by_key]), node[pruned], pruned_start
+
+
 def _probe_shares(group, pair_row, pair_node, light_pair, probes, tile_arrays, tree, parent, options, occluder,
-                  texels, targets, probe_quantiles, counts) -> np.ndarray:
+                  texels, targets, probe_quantiles, counts, known=None) -> np.ndarray:
     """(P, 9) float32: the answers of each cut node's probes (one ray from each probe texel of
     its tile). Each node's coarse ancestor (kernels.cut_pairs.visibility_ancestors, within
     --visibility-angle of the tile) is probed first, once per tile; where all of the nine it
     lights agree, the node takes the ancestor's answers; where they differ, the node is probed
     itself. NaN where the node lights the probe texel not at all (_probe). light_pair (P,) bool:
-    the nodes that carry less than --own-probes-share of their tile's light (_pair_light)."""
+    the nodes that carry less than --own-probes-share of their tile's light (_pair_light);
+    known (ProbedNodes), where given, the answers of ancestors probed already."""
     tile = group[pair_row]
     ancestor = np.empty(len(pair_node), dtype=np.int64)
     visibility_ancestors(tile, pair_node, tile_arrays.centre, tile_arrays.radius, parent, tree.sphere_centre,
@@ -363,8 +517,7 @@ def _probe_shares(group, pair_row, pair_node, light_pair, probes, tile_arrays, t
     key = tile * len(parent) + ancestor
     coarse, member = np.unique(key, return_inverse=True)
     coarse_node = coarse % len(parent)
-    answers, reached = _probe(coarse // len(parent), coarse_node, probes, occluder, texels, targets,
-                              probe_quantiles)
+    answers, reached = _asked(coarse, known, probes, occluder, texels, targets, probe_quantiles, len(parent), counts)
     share = answers[member]
     # A node takes its ancestor's answers where all those of the nine it lights agree and one
     # of the rays went to one of its own VPLs (a quantile VPL of the ancestor that lights its
@@ -384,10 +537,26 @@ def _probe_shares(group, pair_row, pair_node, light_pair, probes, tile_arrays, t
     again = (~agree[member] & below) | (unsampled & ~taken)
     if again.any():
         share[again], _ = _probe(tile[again], pair_node[again], probes, occluder, texels, targets, probe_quantiles)
-    counts["probed_coarse"] += len(coarse)
     counts["probed_fine"] += int(again.sum())
     counts["unsampled_light_nodes"] += int(taken.sum())
     return share
+
+
+def _asked(key, known, probes, occluder, texels, targets, probe_quantiles, n_nodes, counts):
+    """_probe's answers of the (tile, node) pairs `key` (tile x n_nodes + node): those `known`
+    (ProbedNodes, or None) already has, the others probed now."""
+    fresh = np.ones(len(key), dtype=bool)
+    answers = np.empty((len(key), probes.shape[1]), dtype=np.float32)
+    reached = np.empty((len(key), probes.shape[1]), dtype=bool)
+    if known is not None and len(known.key):
+        at = np.minimum(np.searchsorted(known.key, key), len(known.key) - 1)
+        fresh = known.key[at] != key
+        answers[~fresh], reached[~fresh] = known.answers[at[~fresh]], known.reached[at[~fresh]]
+    if fresh.any():
+        answers[fresh], reached[fresh] = _probe(key[fresh] // n_nodes, key[fresh] % n_nodes, probes, occluder, texels,
+                                                targets, probe_quantiles)
+    counts["probed_coarse"] += int(fresh.sum())
+    return answers, reached
 
 
 def _probe(tiles, nodes, probes, occluder, texels, targets, probe_quantiles) -> tuple[np.ndarray, np.ndarray]:

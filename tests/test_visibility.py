@@ -305,8 +305,8 @@ def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
 
     from baker.gather import plan_indirect
     from baker.geometry import build_soup
-    from baker.kernels.tree_gather import TileArrays, TraversalParams, tree_cut
-    from baker.traversal import _chunks, _floor, _tree_arrays
+    from baker.kernels.tree_gather import CUT_EXACT, CUT_PRUNED
+    from baker.traversal import visible_cut
     from baker.visibility import Occluder
 
     texels, scene = result.texels, result.scene
@@ -318,14 +318,8 @@ def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     # `tiles` tiles, drawn at random (with repeats where the lightmap has fewer, each draw a
     # texel of its own)
     group = np.sort(rng.choice(len(cells.radius), tiles, replace=len(cells.radius) < tiles)).astype(np.int64)
-    capacity = 1 << 16
-    nodes, exact = np.empty((len(group), capacity), np.int32), np.empty((len(group), capacity), np.uint8)
-    count = np.zeros(len(group), np.int64)
-    tree_cut(TileArrays(plan.texel_position, texels.normal, cells.texel_order, cells.tile_start, cells.centre,
-                        cells.radius, cells.cone_axis, cells.cone_angle, cells.thickness), _tree_arrays(tree),
-             TraversalParams(np.int64(0), options.tolerance, _floor(tree, options), 0.0), group, _chunks(len(group)),
-             nodes, exact, count, np.zeros(len(group)), np.zeros((len(cells.radius), 5), np.int64))
-    assert count.max() <= capacity
+    nodes, kind, count = visible_cut(texels, plan.texel_position, tree, cells, plan.frame, options, plan.method,
+                                     occluder, plan.vpl_triangle, group)
     light = tree.weight.sum(1)
 
     def term(p, n, q, m, disk):  # the gather's G, tree units (0 where the two points coincide, as there)
@@ -341,8 +335,12 @@ def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
         members = cells.texel_order[cells.tile_start[t]:cells.tile_start[t + 1]]
         i = members[rng.integers(0, len(members))]
         p, n = plan.texel_position[i], texels.normal[i]
-        unoccluded.append((light * term(p, n, tree.position, tree.normal, tree.disk)).sum() / size**2)
-        cut, is_exact = nodes[g, :count[g]], exact[g, :count[g]].astype(bool)
+        cut, cut_kind = nodes[g, :count[g]], kind[g, :count[g]]
+        is_exact = cut_kind == CUT_EXACT
+        kept = np.ones(len(light), dtype=bool)
+        for m in cut[cut_kind == CUT_PRUNED]:
+            kept[tree.vpl_start[m]:tree.vpl_stop[m]] = False
+        unoccluded.append((light * term(p, n, tree.position, tree.normal, tree.disk))[kept].sum() / size**2)
         rows.append(i)
         if len(cut) == 0:
             traced.append(0.0)

@@ -45,6 +45,12 @@ from .gather import BLOCK, physical_term, seed_term
 MODE_TREE = 0
 MODE_INTENSITY = 1
 MODE_DISTANCE = 2
+# What a recorded cut (tree_cut) does with each of its nodes.
+CUT_APPROXIMATED = 0  # its representative
+CUT_EXACT = 1  # its VPLs, one by one
+CUT_PRUNED = 2  # a node the tile's probes found blocked (or lighting none of them): not refined, and
+#                 in neither the unoccluded sum nor the bound, only in the visibility estimate
+CUT_COARSE = 3  # the first pass: a node the tile sees under the visibility angle, not refined yet
 HEAP_CAPACITY = 1 << 16
 _HALF_PI = 0.5 * math.pi
 _FLAT = 1e-6  # a normal cone this narrow (radians) is a plane
@@ -440,12 +446,12 @@ def tree_gather(tiles, tree, params, n_chunks, out, bound, stats):
         keys, items, lows, highs = _heap_scratch()
         batch = np.empty((10, BATCH), dtype=np.float32)
         acc = np.empty((max_count, 3))
-        cut = np.empty(0, dtype=np.int64)
+        cut, kind, none = np.empty(0, dtype=np.int32), np.empty(0, dtype=np.uint8), np.empty(0, dtype=np.int64)
         for t in range(chunk * n_tiles // n_chunks, (chunk + 1) * n_tiles // n_chunks):
             count = tile_start[t + 1] - tile_start[t]
             acc[:count] = 0.0
             _, size, err, n_batch = _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs,
-                                                   cut, False, batch, acc)
+                                                   cut, kind, False, batch, acc, 0.0, none, 0, 0)
             # What is left in the heap is approximated by its representatives.
             for h in range(size):
                 n_batch = _add_representative(items[h], tiles, tree, params, t, batch, n_batch, acc)
@@ -453,11 +459,20 @@ def tree_gather(tiles, tree, params, n_chunks, out, bound, stats):
 
 
 @njit(parallel=True, cache=True)
-def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, tile_error, stats):
+def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_kind, cut_count, tile_error, stats, coarse_tan, pruned,
+             pruned_start):
     """The traversal alone, for the tiles `group` (G,): row g of cut_nodes (G, C) gets tile
-    group[g]'s cut, nodes to evaluate exactly (cut_exact 1) then nodes to approximate (0);
-    cut_count[g] its length, which exceeds C when the row was too short (then run again with
-    a longer one); tile_error[g] its certified bound. For visibility between the passes."""
+    group[g]'s cut and cut_kind (G, C) what becomes of each node (CUT_EXACT, CUT_PRUNED,
+    CUT_COARSE, then CUT_APPROXIMATED: the heap's); cut_count[g] its length, which exceeds C
+    when the row was too short (then run again with a longer one); tile_error[g] its certified
+    bound. For visibility between the passes:
+    - coarse_tan > 0 (0: none), the first pass: a node the tile sees under an angular radius
+      of at most atan(coarse_tan) (kernels.cut_pairs.visibility_ancestors' rule) is recorded
+      CUT_COARSE and not refined, for the probes to ask of it;
+    - the nodes pruned[pruned_start[g]:pruned_start[g + 1]] (ascending) of row g, which its
+      probes found blocked: recorded CUT_PRUNED where the traversal reaches them, and neither
+      refined nor counted in the running estimate or the bound (the tolerance is of the light
+      the tile sees)."""
     n = group.shape[0]
     capacity = cut_nodes.shape[1]
     for chunk in prange(n_chunks):
@@ -465,31 +480,32 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_cou
         batch = np.empty((10, 1), dtype=np.float32)
         acc = np.empty((1, 3))
         for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
-            row = cut_nodes[g]
+            row, kind = cut_nodes[g], cut_kind[g]
             n_cut, size, err, _ = _traverse_tile(group[g], tiles, tree, params, stats, keys, items, lows, highs,
-                                                 row, True, batch, acc)
-            for k in range(min(n_cut, capacity)):
-                cut_exact[g, k] = 1
+                                                 row, kind, True, batch, acc, coarse_tan, pruned, pruned_start[g],
+                                                 pruned_start[g + 1])
             for h in range(size):
                 if n_cut + h < capacity:
                     row[n_cut + h] = items[h]
-                    cut_exact[g, n_cut + h] = 0
+                    kind[n_cut + h] = CUT_APPROXIMATED
             cut_count[g] = n_cut + size
             tile_error[g] = err
 
 
 @njit(parallel=True, cache=True)
-def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut_count, visible, mixed_start,
+def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_kind, cut_count, visible, mixed_start,
                  texel_masks, texel_square_error, mixed_kind, agreed_share, tile_error, out, bound, unoccluded,
                  error_terms):
-    """Evaluate the cuts tree_cut found for `group`: node k of tile g counts times visible[g, k]
+    """Evaluate the cuts tree_cut found for `group` (cut_kind: each node's CUT_*; a pruned node
+    by its representative, in the estimate alone): node k of tile g counts times visible[g, k]
     (the share of it the tile sees; NO_PROBE_LIT: none, and all of it in the estimate)
     for every texel, or, where that is -1, times each texel j's
     own share in its row of texel_masks (tile g's rows: mixed_start[g] on, in the order of k),
     whose squared error is texel_square_error[row, j] in expectation (mixed_kind[row] 0: the
     texel's own rays to S quantiles of the node; 1: one ray; 2: one ray shared with other nodes).
 
-    Per texel, channels added: unoccluded (N,) float64 gets the unoccluded sum of the cut;
+    Per texel, channels added: unoccluded (N,) float64 gets the unoccluded sum of the cut's
+    nodes but the pruned ones;
     error_terms (N, 5) (float32: estimates, summed in float64 here, stored rounded) the expected
     visibility error of the nodes whose probes agreed, agreed_share[g] of each one's unoccluded
     light (tile g's), the mixed nodes' expected squared error, each one's light squared
@@ -513,21 +529,24 @@ def evaluate_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_exact, cut
             for k in range(cut_count[g]):
                 m = cut_nodes[g, k]
                 share = visible[g, k]
+                kind = cut_kind[g, k]
+                exact = kind == CUT_EXACT
+                seen = kind != CUT_PRUNED
                 if (share < 0.0 or share == NO_PROBE_LIT) and not rows_read:
                     _tile_texel_rows(t, tiles, texel_rows)
                     rows_read = True
                 if share < 0.0:
-                    _add_masked(m, cut_exact[g, k], texel_masks[row], texel_square_error[row], 5 + mixed_kind[row],
-                                True, tiles, tree, params, t, texel_rows, node_light, node_sums, acc)
+                    _add_masked(m, exact, texel_masks[row], texel_square_error[row], 5 + mixed_kind[row], True, seen,
+                                tiles, tree, params, t, texel_rows, node_light, node_sums, acc)
                     row += 1
                 elif share == NO_PROBE_LIT:  # blocked, its whole light in the estimate
-                    _add_masked(m, cut_exact[g, k], none, ones, _UNPROBED_COLUMN, False, tiles, tree, params, t,
+                    _add_masked(m, exact, none, ones, _UNPROBED_COLUMN, False, seen, tiles, tree, params, t,
                                 texel_rows, node_light, node_sums, acc)
-                elif cut_exact[g, k]:  # blocked nodes too: their light is in the unoccluded sum
+                elif exact:  # blocked nodes too: their light is in the unoccluded sum
                     n_batch = _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc, share, agreed_share[g])
                 else:
                     n_batch = _add_representative(m, tiles, tree, params, t, batch, n_batch, acc, share,
-                                                  agreed_share[g])
+                                                  agreed_share[g], seen)
             _finish_tile(t, tiles, params, batch, n_batch, acc, tile_error[g], out, bound)
             first = tile_start[t]
             for j in range(tile_start[t + 1] - first):
@@ -550,11 +569,12 @@ def _tile_texel_rows(t, tiles, rows):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")  # no zero-division checks: they stop vectorizing
-def _add_masked(m, exact, mask, square_error, column, squared, tiles, tree, params, t, texel_rows, node_light,
+def _add_masked(m, exact, mask, square_error, column, squared, seen, tiles, tree, params, t, texel_rows, node_light,
                 node_sums, acc):
     """Node m (its VPLs, or its representative) for the texels of tile t, times each one's
     share of it in `mask`, with the estimates (see evaluate_cut; the light squared times
-    square_error goes to acc's `column`, or, not `squared`, the light times it). The node's
+    square_error goes to acc's `column`, or, not `squared`, the light times it; the light to
+    the unoccluded sum where `seen`, not pruned). The node's
     light is summed per texel with the exact gather's terms, VPL by VPL in a loop over the
     tile's texels (texel_rows, from _tile_texel_rows), which LLVM vectorizes as _flush's loop
     over entries: in float32 over blocks of BLOCK VPLs (node_light), the block sums in float64
@@ -598,8 +618,34 @@ def _add_masked(m, exact, mask, square_error, column, squared, tiles, tree, para
         acc[j, 1] += mask[j] * c1
         acc[j, 2] += mask[j] * c2
         light = c0 + c1 + c2
-        acc[j, 3] += light
+        if seen:
+            acc[j, 3] += light
         acc[j, column] += (light * light if squared else light) * square_error[j]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def exact_outside(texel, texel_position, texel_normal, tree, seed_exponent, skip_start, skip_stop, skip_first, out):
+    """out[i]: the channel sum of texel texel[i]'s exact sum, in float64, over every VPL of the
+    tree but those in the tree-order ranges [skip_start[s], skip_stop[s]) for s from
+    skip_first[i] to skip_first[i + 1] (ascending, disjoint): the light its tile's pruned
+    nodes leave, for measuring the gather against (traversal units)."""
+    n_vpls = tree.vpl_order.shape[0]
+    for i in prange(texel.shape[0]):
+        j = texel[i]
+        px, py, pz = texel_position[j, 0], texel_position[j, 1], texel_position[j, 2]
+        nx, ny, nz = texel_normal[j, 0], texel_normal[j, 1], texel_normal[j, 2]
+        total = 0.0
+        s, last = skip_first[i], skip_first[i + 1]
+        k = 0
+        while k < n_vpls:
+            if s < last and k >= skip_start[s]:
+                k = max(k, skip_stop[s])
+                s += 1
+                continue
+            x, y, z, mx, my, mz, w0, w1, w2, a = _vpl(tree, k)
+            total += (w0 + w1 + w2) * _term(px, py, pz, nx, ny, nz, x, y, z, mx, my, mz, a, seed_exponent)
+            k += 1
+        out[i] = total
 
 
 @njit(cache=True)
@@ -645,9 +691,10 @@ def _vpl(tree, k):
 
 
 @njit(cache=True, error_model="numpy")
-def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0, error_share=0.0):
+def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0, error_share=0.0, seen=True):
     """Queue node m's representative (its weight sum times `share` at its mean position,
-    normal the cone axis; with the estimates' rows, unoccluded and times error_share)."""
+    normal the cone axis; with the estimates' rows, unoccluded where `seen`, not pruned, and
+    times error_share)."""
     weight_sum, cone_axis, rep_position, rep_disk = tree.weight_sum, tree.cone_axis, tree.rep_position, tree.rep_disk
     c = tiles.centre[t]
     if n == BATCH:
@@ -656,7 +703,8 @@ def _add_representative(m, tiles, tree, params, t, batch, n, acc, share=1.0, err
     light = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
     return _add_entry(batch, n, rep_position[m, 0] - c[0], rep_position[m, 1] - c[1], rep_position[m, 2] - c[2],
                       cone_axis[m, 0], cone_axis[m, 1], cone_axis[m, 2], share * weight_sum[m, 0],
-                      share * weight_sum[m, 1], share * weight_sum[m, 2], rep_disk[m], light, error_share * light)
+                      share * weight_sum[m, 1], share * weight_sum[m, 2], rep_disk[m], light if seen else 0.0,
+                      error_share * light)
 
 
 @njit(cache=True, error_model="numpy")
@@ -681,23 +729,53 @@ def _finish_tile(t, tiles, params, batch, n_batch, acc, err, out, bound):
 
 
 @njit(cache=True, error_model="numpy")
-def _exactly(m, defer, cut, n_cut, tiles, tree, params, t, batch, n_batch, acc):
+def _exactly(m, defer, cut, kind, n_cut, tiles, tree, params, t, batch, n_batch, acc):
     """Node m is evaluated exactly: into the batch now, or (defer) into the cut as far as it
     has room, the count going on. Returns (cut length, batch size)."""
     if not defer:
         return n_cut, _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
+    return _record(m, CUT_EXACT, cut, kind, n_cut), n_batch
+
+
+@njit(cache=True, inline="always")
+def _record(m, what, cut, kind, n_cut):
+    """Node m into the cut as `what` (CUT_*) where it has room; the count goes on."""
     if n_cut < cut.shape[0]:
         cut[n_cut] = m
-    return n_cut + 1, n_batch
+        kind[n_cut] = what
+    return n_cut + 1
+
+
+@njit(cache=True, inline="always")
+def _seen_coarse(m, tree, tc, ts, tan_angle):
+    """Does the tile (centre tc, radius ts) see node m's sphere under an angular radius of at
+    most atan(tan_angle)? (kernels.cut_pairs.visibility_ancestors' rule.)"""
+    dx = tree.sphere_centre[m, 0] - tc[0]
+    dy = tree.sphere_centre[m, 1] - tc[1]
+    dz = tree.sphere_centre[m, 2] - tc[2]
+    gap = math.sqrt(dx * dx + dy * dy + dz * dz) - ts - tree.sphere_radius[m]
+    return gap > 0.0 and tree.sphere_radius[m] <= tan_angle * gap
+
+
+@njit(cache=True, inline="always")
+def _is_pruned(m, pruned, first, last):
+    """Is node m in the ascending pruned[first:last]?"""
+    if last <= first:
+        return False
+    k = first + np.searchsorted(pruned[first:last], m)
+    return k < last and pruned[k] == m
 
 
 @njit(cache=True, error_model="numpy")
-def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut, defer, batch, acc):
+def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut, kind, defer, batch, acc, coarse_tan,
+                   pruned, pruned_first, pruned_last):
     """Refine the light trees for tile t until the stopping rule holds (see the module).
 
     Nodes to evaluate exactly go into the batch at once, or, when `defer`, into `cut` (as many
-    as fit; the count goes on). Returns (exact nodes deferred, approximated nodes left in the
-    heap, the tile's certified error bound, batch size); fills stats[t]."""
+    as fit, their CUT_* in `kind`; the count goes on), and so do the coarse and pruned nodes
+    of tree_cut's passes (coarse_tan, pruned[pruned_first:pruned_last]). Returns (nodes
+    recorded, approximated nodes left in the heap, the tile's certified error bound, batch
+    size); fills stats[t]."""
     tile_start = tiles.tile_start
     vpl_start, vpl_stop, child_start, child_count = tree.vpl_start, tree.vpl_stop, tree.child_start, tree.child_count
     weight_sum, weight_max, cone_axis, rep_position, rep_disk, roots = (tree.weight_sum, tree.weight_max,
@@ -738,6 +816,9 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                 if hi <= 0.0:  # faces away, or out of reach: contributes exactly nothing
                     n_discarded += 1
                     continue
+                if _is_pruned(m, pruned, pruned_first, pruned_last):
+                    n_cut = _record(m, CUT_PRUNED, cut, kind, n_cut)
+                    continue
                 if mode == MODE_DISTANCE and discarded_hi + w * hi <= tolerance * total_lo:
                     discarded_hi += w * hi
                     n_discarded += 1
@@ -748,12 +829,15 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                     total_est += w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
                                            rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
                                            cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
+                if coarse_tan > 0.0 and _seen_coarse(m, tree, tc, ts, coarse_tan):
+                    n_cut = _record(m, CUT_COARSE, cut, kind, n_cut)
+                    continue
             if size < HEAP_CAPACITY:
                 size = _heap_push(keys, items, lows, highs, size, key, m, lo, hi)
                 continue
             # No room left: evaluate it exactly, which is always allowed.
             n_exact += vpl_stop[m] - vpl_start[m]
-            n_cut, n_batch = _exactly(m, defer, cut, n_cut, tiles, tree, params, t, batch, n_batch, acc)
+            n_cut, n_batch = _exactly(m, defer, cut, kind, n_cut, tiles, tree, params, t, batch, n_batch, acc)
         if size == 0:
             break
         if mode == MODE_TREE and keys[0] <= tolerance * max(total_lo, total_est, floor):
@@ -762,7 +846,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
         w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
         if child_count[m] == 0:
             n_exact += vpl_stop[m] - vpl_start[m]
-            n_cut, n_batch = _exactly(m, defer, cut, n_cut, tiles, tree, params, t, batch, n_batch, acc)
+            n_cut, n_batch = _exactly(m, defer, cut, kind, n_cut, tiles, tree, params, t, batch, n_batch, acc)
             expand = -2  # its lower bound stays in total_lo: the exact sum is above it
         else:
             total_lo -= w * lo  # its children's lower bounds replace it
