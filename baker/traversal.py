@@ -55,12 +55,14 @@ from .kernels.cut_pairs import (NO_PROBE_LIT, coarse_verdicts, cut_node_light, m
 from .kernels.tree_gather import (
     CUT_COARSE,
     CUT_PRUNED,
+    CutRows,
     MODE_DISTANCE,
     MODE_INTENSITY,
     MODE_TREE,
     TileArrays,
     TraversalParams,
     TreeArrays,
+    TreeVpls,
     evaluate_cut,
     exact_outside,
     tree_cut,
@@ -254,22 +256,28 @@ def _probing(texels, tree, tile_arrays, occluder, vpl_triangle, lift=None) -> _P
 
 
 def _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats, coarse_tan=0.0, pruned=None,
-                   pruned_start=None):
+                   pruned_start=None, resume=None) -> CutRows:
     """tree_cut's cuts of the tiles `group` (kernels.tree_gather.tree_cut: its first pass with
-    coarse_tan, its second with `pruned`), in rows as long as `capacity`, longer where one did
-    not fit: (nodes, kinds, counts, bounds, capacity)."""
+    coarse_tan, its bounds kept; its second with `pruned`, going on from the first's cuts
+    `resume` where given), in rows as long as `capacity`, longer where one did not fit."""
     pruned = _NONE if pruned is None else pruned
     pruned_start = np.zeros(len(group) + 1, np.int64) if pruned_start is None else pruned_start
+    bounds = capacity if coarse_tan > 0 else 0
+    before = stats[group].copy() if resume is not None else None  # a second pass adds to the first's
     while True:
-        cut_nodes = np.empty((len(group), capacity), dtype=np.int32)  # tree_cut fills each row's cut
-        cut_kind = np.empty((len(group), capacity), dtype=np.uint8)
-        cut_count = np.zeros(len(group), dtype=np.int64)
-        tile_error = np.zeros(len(group))
-        tree_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut_nodes, cut_kind, cut_count,
-                 tile_error, stats, coarse_tan, pruned, pruned_start)
-        if cut_count.max(initial=0) <= capacity:
-            return cut_nodes, cut_kind, cut_count, tile_error, capacity
-        capacity = int(cut_count.max())
+        if before is not None:
+            stats[group] = before
+        cut = CutRows(nodes=np.empty((len(group), capacity), dtype=np.int32),
+                      kind=np.empty((len(group), capacity), dtype=np.uint8),
+                      lo=np.empty((len(group), bounds)), hi=np.empty((len(group), bounds)),
+                      count=np.zeros(len(group), dtype=np.int64), error=np.zeros(len(group)))
+        tree_cut(tile_arrays, tree_arrays, params, group, _chunks(len(group)), cut.nodes, cut.kind, cut.lo, cut.hi,
+                 cut.count, cut.error, stats, coarse_tan, pruned, pruned_start, cut if resume is None else resume,
+                 resume is not None)
+        if cut.count.max(initial=0) <= capacity:
+            return cut
+        capacity = int(cut.count.max())
+        bounds = capacity if coarse_tan > 0 else 0
 
 
 def prunes(options, method: str) -> bool:
@@ -287,11 +295,15 @@ def _visible_cuts(group, capacity, tile_arrays, tree_arrays, params, stats, opti
     blocked."""
     if not prune:
         return _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats), None
-    # (stats: the second pass writes each tile's over the first's)
+    # (stats: the second pass adds to the first's)
     coarse_cut = _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats,
                                 math.tan(options.visibility_angle))
     known, pruned, pruned_start = _prune(group, coarse_cut, probing, n_nodes, counts)
-    return _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats, 0.0, pruned, pruned_start), known
+    # The tree's cut goes on from the first pass's (the distance discard's starts again: what it
+    # discarded is not kept).
+    resume = coarse_cut if params.mode == MODE_TREE else None
+    return _recorded_cuts(tile_arrays, tree_arrays, params, group, max(capacity, coarse_cut.nodes.shape[1]), stats,
+                          0.0, pruned, pruned_start, resume), known
 
 
 def visible_cut(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle, group):
@@ -305,7 +317,7 @@ def visible_cut(texels, position, tree, tiles, frame, options, method, occluder,
     stats = np.zeros((len(tiles.radius), 5), dtype=np.int64)
     cut, _ = _visible_cuts(group, _CUT_CAPACITY, tile_arrays, tree_arrays, params, stats, options, probing,
                            len(tree.parent), counts, prunes(options, method))
-    return cut[0], cut[1], cut[2]
+    return cut.nodes, cut.kind, cut.count
 
 
 def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle, rows):
@@ -329,7 +341,9 @@ def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, 
     taken = np.concatenate(per_row + [_NONE]).astype(np.int64)
     out = np.zeros(len(rows))
     seed = float(options.exp) if options.falloff == "seed" else 0.0
-    exact_outside(np.asarray(rows, np.int64), position, texels.normal, _tree_arrays(tree), seed,
+    where, normal = tree.position, tree.normal
+    vpls = TreeVpls(*(np.ascontiguousarray(c) for c in (*where.T, *normal.T, tree.weight.sum(axis=1), tree.disk)))
+    exact_outside(np.asarray(rows, np.int64), position, texels.normal, vpls, seed,
                   skip_start[taken].astype(np.int64), skip_stop[taken].astype(np.int64), skip_first, out)
     return out / frame.size**2
 
@@ -411,8 +425,9 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     while first < n_tiles:
         group = np.arange(first, min(first + group_tiles, n_tiles), dtype=np.int64)
         first += len(group)
-        (cut_nodes, cut_kind, cut_count, tile_error, capacity), known = _visible_cuts(
-            group, capacity, tile_arrays, tree_arrays, params, stats, options, probing, len(parent), counts, prune)
+        cut, known = _visible_cuts(group, capacity, tile_arrays, tree_arrays, params, stats, options, probing,
+                                   len(parent), counts, prune)
+        cut_nodes, cut_kind, cut_count, tile_error = cut.nodes, cut.kind, cut.count, cut.error
         # A group's rays and mixed texels grow with its cut nodes, not its tiles: its tiles are
         # resolved in runs of about _GROUP_PAIRS cut nodes (a run of tiles with long cuts, the
         # wheels of a truck after its flat sides, took a group of them to 3.2 GB).
@@ -480,7 +495,7 @@ def _prune(group, coarse_cut, probing, n_nodes, counts):
     tile sees under --visibility-angle), and which of them to prune from the second pass's:
     where every probe that the node lights finds it blocked, or none is lit. Returns
     (ProbedNodes, the pruned nodes row by row, ascending, (G + 1,) the first of each row's)."""
-    cut_nodes, cut_kind, cut_count = coarse_cut[:3]
+    cut_nodes, cut_kind, cut_count = coarse_cut.nodes, coarse_cut.kind, coarse_cut.count
     inside = np.arange(cut_nodes.shape[1])[None, :] < cut_count[:, None]
     row, column = np.nonzero(inside & (cut_kind == CUT_COARSE))
     node = cut_nodes[row, column].astype(np.int64)

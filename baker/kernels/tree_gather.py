@@ -447,34 +447,50 @@ def tree_gather(tiles, tree, params, n_chunks, out, bound, stats):
         batch = np.empty((10, BATCH), dtype=np.float32)
         acc = np.empty((max_count, 3))
         cut, kind, none = np.empty(0, dtype=np.int32), np.empty(0, dtype=np.uint8), np.empty(0, dtype=np.int64)
+        bounds = np.empty(0)
         for t in range(chunk * n_tiles // n_chunks, (chunk + 1) * n_tiles // n_chunks):
             count = tile_start[t + 1] - tile_start[t]
             acc[:count] = 0.0
             _, size, err, n_batch = _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs,
-                                                   cut, kind, False, batch, acc, 0.0, none, 0, 0)
+                                                   cut, kind, bounds, bounds, False, batch, acc, 0.0, none, 0, 0,
+                                                   cut, kind, bounds, bounds, -1)
             # What is left in the heap is approximated by its representatives.
             for h in range(size):
                 n_batch = _add_representative(items[h], tiles, tree, params, t, batch, n_batch, acc)
             _finish_tile(t, tiles, params, batch, n_batch, acc, err, out, bound)
 
 
+class CutRows(NamedTuple):
+    """Recorded cuts, a row per tile (tree_cut fills them)."""
+
+    nodes: np.ndarray  # (G, C) int32
+    kind: np.ndarray  # (G, C) uint8 CUT_* of each
+    lo: np.ndarray  # (G, C) float64 each node's lower bound of G over the tile (or (G, 0): not kept)
+    hi: np.ndarray  # (G, C) float64 its upper bound (alike)
+    count: np.ndarray  # (G,) int64 cut length (more than C: the row was too short)
+    error: np.ndarray  # (G,) float64 the tile's certified bound
+
+
 @njit(parallel=True, cache=True)
-def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_kind, cut_count, tile_error, stats, coarse_tan, pruned,
-             pruned_start):
-    """The traversal alone, for the tiles `group` (G,): row g of cut_nodes (G, C) gets tile
-    group[g]'s cut and cut_kind (G, C) what becomes of each node (CUT_EXACT, CUT_PRUNED,
-    CUT_COARSE, then CUT_APPROXIMATED: the heap's); cut_count[g] its length, which exceeds C
-    when the row was too short (then run again with a longer one); tile_error[g] its certified
-    bound. For visibility between the passes:
+def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_kind, cut_lo, cut_hi, cut_count, tile_error, stats,
+             coarse_tan, pruned, pruned_start, resume, resuming):
+    """The traversal alone, for the tiles `group` (G,), into CutRows' arrays (cut_*: its
+    fields, passed apart: numba's parallel loop loses writes to a tuple's arrays): row g gets tile
+    group[g]'s cut and what becomes of each node (CUT_EXACT, CUT_PRUNED, CUT_COARSE, then
+    CUT_APPROXIMATED: the heap's), its length, which exceeds C when the row was too short
+    (then run again with a longer one), and its certified bound. For visibility between the
+    passes:
     - coarse_tan > 0 (0: none), the first pass: a node the tile sees under an angular radius
       of at most atan(coarse_tan) (kernels.cut_pairs.visibility_ancestors' rule) is recorded
-      CUT_COARSE and not refined, for the probes to ask of it;
-    - the nodes pruned[pruned_start[g]:pruned_start[g + 1]] (ascending) of row g, which its
-      probes found blocked: recorded CUT_PRUNED where the traversal reaches them, and neither
-      refined nor counted in the running estimate or the bound (the tolerance is of the light
-      the tile sees)."""
+      CUT_COARSE and not refined, for the probes to ask of it (and every node's bounds kept);
+    - the second pass, `resuming` (MODE_TREE), goes on from the first's cuts (`resume`, whose
+      row g is tile group[g]'s) instead of the roots; the nodes
+      pruned[pruned_start[g]:pruned_start[g + 1]] (ascending) of row g, which its probes found
+      blocked, are recorded CUT_PRUNED, and neither refined nor counted in the running
+      estimate or the bound (the tolerance is of the light the tile sees)."""
     n = group.shape[0]
     capacity = cut_nodes.shape[1]
+    keep_bounds = cut_lo.shape[1] > 0
     for chunk in prange(n_chunks):
         keys, items, lows, highs = _heap_scratch()
         batch = np.empty((10, 1), dtype=np.float32)
@@ -482,12 +498,16 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_kind, cut_coun
         for g in range(chunk * n // n_chunks, (chunk + 1) * n // n_chunks):
             row, kind = cut_nodes[g], cut_kind[g]
             n_cut, size, err, _ = _traverse_tile(group[g], tiles, tree, params, stats, keys, items, lows, highs,
-                                                 row, kind, True, batch, acc, coarse_tan, pruned, pruned_start[g],
-                                                 pruned_start[g + 1])
+                                                 row, kind, cut_lo[g], cut_hi[g], True, batch, acc, coarse_tan,
+                                                 pruned, pruned_start[g], pruned_start[g + 1], resume.nodes[g],
+                                                 resume.kind[g], resume.lo[g], resume.hi[g],
+                                                 resume.count[g] if resuming else -1)
             for h in range(size):
                 if n_cut + h < capacity:
                     row[n_cut + h] = items[h]
                     kind[n_cut + h] = CUT_APPROXIMATED
+                    if keep_bounds:
+                        cut_lo[g, n_cut + h], cut_hi[g, n_cut + h] = lows[h], highs[h]
             cut_count[g] = n_cut + size
             tile_error[g] = err
 
@@ -623,29 +643,76 @@ def _add_masked(m, exact, mask, square_error, column, squared, seen, tiles, tree
         acc[j, column] += (light * light if squared else light) * square_error[j]
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
-def exact_outside(texel, texel_position, texel_normal, tree, seed_exponent, skip_start, skip_stop, skip_first, out):
+class TreeVpls(NamedTuple):
+    """The tree's VPLs in its order and units, a column each (exact_outside's loops run down them)."""
+
+    x: np.ndarray  # (K,) float64
+    y: np.ndarray
+    z: np.ndarray
+    nx: np.ndarray  # (K,) float64 unit normal
+    ny: np.ndarray
+    nz: np.ndarray
+    light: np.ndarray  # (K,) float64 weight, channels added
+    disk: np.ndarray  # (K,) float64 disk term a = A / pi
+
+
+_RUN_VPLS = 2048  # VPLs exact_outside reads once for every texel (8 columns: 128 KB, in cache)
+
+
+@njit(parallel=True, cache=True)
+def exact_outside(texel, texel_position, texel_normal, vpls, seed_exponent, skip_start, skip_stop, skip_first, out):
     """out[i]: the channel sum of texel texel[i]'s exact sum, in float64, over every VPL of the
-    tree but those in the tree-order ranges [skip_start[s], skip_stop[s]) for s from
+    tree (TreeVpls) but those in the tree-order ranges [skip_start[s], skip_stop[s]) for s from
     skip_first[i] to skip_first[i + 1] (ascending, disjoint): the light its tile's pruned
-    nodes leave, for measuring the gather against (traversal units)."""
-    n_vpls = tree.vpl_order.shape[0]
-    for i in prange(texel.shape[0]):
-        j = texel[i]
-        px, py, pz = texel_position[j, 0], texel_position[j, 1], texel_position[j, 2]
-        nx, ny, nz = texel_normal[j, 0], texel_normal[j, 1], texel_normal[j, 2]
-        total = 0.0
-        s, last = skip_first[i], skip_first[i + 1]
-        k = 0
-        while k < n_vpls:
-            if s < last and k >= skip_start[s]:
-                k = max(k, skip_stop[s])
-                s += 1
-                continue
-            x, y, z, mx, my, mz, w0, w1, w2, a = _vpl(tree, k)
-            total += (w0 + w1 + w2) * _term(px, py, pz, nx, ny, nz, x, y, z, mx, my, mz, a, seed_exponent)
-            k += 1
-        out[i] = total
+    nodes leave, for measuring the gather against (traversal units). Run by run of _RUN_VPLS
+    VPLs, each run for every texel: one texel after the other down all the VPLs waits on
+    memory."""
+    n_vpls, n = vpls.x.shape[0], texel.shape[0]
+    runs = (n_vpls + _RUN_VPLS - 1) // _RUN_VPLS
+    partial = np.zeros((runs, n))
+    for r in prange(runs):
+        first, last = r * _RUN_VPLS, min(n_vpls, (r + 1) * _RUN_VPLS)
+        for i in range(n):
+            j = texel[i]
+            p = (texel_position[j, 0], texel_position[j, 1], texel_position[j, 2])
+            normal = (texel_normal[j, 0], texel_normal[j, 1], texel_normal[j, 2])
+            a = first
+            s0, s1 = skip_first[i], skip_first[i + 1]
+            for s in range(s0 + np.searchsorted(skip_stop[s0:s1], first, side="right"), s1):
+                if skip_start[s] >= last:
+                    break
+                if skip_start[s] > a:
+                    partial[r, i] += _exact_run(vpls, a, skip_start[s], p, normal, seed_exponent)
+                a = max(a, skip_stop[s])
+            if a < last:
+                partial[r, i] += _exact_run(vpls, a, last, p, normal, seed_exponent)
+    for i in range(n):
+        out[i] = partial[:, i].sum()
+
+
+@njit(cache=True, fastmath=True)
+def _exact_run(vpls, a, b, p, n, seed_exponent):
+    """Σ over VPLs a..b-1 of light G(p, n; VPL), the gather's term (0 where they coincide), in
+    the exact kernel's form (unnormalized cosines, no square root: kernels/gather.py)."""
+    x, y, z, nx, ny, nz, light, disk = vpls
+    px, py, pz, qx, qy, qz = p[0], p[1], p[2], n[0], n[1], n[2]
+    total = 0.0
+    if seed_exponent > 0.0:
+        half = 0.5 * seed_exponent
+        for k in range(a, b):
+            dx, dy, dz = x[k] - px, y[k] - py, z[k] - pz
+            d2 = dx * dx + dy * dy + dz * dz
+            cos_p = max(0.0, qx * dx + qy * dy + qz * dz)
+            cos_c = max(0.0, -(nx[k] * dx + ny[k] * dy + nz[k] * dz))
+            total += light[k] * cos_p * cos_c / ((d2 + 1e-300) * (1.0 + d2**half))
+        return total
+    for k in range(a, b):
+        dx, dy, dz = x[k] - px, y[k] - py, z[k] - pz
+        d2 = dx * dx + dy * dy + dz * dz
+        cos_p = max(0.0, qx * dx + qy * dy + qz * dz)
+        cos_c = max(0.0, -(nx[k] * dx + ny[k] * dy + nz[k] * dz))
+        total += light[k] * cos_p * cos_c / (d2 * (d2 + disk[k]) + 1e-300)
+    return total / math.pi
 
 
 @njit(cache=True)
@@ -729,20 +796,23 @@ def _finish_tile(t, tiles, params, batch, n_batch, acc, err, out, bound):
 
 
 @njit(cache=True, error_model="numpy")
-def _exactly(m, defer, cut, kind, n_cut, tiles, tree, params, t, batch, n_batch, acc):
-    """Node m is evaluated exactly: into the batch now, or (defer) into the cut as far as it
-    has room, the count going on. Returns (cut length, batch size)."""
+def _exactly(m, lo, hi, defer, cut, kind, cut_lo, cut_hi, n_cut, tiles, tree, params, t, batch, n_batch, acc):
+    """Node m (bounds lo, hi) is evaluated exactly: into the batch now, or (defer) into the cut
+    as far as it has room, the count going on. Returns (cut length, batch size)."""
     if not defer:
         return n_cut, _add_node_vpls(m, tiles, tree, params, t, batch, n_batch, acc)
-    return _record(m, CUT_EXACT, cut, kind, n_cut), n_batch
+    return _record(m, CUT_EXACT, lo, hi, cut, kind, cut_lo, cut_hi, n_cut), n_batch
 
 
 @njit(cache=True, inline="always")
-def _record(m, what, cut, kind, n_cut):
-    """Node m into the cut as `what` (CUT_*) where it has room; the count goes on."""
+def _record(m, what, lo, hi, cut, kind, cut_lo, cut_hi, n_cut):
+    """Node m into the cut as `what` (CUT_*), with its bounds where cut_lo and cut_hi keep
+    them, where it has room; the count goes on."""
     if n_cut < cut.shape[0]:
         cut[n_cut] = m
         kind[n_cut] = what
+        if cut_lo.shape[0] > 0:
+            cut_lo[n_cut], cut_hi[n_cut] = lo, hi
     return n_cut + 1
 
 
@@ -767,15 +837,18 @@ def _is_pruned(m, pruned, first, last):
 
 
 @njit(cache=True, error_model="numpy")
-def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut, kind, defer, batch, acc, coarse_tan,
-                   pruned, pruned_first, pruned_last):
+def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut, kind, cut_lo, cut_hi, defer, batch,
+                   acc, coarse_tan, pruned, pruned_first, pruned_last, resume_nodes, resume_kind, resume_lo,
+                   resume_hi, resume_count):
     """Refine the light trees for tile t until the stopping rule holds (see the module).
 
     Nodes to evaluate exactly go into the batch at once, or, when `defer`, into `cut` (as many
-    as fit, their CUT_* in `kind`; the count goes on), and so do the coarse and pruned nodes
-    of tree_cut's passes (coarse_tan, pruned[pruned_first:pruned_last]). Returns (nodes
-    recorded, approximated nodes left in the heap, the tile's certified error bound, batch
-    size); fills stats[t]."""
+    as fit, their CUT_* in `kind`, their bounds in cut_lo and cut_hi where those have room;
+    the count goes on), and so do the coarse and pruned nodes of tree_cut's passes
+    (coarse_tan, pruned[pruned_first:pruned_last]). resume_count >= 0: start from the first
+    resume_count nodes of a cut recorded before (resume_*: nodes, CUT_* kinds, bounds), not
+    from the roots. Returns (nodes recorded, approximated nodes left in the heap, the tile's
+    certified error bound, batch size); fills stats[t] (adds to it, resuming)."""
     tile_start = tiles.tile_start
     vpl_start, vpl_stop, child_start, child_count = tree.vpl_start, tree.vpl_stop, tree.child_start, tree.child_count
     weight_sum, weight_max, cone_axis, rep_position, rep_disk, roots = (tree.weight_sum, tree.weight_max,
@@ -793,19 +866,38 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
     n_exact = 0
     tc, ts, ta, tangle, tthick = tiles.centre[t], tiles.radius[t], tiles.axis[t], tiles.angle[t], tiles.thickness[t]
     tile_cos, tile_sin = math.cos(tangle), math.sin(tangle)
-    expand = -1  # -1: the roots; m >= 0: node m's children; -2: nothing
+    # -1: the roots; -3: the cut resumed; m >= 0: node m's children; -2: nothing
+    expand = -1 if resume_count < 0 else -3
     while True:
         if expand == -1:
             c0, c1 = 0, roots.shape[0]
+        elif expand == -3:
+            c0, c1 = 0, resume_count
         elif expand >= 0:
             c0, c1 = child_start[expand], child_start[expand] + child_count[expand]
         else:
             c0, c1 = 0, 0
         for ci in range(c0, c1):
-            m = roots[ci] if expand == -1 else ci
+            m = roots[ci] if expand == -1 else resume_nodes[ci] if expand == -3 else ci
             w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
             lo, hi = 0.0, 0.0
-            if mode == MODE_INTENSITY:
+            if expand == -3:  # its bounds known, it is taken as the first pass left it
+                lo, hi = resume_lo[ci], resume_hi[ci]
+                pruned_now = _is_pruned(m, pruned, pruned_first, pruned_last)
+                if not pruned_now:
+                    total_lo += w * lo
+                    total_est += w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
+                                           rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
+                                           cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
+                if pruned_now:
+                    n_cut = _record(m, CUT_PRUNED, lo, hi, cut, kind, cut_lo, cut_hi, n_cut)
+                    continue
+                if resume_kind[ci] == CUT_EXACT:  # a leaf (or a full heap's), its lower bound in total_lo
+                    n_exact += vpl_stop[m] - vpl_start[m]
+                    n_cut = _record(m, CUT_EXACT, lo, hi, cut, kind, cut_lo, cut_hi, n_cut)
+                    continue
+                key = w * (hi - lo)
+            elif mode == MODE_INTENSITY:
                 if weight_max[m] <= 0.0:
                     n_discarded += 1
                     continue
@@ -817,7 +909,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                     n_discarded += 1
                     continue
                 if _is_pruned(m, pruned, pruned_first, pruned_last):
-                    n_cut = _record(m, CUT_PRUNED, cut, kind, n_cut)
+                    n_cut = _record(m, CUT_PRUNED, lo, hi, cut, kind, cut_lo, cut_hi, n_cut)
                     continue
                 if mode == MODE_DISTANCE and discarded_hi + w * hi <= tolerance * total_lo:
                     discarded_hi += w * hi
@@ -830,14 +922,15 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                                            rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
                                            cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
                 if coarse_tan > 0.0 and _seen_coarse(m, tree, tc, ts, coarse_tan):
-                    n_cut = _record(m, CUT_COARSE, cut, kind, n_cut)
+                    n_cut = _record(m, CUT_COARSE, lo, hi, cut, kind, cut_lo, cut_hi, n_cut)
                     continue
             if size < HEAP_CAPACITY:
                 size = _heap_push(keys, items, lows, highs, size, key, m, lo, hi)
                 continue
             # No room left: evaluate it exactly, which is always allowed.
             n_exact += vpl_stop[m] - vpl_start[m]
-            n_cut, n_batch = _exactly(m, defer, cut, kind, n_cut, tiles, tree, params, t, batch, n_batch, acc)
+            n_cut, n_batch = _exactly(m, lo, hi, defer, cut, kind, cut_lo, cut_hi, n_cut, tiles, tree, params, t,
+                                      batch, n_batch, acc)
         if size == 0:
             break
         if mode == MODE_TREE and keys[0] <= tolerance * max(total_lo, total_est, floor):
@@ -846,7 +939,8 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
         w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
         if child_count[m] == 0:
             n_exact += vpl_stop[m] - vpl_start[m]
-            n_cut, n_batch = _exactly(m, defer, cut, kind, n_cut, tiles, tree, params, t, batch, n_batch, acc)
+            n_cut, n_batch = _exactly(m, lo, hi, defer, cut, kind, cut_lo, cut_hi, n_cut, tiles, tree, params, t,
+                                      batch, n_batch, acc)
             expand = -2  # its lower bound stays in total_lo: the exact sum is above it
         else:
             total_lo -= w * lo  # its children's lower bounds replace it
@@ -862,6 +956,9 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
         m = items[h]
         err += (weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]) * (highs[h] - lows[h])
     count = tile_start[t + 1] - tile_start[t]
+    if resume_count >= 0:  # the first pass's bounds and discards count too
+        n_bounded += stats[t, 0]
+        n_discarded += stats[t, 1]
     stats[t, 0] = n_bounded
     stats[t, 1] = n_discarded
     stats[t, 2] = size
