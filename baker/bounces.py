@@ -275,6 +275,7 @@ def error_report(second: SecondBounce) -> dict:
                            "where that is larger",
             "texels_below_floor": int((seen & (visible < floor)).sum()),
             **_spread(relative, ("mean", "p95")),
-            "texels_fully_blocked": int(((unoccluded > 0) & ~seen).sum()),
+            # (a texel whose nodes were all pruned as blocked has no unoccluded light left, only an estimate)
+            "texels_fully_blocked": int((((unoccluded > 0) | (second.visibility_error > 0)) & ~seen).sum()),
             "calibration": second.info["visibility"].get("estimate_calibration")}
     return report

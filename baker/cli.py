@@ -46,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
                         '"translation", "direction" or "rotation"]}')
     parser.add_argument("--error-images", action="store_true",
                         help="also write <out>.bound.exr (each texel's certified bound of the tree's "
-                        "approximation, relative to its unoccluded second bounce), <out>.visibility.exr (the "
+                        "approximation, relative to its unoccluded second bounce, with rays of the nodes not "
+                        "pruned as blocked), <out>.visibility.exr (the "
                         "estimated visibility error, relative, where rays were cast) and <out>.approximated.png "
                         "(texels the tree gather approximated)")
     parser.add_argument("--compare-reference", action="store_true",

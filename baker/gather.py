@@ -487,7 +487,8 @@ MEASURED_TEXELS = 256
 
 def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> SecondBounce:
     """`second` with its report's approximation_measured, for tree methods: the tree gather's
-    unoccluded sum against the exact sum over every VPL, on MEASURED_TEXELS random texels with
+    unoccluded sum against the exact sum over every VPL (with rays, every VPL but those of
+    the nodes pruned from the texel's tile as blocked), on MEASURED_TEXELS random texels with
     light, relative errors: what its certified bound is a worst case of."""
     if plan.tree is None:
         return second
@@ -496,7 +497,6 @@ def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> Sec
     rows = np.sort(np.random.default_rng(0).choice(rows, min(MEASURED_TEXELS, len(rows)), replace=False))
     measured = {"texels": 0}
     if len(rows):
-        source = plan.tree.source
         against = "the exact sum over every VPL, without visibility"
         if _prunes(plan):
             value = exact_kept(plan.texels, plan.texel_position, plan.tree, plan.tiles, plan.frame, plan.options,
@@ -504,6 +504,7 @@ def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> Sec
             against = ("the exact sum over every VPL but those of the nodes pruned from the texel's tile as "
                        "blocked (second_bounce.visibility.pruned_*), without visibility")
         else:
+            source = plan.tree.source
             exact = np.zeros((len(rows), 3))
             _exact(plan.texels.position[rows], plan.texels.normal[rows], source.position, source.normal,
                    source.weight, source.area, plan.options, plan.frame, exact)

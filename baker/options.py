@@ -150,8 +150,8 @@ class BakeOptions:
         default=0.4,
         metadata={"help": "second bounce with embree: a tile's probes ask first of each cut node's highest "
                   "ancestor it sees under at most this angular radius (radians), once for all the cut nodes "
-                  "under it, and of the nodes themselves only where their answers disagree; 0 probes every "
-                  "cut node"},
+                  "under it, and of the nodes themselves only where their answers disagree; the nodes "
+                  "--prune-blocked prunes are such ancestors; 0 probes every cut node (and prunes none)"},
     )
     own_probes_share: float = field(
         default=0.001,
@@ -165,7 +165,8 @@ class BakeOptions:
         metadata={"help": "second bounce with embree: a node a tile sees under --visibility-angle whose probes all "
                   "find it blocked (or that lights none of them) is not refined for that tile: taken as blocked, "
                   "its light counts in the visibility estimate alone, and the tree's tolerance and bound are of "
-                  "the light the tile sees; --no-prune-blocked refines it as any other and probes its parts"},
+                  "the light the tile sees; its parts are not probed, whatever --own-probes-share says; "
+                  "--no-prune-blocked refines it as any other and probes its parts"},
     )
     texel_rays_share: float = field(
         default=0.001,

@@ -411,7 +411,8 @@ def write_outputs(result: BakeResult, out: str | Path, out_mesh: str | Path | No
     output (`OutputOptions`): 32-bit float or half float, error images, and how the baked GLB
     carries the light (lightmap or basecolor form, exposure, whether baked lights are kept).
     Error images are `<out>.bound.exr`, every texel's certified bound of the tree's
-    approximation relative to its unoccluded second bounce (one channel), `<out>.visibility.exr`,
+    approximation relative to its unoccluded second bounce (with rays, of the nodes not pruned as
+    blocked; one channel), `<out>.visibility.exr`,
     the estimate of the visibility rays' error relative to the second bounce (zero where no rays
     were cast), and `<out>.approximated.png`, white where the tree gather approximated part of a texel's
     light.

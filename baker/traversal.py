@@ -104,7 +104,9 @@ _GROUP_TILES = 512  # tiles whose cuts are held (and rays cast) at once, with vi
 _GROUP_PAIRS = 1 << 16  # and about as many cut nodes of theirs as this
 _FIRST_GROUP_TILES = 16  # before a group has told how long the cuts are
 _CUT_CAPACITY = 4096  # cut nodes a tile's row holds at first; longer cuts run again
-_CUT_ENTRIES = 1 << 22  # a group's rows of cut nodes hold at most this many (9 bytes each)
+# a group's rows of cut nodes hold at most this many (9 bytes each; the pruning's first pass
+# keeps their bounds as well, 25 bytes each, while the second pass fills its own rows)
+_CUT_ENTRIES = 1 << 22
 _MASK_ENTRIES = 1 << 20  # (texel, mixed node) pairs whose rays are cast at once
 
 
@@ -127,8 +129,8 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
     are scaled in place: a 4096² lightmap holds each per-texel array once. `into`, where given
     (TreeSums' arrays by name: gather.GatherSums), holds the sums of every texel already, and
     only the tiles' texels are written (a round of sparse receivers, receivers.py). prune:
-    visibility prunes blocked nodes from the cuts (where `prunes` allows it; a gather prunes
-    in every round or in none, gather.py)."""
+    visibility prunes blocked nodes from the cuts (`prunes` decides; gather._prunes says which
+    rounds do)."""
     tile_arrays, tree_arrays, params = _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset)
     order, tile_start, radius = tile_arrays.texel_order, tile_arrays.tile_start, tile_arrays.radius
     n = len(position)
@@ -152,7 +154,7 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
         error_terms = np.zeros((n, 5), dtype=np.float32)
         info["visibility"] = _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occluder,
                                                vpl_triangle, options, light, bound, unoccluded, error_terms, stats,
-                                               prune and prunes(options, method))
+                                               prune)
         light[rows] *= scale
         unoccluded[rows] *= scale
         terms = error_terms if into is None else error_terms[order]
@@ -256,17 +258,17 @@ def _probing(texels, tree, tile_arrays, occluder, vpl_triangle, lift=None) -> _P
 
 
 def _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats, coarse_tan=0.0, pruned=None,
-                   pruned_start=None, resume=None) -> CutRows:
+                   pruned_start=None, resume=None, keep_bounds=False) -> CutRows:
     """tree_cut's cuts of the tiles `group` (kernels.tree_gather.tree_cut: its first pass with
-    coarse_tan, its bounds kept; its second with `pruned`, going on from the first's cuts
-    `resume` where given), in rows as long as `capacity`, longer where one did not fit."""
+    coarse_tan, its second with `pruned`, going on from the first's cuts `resume` where given,
+    which kept their bounds), in rows as long as `capacity`, longer where one did not fit."""
     pruned = _NONE if pruned is None else pruned
     pruned_start = np.zeros(len(group) + 1, np.int64) if pruned_start is None else pruned_start
-    bounds = capacity if coarse_tan > 0 else 0
     before = stats[group].copy() if resume is not None else None  # a second pass adds to the first's
     while True:
         if before is not None:
             stats[group] = before
+        bounds = capacity if keep_bounds else 0
         cut = CutRows(nodes=np.empty((len(group), capacity), dtype=np.int32),
                       kind=np.empty((len(group), capacity), dtype=np.uint8),
                       lo=np.empty((len(group), bounds)), hi=np.empty((len(group), bounds)),
@@ -277,7 +279,6 @@ def _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats, coa
         if cut.count.max(initial=0) <= capacity:
             return cut
         capacity = int(cut.count.max())
-        bounds = capacity if coarse_tan > 0 else 0
 
 
 def prunes(options, method: str) -> bool:
@@ -295,18 +296,18 @@ def _visible_cuts(group, capacity, tile_arrays, tree_arrays, params, stats, opti
     blocked."""
     if not prune:
         return _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats), None
-    # (stats: the second pass adds to the first's)
-    coarse_cut = _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, stats,
-                                math.tan(options.visibility_angle))
+    # The tree's second pass goes on from the first's cut, whose bounds it keeps for that, and
+    # adds to its stats; the distance discard's starts again (what it discarded is not kept).
+    resumes = params.mode == MODE_TREE
+    first_stats = stats if resumes else np.zeros_like(stats)
+    coarse_cut = _recorded_cuts(tile_arrays, tree_arrays, params, group, capacity, first_stats,
+                                math.tan(options.visibility_angle), keep_bounds=resumes)
     known, pruned, pruned_start = _prune(group, coarse_cut, probing, n_nodes, counts)
-    # The tree's cut goes on from the first pass's (the distance discard's starts again: what it
-    # discarded is not kept).
-    resume = coarse_cut if params.mode == MODE_TREE else None
     return _recorded_cuts(tile_arrays, tree_arrays, params, group, max(capacity, coarse_cut.nodes.shape[1]), stats,
-                          0.0, pruned, pruned_start, resume), known
+                          0.0, pruned, pruned_start, coarse_cut if resumes else None), known
 
 
-def visible_cut(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle, group):
+def evaluated_cuts(texels, position, tree, tiles, options, method, occluder, vpl_triangle, group):
     """The cuts the visible gather evaluates for the tiles `group` (G,), as traverse finds them
     where it prunes (a tile's cut is its own alone): (G, C) nodes, (G, C) their CUT_* kinds,
     (G,) lengths."""
@@ -322,13 +323,12 @@ def visible_cut(texels, position, tree, tiles, frame, options, method, occluder,
 
 def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle, rows):
     """(n,) float64 the exact unoccluded sum (channels added, the bake's units) of texels
-    `rows` over every VPL but those of the nodes pruned from their tile's cut (visible_cut):
+    `rows` over every VPL but those of the nodes pruned from their tile's cut (evaluated_cuts):
     what the visible gather's unoccluded sum and bound are about."""
     tile_of = np.empty(texels.count, dtype=np.int64)
     tile_of[tiles.texel_order] = np.repeat(np.arange(len(tiles.radius)), np.diff(tiles.tile_start))
     group, row_tile = np.unique(tile_of[rows], return_inverse=True)
-    nodes, kind, count = visible_cut(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle,
-                                     group)
+    nodes, kind, count = evaluated_cuts(texels, position, tree, tiles, options, method, occluder, vpl_triangle, group)
     starts, stops = [], []
     for g in range(len(group)):
         pruned = nodes[g, :count[g]][kind[g, :count[g]] == CUT_PRUNED]
@@ -340,7 +340,7 @@ def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, 
     skip_first = np.r_[0, np.cumsum([len(r) for r in per_row])].astype(np.int64)
     taken = np.concatenate(per_row + [_NONE]).astype(np.int64)
     out = np.zeros(len(rows))
-    seed = float(options.exp) if options.falloff == "seed" else 0.0
+    seed = _kernel_inputs(texels, position, tree, tiles, options, method)[2].seed_exponent
     where, normal = tree.position, tree.normal
     vpls = TreeVpls(*(np.ascontiguousarray(c) for c in (*where.T, *normal.T, tree.weight.sum(axis=1), tree.disk)))
     exact_outside(np.asarray(rows, np.int64), position, texels.normal, vpls, seed,
@@ -360,14 +360,15 @@ def _traverse_visible(texels, tree, frame, tile_arrays, tree_arrays, params, occ
     texel_quantiles = tree.quantile_vpls(samples)
     median_vpls = tree.quantile_vpls(1)
     longest = int(np.diff(tile_start).max())
+    # (blocked and lighting_no_probe count the pruned nodes too: the cut's nodes, pruned or not)
     counts = {"cut_nodes": 0, "probed_coarse": 0, "probed_fine": 0, "blocked": 0, "lighting_no_probe": 0, "mixed": 0,
               "mixed_with_texel_rays": 0, "light_texel_pairs": 0, "light_texel_rays": 0,
-              "light_pairs_in_too_heavy_groups": 0, "unsampled_light_nodes": 0}
+              "light_pairs_in_too_heavy_groups": 0, "unsampled_light_nodes": 0, "pruned_blocked": 0,
+              "pruned_lighting_no_probe": 0}
     parent = tree.parent
     node_size = tree.vpl_stop - tree.vpl_start
     capacity = _CUT_CAPACITY
     calibration = _Calibration()
-    counts.update(pruned_blocked=0, pruned_lighting_no_probe=0)
 
     def resolve(group, cut_nodes, cut_kind, cut_count, tile_error, known):
         """Rays for these tiles' recorded cuts, then their evaluation with what the rays saw."""

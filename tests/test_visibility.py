@@ -296,17 +296,18 @@ def test_probes_a_node_does_not_light_have_no_say():
 
 def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     """Slow reference for the visibility estimate: a texel of each of `tiles` random texel
-    tiles, and for each its bake's own cut (the same nodes, exact or approximated) with every
-    VPL of every node traced by its own ray: an exact node adds what its VPLs that arrive give,
-    an approximated one its representative's light times the share of its light that arrives.
-    The bake's value differs from this by its visibility's error alone. Returns (texel rows,
-    that value, the unoccluded sum over every VPL), in the bake's units."""
+    tiles, and for each its bake's own cut (the same nodes, exact, approximated or pruned as
+    blocked) with every VPL of every node traced by its own ray: an exact node adds what its
+    VPLs that arrive give, an approximated or pruned one its representative's light times the
+    share of its light that arrives. The bake's value differs from this by its visibility's
+    error alone. Returns (texel rows, that value, the unoccluded sum over every VPL but those
+    of the nodes pruned from its tile's cut: what the bound is about), in the bake's units."""
     import math
 
     from baker.gather import plan_indirect
     from baker.geometry import build_soup
     from baker.kernels.tree_gather import CUT_EXACT, CUT_PRUNED
-    from baker.traversal import visible_cut
+    from baker.traversal import evaluated_cuts
     from baker.visibility import Occluder
 
     texels, scene = result.texels, result.scene
@@ -318,8 +319,8 @@ def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     # `tiles` tiles, drawn at random (with repeats where the lightmap has fewer, each draw a
     # texel of its own)
     group = np.sort(rng.choice(len(cells.radius), tiles, replace=len(cells.radius) < tiles)).astype(np.int64)
-    nodes, kind, count = visible_cut(texels, plan.texel_position, tree, cells, plan.frame, options, plan.method,
-                                     occluder, plan.vpl_triangle, group)
+    nodes, kind, count = evaluated_cuts(texels, plan.texel_position, tree, cells, options, plan.method, occluder,
+                                        plan.vpl_triangle, group)
     light = tree.weight.sum(1)
 
     def term(p, n, q, m, disk):  # the gather's G, tree units (0 where the two points coincide, as there)
@@ -369,7 +370,7 @@ def test_the_visibility_estimate_holds_against_one_ray_per_vpl(asset):
     # VPL: the estimate is at least the visibility's error at 90% of them and, on average, at
     # most 4x that error (or, where visibility errs by nothing, below 0.1% of the light).
     # Differences of 1e-5 of a texel are the float32 evaluation's rounding, in neither. The
-    # certified bound holds against the unoccluded sum over every VPL.
+    # certified bound holds against the unoccluded sum over every VPL the cut kept.
     options = dataclasses.replace(SMALL, gather="tree", indirect_visibility="embree")
     result = baker.bake(ASSETS / asset, options)
     rows, traced, unoccluded = _one_ray_per_vpl_of_the_cut(result, options, 300)
@@ -467,3 +468,47 @@ def test_the_agreed_calibration_draws_its_pairs_by_light():
     calibration.add_agreed(np.array([0]), row, column, node, visible, np.full(1, 0.01), order, tile_start,
                            np.zeros(5))
     assert len(calibration.node) == before  # no agreed light: nothing to weigh
+
+
+def test_nodes_all_probes_find_blocked_are_pruned_from_the_cut():
+    # Two rooms through a wall: a tile's probes find most of the other room's nodes blocked, and
+    # the tree is not refined under those. The lightmap stays what a cut refined everywhere
+    # gives, within the visibility estimate's reach, and the pruned light is in that estimate.
+    options = dataclasses.replace(SMALL, indirect_visibility="embree")
+    pruned = baker.bake(ASSETS / "two_rooms.glb", options)
+    refined = baker.bake(ASSETS / "two_rooms.glb", dataclasses.replace(options, prune_blocked=False))
+    on, off = (r.report["second_bounce"]["visibility"] for r in (pruned, refined))
+    assert on["pruned_blocked"] + on["pruned_lighting_no_probe"] > 0
+    assert off["pruned_blocked"] == off["pruned_lighting_no_probe"] == 0
+    assert on["cut_nodes"] < off["cut_nodes"]
+    value, reference = pruned.indirect.sum(axis=1), refined.indirect.sum(axis=1)
+    lit = reference > 1e-3 * reference.max()
+    assert np.sqrt(np.mean((value[lit] - reference[lit]) ** 2)) < 0.02 * reference[lit].mean()
+    assert np.all(np.isfinite(pruned.indirect)) and np.all(pruned.indirect >= 0)
+    measured = pruned.report["second_bounce"]["error"]["approximation_measured"]
+    assert "pruned" in measured["against"] and measured["rmse_relative"] < 0.01
+
+
+def test_the_exact_sum_outside_pruned_ranges_is_the_exact_sum_over_the_rest():
+    from baker.kernels.tree_gather import TreeVpls, exact_outside
+
+    rng = np.random.default_rng(3)
+    k = 5000  # more than one run of VPLs
+    position, normal = rng.normal(size=(k, 3)), rng.normal(size=(k, 3))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    light, disk = rng.random(k), 1e-3 * rng.random(k)
+    vpls = TreeVpls(*(np.ascontiguousarray(c) for c in (*position.T, *normal.T, light, disk)))
+    texel_position, texel_normal = rng.normal(size=(3, 3)), np.array([[0.0, 0.0, 1.0]] * 3)
+    starts, stops = np.array([0, 100, 2047, 4990, 10]), np.array([50, 2040, 2060, 5000, 4999])
+    first = np.array([0, 4, 4, 5])  # texel 0: four ranges, texel 1: none, texel 2: nearly all
+    out = np.zeros(3)
+    exact_outside(np.arange(3), texel_position, texel_normal, vpls, 0.0, starts, stops, first, out)
+    for i in range(3):
+        kept = np.ones(k, dtype=bool)
+        for s in range(first[i], first[i + 1]):
+            kept[starts[s]:stops[s]] = False
+        d = position - texel_position[i]
+        d2 = (d * d).sum(axis=1)
+        term = (np.clip(d @ texel_normal[i], 0, None) * np.clip(-(d * normal).sum(axis=1), 0, None)
+                / (np.sqrt(d2) * np.sqrt(d2) * np.pi * (d2 + disk)))
+        assert out[i] == pytest.approx((light * term)[kept].sum(), rel=1e-12)

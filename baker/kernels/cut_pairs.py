@@ -128,16 +128,22 @@ def visibility_ancestors(pair_tile, pair_node, tile_centre, tile_radius, parent,
     as Lightcuts' clusters), the cut's own nodes only where they disagree."""
     for i in prange(pair_node.shape[0]):
         t, m = pair_tile[i], pair_node[i]
-        while parent[m] >= 0:
-            p = parent[m]
-            dx = sphere_centre[p, 0] - tile_centre[t, 0]
-            dy = sphere_centre[p, 1] - tile_centre[t, 1]
-            dz = sphere_centre[p, 2] - tile_centre[t, 2]
-            gap = np.sqrt(dx * dx + dy * dy + dz * dz) - tile_radius[t] - sphere_radius[p]
-            if gap <= 0.0 or sphere_radius[p] > tan_angle * gap:
-                break
-            m = p
+        while parent[m] >= 0 and seen_within(parent[m], sphere_centre, sphere_radius, tile_centre[t], tile_radius[t],
+                                             tan_angle):
+            m = parent[m]
         out[i] = m
+
+
+@njit(cache=True, inline="always")
+def seen_within(m, sphere_centre, sphere_radius, centre, radius, tan_angle):
+    """Does a tile (bounding sphere centre, radius) see node m's sphere under an angular radius
+    of at most atan(tan_angle)? (The rule of visibility_ancestors, and of the first pass of
+    kernels.tree_gather.tree_cut, which must agree: a node pruned there is its own ancestor.)"""
+    dx = sphere_centre[m, 0] - centre[0]
+    dy = sphere_centre[m, 1] - centre[1]
+    dz = sphere_centre[m, 2] - centre[2]
+    gap = np.sqrt(dx * dx + dy * dy + dz * dz) - radius - sphere_radius[m]
+    return gap > 0.0 and sphere_radius[m] <= tan_angle * gap
 
 
 @njit(cache=True)

@@ -27,6 +27,11 @@ Modes:
   MODE_DISTANCE   the report's distance discard, certified: skip nodes whose upper bounds
                   sum to at most `tolerance` x the tile's lower bound, and the normal
                   discard; evaluate the rest exactly.
+With visibility (traversal.py) the cut is recorded (tree_cut) in two passes: the first stops at
+the nodes the tile sees under the visibility angle, the probes ask of those, and the second
+goes on from it without the ones they found blocked (CUT_PRUNED), whose light is then in
+neither the running estimate, the bound, nor the unoccluded sum: the tolerance is of the light
+of the nodes kept.
 Nodes are evaluated exactly at leaves, or when the heap is full. The cut (representatives of
 approximated nodes, VPLs of exact ones) is queued in batches that one branch-free loop adds
 to every texel of the tile, so the compiler vectorizes the evaluation; the traversal itself
@@ -39,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from .cut_pairs import NO_PROBE_LIT
+from .cut_pairs import NO_PROBE_LIT, seen_within
 from .gather import BLOCK, physical_term, seed_term
 
 MODE_TREE = 0
@@ -446,13 +451,13 @@ def tree_gather(tiles, tree, params, n_chunks, out, bound, stats):
         keys, items, lows, highs = _heap_scratch()
         batch = np.empty((10, BATCH), dtype=np.float32)
         acc = np.empty((max_count, 3))
-        cut, kind, none = np.empty(0, dtype=np.int32), np.empty(0, dtype=np.uint8), np.empty(0, dtype=np.int64)
+        cut, kind, no_pruned = np.empty(0, dtype=np.int32), np.empty(0, dtype=np.uint8), np.empty(0, dtype=np.int64)
         bounds = np.empty(0)
         for t in range(chunk * n_tiles // n_chunks, (chunk + 1) * n_tiles // n_chunks):
             count = tile_start[t + 1] - tile_start[t]
             acc[:count] = 0.0
             _, size, err, n_batch = _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs,
-                                                   cut, kind, bounds, bounds, False, batch, acc, 0.0, none, 0, 0,
+                                                   cut, kind, bounds, bounds, False, batch, acc, 0.0, no_pruned, 0, 0,
                                                    cut, kind, bounds, bounds, -1)
             # What is left in the heap is approximated by its representatives.
             for h in range(size):
@@ -468,7 +473,7 @@ class CutRows(NamedTuple):
     lo: np.ndarray  # (G, C) float64 each node's lower bound of G over the tile (or (G, 0): not kept)
     hi: np.ndarray  # (G, C) float64 its upper bound (alike)
     count: np.ndarray  # (G,) int64 cut length (more than C: the row was too short)
-    error: np.ndarray  # (G,) float64 the tile's certified bound
+    error: np.ndarray  # (G,) float64 the tile's certified bound (of a whole cut: not the first pass's)
 
 
 @njit(parallel=True, cache=True)
@@ -489,8 +494,6 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_kind, cut_lo, 
       blocked, are recorded CUT_PRUNED, and neither refined nor counted in the running
       estimate or the bound (the tolerance is of the light the tile sees)."""
     n = group.shape[0]
-    capacity = cut_nodes.shape[1]
-    keep_bounds = cut_lo.shape[1] > 0
     for chunk in prange(n_chunks):
         keys, items, lows, highs = _heap_scratch()
         batch = np.empty((10, 1), dtype=np.float32)
@@ -503,12 +506,8 @@ def tree_cut(tiles, tree, params, group, n_chunks, cut_nodes, cut_kind, cut_lo, 
                                                  resume.kind[g], resume.lo[g], resume.hi[g],
                                                  resume.count[g] if resuming else -1)
             for h in range(size):
-                if n_cut + h < capacity:
-                    row[n_cut + h] = items[h]
-                    kind[n_cut + h] = CUT_APPROXIMATED
-                    if keep_bounds:
-                        cut_lo[g, n_cut + h], cut_hi[g, n_cut + h] = lows[h], highs[h]
-            cut_count[g] = n_cut + size
+                n_cut = _record(items[h], CUT_APPROXIMATED, lows[h], highs[h], row, kind, cut_lo[g], cut_hi[g], n_cut)
+            cut_count[g] = n_cut
             tile_error[g] = err
 
 
@@ -816,15 +815,16 @@ def _record(m, what, lo, hi, cut, kind, cut_lo, cut_hi, n_cut):
     return n_cut + 1
 
 
+_FROM_ROOTS, _FROM_RESUMED, _NOTHING = -1, -3, -2  # _traverse_tile's `expand` that is not a node
+
+
 @njit(cache=True, inline="always")
-def _seen_coarse(m, tree, tc, ts, tan_angle):
-    """Does the tile (centre tc, radius ts) see node m's sphere under an angular radius of at
-    most atan(tan_angle)? (kernels.cut_pairs.visibility_ancestors' rule.)"""
-    dx = tree.sphere_centre[m, 0] - tc[0]
-    dy = tree.sphere_centre[m, 1] - tc[1]
-    dz = tree.sphere_centre[m, 2] - tc[2]
-    gap = math.sqrt(dx * dx + dy * dy + dz * dz) - ts - tree.sphere_radius[m]
-    return gap > 0.0 and tree.sphere_radius[m] <= tan_angle * gap
+def _representative_term(m, tree, tc, ta, seed_exponent):
+    """G from a tile's centre tc, facing its axis ta, to node m's representative: the running
+    estimate's part of the node."""
+    return _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], tree.rep_position[m, 0], tree.rep_position[m, 1],
+                 tree.rep_position[m, 2], tree.cone_axis[m, 0], tree.cone_axis[m, 1], tree.cone_axis[m, 2],
+                 tree.rep_disk[m], seed_exponent)
 
 
 @njit(cache=True, inline="always")
@@ -866,32 +866,28 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
     n_exact = 0
     tc, ts, ta, tangle, tthick = tiles.centre[t], tiles.radius[t], tiles.axis[t], tiles.angle[t], tiles.thickness[t]
     tile_cos, tile_sin = math.cos(tangle), math.sin(tangle)
-    # -1: the roots; -3: the cut resumed; m >= 0: node m's children; -2: nothing
-    expand = -1 if resume_count < 0 else -3
+    # What the next round of the loop pushes: node m >= 0's children, or one of these.
+    expand = _FROM_ROOTS if resume_count < 0 else _FROM_RESUMED
     while True:
-        if expand == -1:
+        if expand == _FROM_ROOTS:
             c0, c1 = 0, roots.shape[0]
-        elif expand == -3:
+        elif expand == _FROM_RESUMED:
             c0, c1 = 0, resume_count
         elif expand >= 0:
             c0, c1 = child_start[expand], child_start[expand] + child_count[expand]
         else:
             c0, c1 = 0, 0
         for ci in range(c0, c1):
-            m = roots[ci] if expand == -1 else resume_nodes[ci] if expand == -3 else ci
+            m = roots[ci] if expand == _FROM_ROOTS else resume_nodes[ci] if expand == _FROM_RESUMED else ci
             w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
             lo, hi = 0.0, 0.0
-            if expand == -3:  # its bounds known, it is taken as the first pass left it
+            if expand == _FROM_RESUMED:  # its bounds known, it is taken as the first pass left it (MODE_TREE)
                 lo, hi = resume_lo[ci], resume_hi[ci]
-                pruned_now = _is_pruned(m, pruned, pruned_first, pruned_last)
-                if not pruned_now:
-                    total_lo += w * lo
-                    total_est += w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
-                                           rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
-                                           cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
-                if pruned_now:
+                if _is_pruned(m, pruned, pruned_first, pruned_last):
                     n_cut = _record(m, CUT_PRUNED, lo, hi, cut, kind, cut_lo, cut_hi, n_cut)
                     continue
+                total_lo += w * lo
+                total_est += w * _representative_term(m, tree, tc, ta, seed_exponent)
                 if resume_kind[ci] == CUT_EXACT:  # a leaf (or a full heap's), its lower bound in total_lo
                     n_exact += vpl_stop[m] - vpl_start[m]
                     n_cut = _record(m, CUT_EXACT, lo, hi, cut, kind, cut_lo, cut_hi, n_cut)
@@ -918,10 +914,8 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                 key = w * (hi - lo)
                 total_lo += w * lo
                 if mode == MODE_TREE:
-                    total_est += w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
-                                           rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
-                                           cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
-                if coarse_tan > 0.0 and _seen_coarse(m, tree, tc, ts, coarse_tan):
+                    total_est += w * _representative_term(m, tree, tc, ta, seed_exponent)
+                if coarse_tan > 0.0 and seen_within(m, tree.sphere_centre, tree.sphere_radius, tc, ts, coarse_tan):
                     n_cut = _record(m, CUT_COARSE, lo, hi, cut, kind, cut_lo, cut_hi, n_cut)
                     continue
             if size < HEAP_CAPACITY:
@@ -941,13 +935,11 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
             n_exact += vpl_stop[m] - vpl_start[m]
             n_cut, n_batch = _exactly(m, lo, hi, defer, cut, kind, cut_lo, cut_hi, n_cut, tiles, tree, params, t,
                                       batch, n_batch, acc)
-            expand = -2  # its lower bound stays in total_lo: the exact sum is above it
+            expand = _NOTHING  # its lower bound stays in total_lo: the exact sum is above it
         else:
             total_lo -= w * lo  # its children's lower bounds replace it
             if mode == MODE_TREE:
-                total_est -= w * _term(tc[0], tc[1], tc[2], ta[0], ta[1], ta[2], rep_position[m, 0],
-                                       rep_position[m, 1], rep_position[m, 2], cone_axis[m, 0],
-                                       cone_axis[m, 1], cone_axis[m, 2], rep_disk[m], seed_exponent)
+                total_est -= w * _representative_term(m, tree, tc, ta, seed_exponent)
             expand = m
     # The heap's nodes are approximated by their representatives: W G(texel, representative)
     # lies in [W lo, W hi], so each adds at most W (hi - lo) to the error of every texel.
