@@ -311,14 +311,21 @@ def evaluated_cuts(texels, position, tree, tiles, options, method, occluder, vpl
     """The cuts the visible gather evaluates for the tiles `group` (G,), as traverse finds them
     where it prunes (a tile's cut is its own alone): (G, C) nodes, (G, C) their CUT_* kinds,
     (G,) lengths."""
+    inputs = _kernel_inputs(texels, position, tree, tiles, options, method)
+    cut = _cuts_of(inputs, texels, tree, tiles, options, method, occluder, vpl_triangle, group)
+    return cut.nodes, cut.kind, cut.count
+
+
+def _cuts_of(inputs, texels, tree, tiles, options, method, occluder, vpl_triangle, group) -> CutRows:
+    """evaluated_cuts' CutRows, from _kernel_inputs' (TileArrays, TreeArrays, TraversalParams)."""
     group = np.asarray(group, np.int64)
-    tile_arrays, tree_arrays, params = _kernel_inputs(texels, position, tree, tiles, options, method)
+    tile_arrays, tree_arrays, params = inputs
     probing = _probing(texels, tree, tile_arrays, occluder, vpl_triangle, tiles.texels_of(np.unique(group)))
     counts = {"probed_coarse": 0, "pruned_blocked": 0, "pruned_lighting_no_probe": 0}
     stats = np.zeros((len(tiles.radius), 5), dtype=np.int64)
     cut, _ = _visible_cuts(group, _CUT_CAPACITY, tile_arrays, tree_arrays, params, stats, options, probing,
                            len(tree.parent), counts, prunes(options, method))
-    return cut.nodes, cut.kind, cut.count
+    return cut
 
 
 def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle, rows):
@@ -328,10 +335,11 @@ def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, 
     tile_of = np.empty(texels.count, dtype=np.int64)
     tile_of[tiles.texel_order] = np.repeat(np.arange(len(tiles.radius)), np.diff(tiles.tile_start))
     group, row_tile = np.unique(tile_of[rows], return_inverse=True)
-    nodes, kind, count = evaluated_cuts(texels, position, tree, tiles, options, method, occluder, vpl_triangle, group)
+    inputs = _kernel_inputs(texels, position, tree, tiles, options, method)
+    cut = _cuts_of(inputs, texels, tree, tiles, options, method, occluder, vpl_triangle, group)
     starts, stops = [], []
     for g in range(len(group)):
-        pruned = nodes[g, :count[g]][kind[g, :count[g]] == CUT_PRUNED]
+        pruned = cut.nodes[g, :cut.count[g]][cut.kind[g, :cut.count[g]] == CUT_PRUNED]
         starts.append(np.sort(tree.vpl_start[pruned]))
         stops.append(np.sort(tree.vpl_stop[pruned]))
     first = np.r_[0, np.cumsum([len(a) for a in starts])].astype(np.int64)
@@ -340,10 +348,10 @@ def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, 
     skip_first = np.r_[0, np.cumsum([len(r) for r in per_row])].astype(np.int64)
     taken = np.concatenate(per_row + [_NONE]).astype(np.int64)
     out = np.zeros(len(rows))
-    seed = _kernel_inputs(texels, position, tree, tiles, options, method)[2].seed_exponent
+    _, _, params = inputs
     where, normal = tree.position, tree.normal
     vpls = TreeVpls(*(np.ascontiguousarray(c) for c in (*where.T, *normal.T, tree.weight.sum(axis=1), tree.disk)))
-    exact_outside(np.asarray(rows, np.int64), position, texels.normal, vpls, seed,
+    exact_outside(np.asarray(rows, np.int64), position, texels.normal, vpls, params.seed_exponent,
                   skip_start[taken].astype(np.int64), skip_stop[taken].astype(np.int64), skip_first, out)
     return out / frame.size**2
 

@@ -904,7 +904,9 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                 if hi <= 0.0:  # faces away, or out of reach: contributes exactly nothing
                     n_discarded += 1
                     continue
-                if _is_pruned(m, pruned, pruned_first, pruned_last):
+                # (a pass resumed met every node it may prune in the cut it resumed: what it refines
+                # lies under the others)
+                if resume_count < 0 and _is_pruned(m, pruned, pruned_first, pruned_last):
                     n_cut = _record(m, CUT_PRUNED, lo, hi, cut, kind, cut_lo, cut_hi, n_cut)
                     continue
                 if mode == MODE_DISTANCE and discarded_hi + w * hi <= tolerance * total_lo:
