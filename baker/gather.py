@@ -34,8 +34,8 @@ from .kernels.tree_build import VplArrays
 from .light_gbuffer import LightGBuffers
 from .light_tree import LEAF_PIXELS, TILE_TEXELS, TexelTiles, build_light_tree, build_texel_tiles
 from .options import BakeOptions
-from .receivers import (MOST_GATHERED, checked_texels, grid_steps, interpolate, interpolation_allowed,
-                        interpolation_error, receiver_level, texel_grids)
+from .receivers import (MOST_GATHERED, checked_texels, chosen_sparse_levels, gather_rounds, grid_steps, interpolate,
+                        interpolation_allowed, interpolation_error, receiver_level, texel_grids)
 from .sky_vpls import CELL_PIXELS, merge_sky_vpls, sky_vpl_mask
 from .traversal import TreeSums, choose_method, exact_kept, prunes, traverse
 from .visibility import decide_indirect_visibility
@@ -79,7 +79,7 @@ def gather_light(texels: TexelGBuffer, vpls: "VplSet", options: BakeOptions, bou
 def evaluated(plan: "IndirectPlan", occluder=None, progress=None) -> SecondBounce:
     """A plan evaluated here, round by round (one part each), with its approximation measured."""
     sums = gather_sums(plan) if plan.levels else None
-    for number in range(gather_rounds(plan.options) if plan.levels else 1):
+    for number in range(gather_rounds(plan.levels)):
         if number:
             plan = next_round(plan, sums, parts)
         parts = [evaluate_indirect(plan, occluder=occluder, progress=progress, into=sums)]
@@ -120,14 +120,6 @@ class GatherSums(NamedTuple):
     unoccluded: np.ndarray  # (N,) float64
     visibility_error: np.ndarray  # (N,) float64
     interpolated: np.ndarray  # (N,) bool
-
-
-def gather_rounds(options: BakeOptions) -> int:
-    """How many rounds a gather's evaluation takes: every texel at once, or with
-    --sparse-levels L the base and L grids, the check of the interpolated texels, and every
-    texel gathered again where the check measured more than --tolerance (a plan that gathers
-    every texel all the same, the exact sum, has nothing to do after its first)."""
-    return options.sparse_levels + 3 if options.sparse_levels else 1
 
 
 def gather_sums(plan: "IndirectPlan") -> GatherSums:
@@ -262,7 +254,7 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
     if use_rays and method == "auto":
         method = "tree"
         info["auto"] = {"chosen": "tree", "why": "visibility casts its rays along the tree's cut"}
-    tree = tiles = texel_position = receivers = None
+    tree = tiles = texel_position = receivers = sparse_why = None
     levels = ()
     if method in ("intensity", "distance", "tree", "auto"):
         texel_position = frame.to_local(texels.position)
@@ -270,7 +262,9 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
         tree = build_light_tree(position, normal, weight, vpls.area, vpls.view, vpls.pixel, frame, leaf_pixels,
                                 ray_targets=use_rays)
         # Sparse receivers approximate, as the tree does: the lossless methods gather every texel.
-        levels = grid_steps(options.sparse_levels) if method in ("tree", "auto") else ()
+        if method in ("tree", "auto"):
+            sparse, sparse_why = chosen_sparse_levels(texels, options.sparse_levels, use_rays)
+            levels = grid_steps(sparse)
         receivers = receiver_level(texels, levels[0], levels[0]).texel if levels else None
         tiles = _tiles(texels, texel_position, receivers, options)
         info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1, "leaf_pixels": leaf_pixels,
@@ -281,12 +275,16 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
     if method != "tree":  # auto chose the exact sum, which reads no tiles
         levels, receivers = (), None
     if levels:
-        info["receivers"] = {"sparse_levels": options.sparse_levels, "base_step": levels[0],
+        info["receivers"] = {"sparse_levels": len(levels) - 1, "base_step": levels[0],
                              "interpolation_threshold": options.interpolation_threshold, "gathered": len(receivers),
                              "interpolated": 0, "per_grid": [{"step": levels[0], "texels": len(receivers),
                                                              "gathered": len(receivers)}]}
+    elif sparse_why is not None and method == "tree":
+        info["receivers"] = {"sparse_levels": 0, "why": sparse_why}
     elif options.sparse_levels:
         info["receivers"] = {"sparse_levels": 0, "why": f"{method} gathers every texel"}
+    if levels and sparse_why is not None:
+        info["receivers"]["why"] = sparse_why
     if use_rays:  # the rays that decided; evaluation adds its own
         info["visibility"]["rays"] = occluder.rays - rays_before
         info["visibility"]["ray_seconds"] = round(occluder.seconds - seconds_before, 4)

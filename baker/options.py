@@ -116,12 +116,14 @@ class BakeOptions:
         metadata={"help": "intensity / distance / tree: texels per tile, the receivers that share one "
                   "traversal of the light trees (and, with embree, one set of probe rays); 0 picks 128"},
     )
-    sparse_levels: int = field(
-        default=0,
+    sparse_levels: int | str = field(
+        default="auto",
         metadata={"help": "tree: gather the second bounce (and later ones) at every "
                   "2^N-th texel of each row and column first, then grid by grid in between only where "
                   "neighbouring texels' light differs by more than --interpolation-threshold or the surface "
-                  "bends or ends; the others are interpolated (receivers.py); 0 gathers every texel"},
+                  "bends or ends; the others are interpolated (receivers.py); 0 gathers every texel; auto: "
+                  "2 where visibility rays make the gather costly and the charts are wide enough to "
+                  "interpolate across, else 0 (the report's second_bounce.receivers says why)"},
     )
     interpolation_threshold: float = field(
         default=0.05,
@@ -324,8 +326,9 @@ class BakeOptions:
                  f"--leaf-pixels must be an integer from 0 (automatic) to 1024, got {self.leaf_pixels!r}")
         _require(isinstance(self.tile_texels, int) and 0 <= self.tile_texels <= 65536,
                  f"--tile-texels must be an integer from 0 (automatic) to 65536, got {self.tile_texels!r}")
-        _require(isinstance(self.sparse_levels, int) and 0 <= self.sparse_levels <= 6,
-                 f"--sparse-levels must be an integer from 0 to 6, got {self.sparse_levels!r}")
+        _require(self.sparse_levels == "auto" or (isinstance(self.sparse_levels, int) and not isinstance(
+                 self.sparse_levels, bool) and 0 <= self.sparse_levels <= 6),
+                 f"--sparse-levels must be an integer from 0 to 6 or auto, got {self.sparse_levels!r}")
         _require(0 <= self.interpolation_threshold <= 1,
                  f"--interpolation-threshold must be 0 to 1, got {self.interpolation_threshold}")
         _require(0 <= self.visibility_angle < 1.5, f"--visibility-angle must be 0 to 1.5 radians, got {self.visibility_angle}")

@@ -38,6 +38,16 @@ MOST_GATHERED = 0.5
 # through probes far apart, an error of their own).
 CHECKED_BLOCKS = 16
 CHECKED_BLOCK = 15
+# --sparse-levels auto: these levels, where visibility rays make each gathered texel costly and
+# at least AUTO_INTERPOLABLE of the texels of grid 2 (below a base grid of 4) lie on one smooth
+# surface with a neighbour on the base grid: wide charts, a level's floors and walls, not a
+# prop's many small parts (their texels lie on chart borders; interpolated, they mostly fail
+# the check and are gathered twice). The share grows with the lightmap's size (the Godot room:
+# 91.1% at 512², 95.3% at 1024², 97.4% at 2048²). 0.96 was chosen on the shared real assets
+# baked at 1024² with --sparse-levels 2 against 0 (README, "sparse receivers"); it is a
+# predictor of the interpolation's worth, not a measure of it: the check stays.
+AUTO_LEVELS = 2
+AUTO_INTERPOLABLE = 0.96
 
 
 class ReceiverLevel(NamedTuple):
@@ -52,6 +62,36 @@ def grid_steps(levels: int) -> tuple[int, ...]:
     """The grids of --sparse-levels `levels`, base first: (2^levels, ..., 2, 1); () for 0 (every
     texel gathered in one round)."""
     return tuple(1 << level for level in range(levels, -1, -1)) if levels > 0 else ()
+
+
+def chosen_sparse_levels(texels: TexelGBuffer, asked: int | str, rays: bool) -> tuple[int, str | None]:
+    """The levels a tree gather with --sparse-levels `asked` runs (rays: whether it casts
+    visibility rays), and for auto why."""
+    if asked != "auto":
+        return asked, None
+    if not rays:
+        return 0, "auto: the gather casts no visibility rays, so every texel gathered costs less than interpolating"
+    base = 1 << AUTO_LEVELS
+    level = receiver_level(texels, base, base // 2)
+    share = float((level.parent[:, 0] >= 0).mean()) if len(level.texel) else 0.0
+    verdict = (f"auto: {share:.1%} of grid {base // 2}'s texels lie on one smooth surface with a neighbour on grid "
+               f"{base} (AUTO_INTERPOLABLE {AUTO_INTERPOLABLE:.0%})")
+    if share < AUTO_INTERPOLABLE:
+        return 0, f"{verdict}: the charts are too small to interpolate across, every texel gathered"
+    return AUTO_LEVELS, verdict
+
+
+def gather_rounds(levels: tuple[int, ...]) -> int:
+    """How many rounds a gather over the grids `levels` (grid_steps) takes: every texel at once
+    (no grids), or the base and each finer grid, the check of the interpolated texels, and
+    every texel gathered again where the check measured more than --tolerance."""
+    return len(levels) + 2 if levels else 1
+
+
+def most_gather_rounds(asked: int | str) -> int:
+    """The most rounds a gather with --sparse-levels `asked` may take (a cluster lays out
+    every round's tasks before the gather's plan says how many it takes)."""
+    return gather_rounds(grid_steps(AUTO_LEVELS if asked == "auto" else asked))
 
 
 def texel_grids(texels: TexelGBuffer, base_step: int) -> np.ndarray:

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
-from conftest import ASSETS
+from conftest import ASSETS, real_asset
 
 import baker
 from baker.gbuffer import build_texel_gbuffer
-from baker.receivers import grid_steps, interpolate, receiver_level
+from baker.receivers import AUTO_LEVELS, chosen_sparse_levels, grid_steps, interpolate, receiver_level
 from baker.scene import load_scene
 from baker.geometry import build_soup
 from baker.unwrap import unwrap
@@ -129,3 +129,34 @@ def test_sparse_levels_and_threshold_are_checked():
                 dict(interpolation_threshold=-0.1), dict(interpolation_threshold=2.0)):
         with pytest.raises(baker.OptionsError):
             baker.BakeOptions(**bad).validated()
+
+
+def _texels(path, resolution=1024):
+    options = baker.BakeOptions(resolution=resolution).validated()
+    scene = load_scene(path)
+    atlas = unwrap(scene, options)
+    return build_texel_gbuffer(build_soup(scene, atlas), atlas.width, atlas.height)
+
+
+def test_auto_interpolates_wide_charts_where_rays_make_texels_costly():
+    # At 1024², the Cornell box's walls are wide charts: with rays, auto gathers on grids;
+    # without, every texel (the gather is cheap). A floor tile's many small parts lie mostly on
+    # chart borders, where interpolation fails its check and every texel is gathered twice
+    # (measured: 29.0 s against 8.4 s): auto gathers every texel.
+    wide = _texels(ASSETS / "cornell_box.glb")
+    levels, why = chosen_sparse_levels(wide, "auto", rays=True)
+    assert levels == AUTO_LEVELS and "smooth surface" in why, why
+    levels, why = chosen_sparse_levels(wide, "auto", rays=False)
+    assert levels == 0 and "no visibility rays" in why
+    assert chosen_sparse_levels(wide, 1, rays=True) == (1, None)  # asked: as asked
+    levels, why = chosen_sparse_levels(_texels(real_asset("quaternius_modular_scifi/FloorTile_Basic.glb")), "auto", rays=True)
+    assert levels == 0 and "too small" in why, why
+
+
+def test_a_bake_says_what_auto_chose_for_its_receivers():
+    # At 96² the Cornell box's charts are a few texels wide: most texels lie on their borders.
+    report = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(resolution=96, light_resolution=96)).report
+    receivers = report["second_bounce"]["receivers"]
+    assert report["second_bounce"]["visibility"]["mode"] == "embree"
+    assert receivers["sparse_levels"] == 0 and receivers["why"].startswith("auto:"), receivers
+    assert "too small" in receivers["why"]

@@ -26,13 +26,14 @@ import threading
 import time
 import uuid
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
 from ..errors import BakeWarning, ClusterError
-from ..gather import GatherSums, IndirectPart, evaluate_indirect, gather_rounds, gather_sums, indirect_parts, next_round
+from ..gather import GatherSums, IndirectPart, evaluate_indirect, gather_sums, indirect_parts, next_round
 from ..pipeline import PreparedBake, finish_bake, prepare_bake
+from ..receivers import gather_rounds, most_gather_rounds
 from .task import asset_summary, bake_job, failed_summary, write_job
 
 _INSTALL_HINT = "pip install 'baker[cluster]'"
@@ -103,7 +104,8 @@ def _submit_split(client, job, record, tag: str):
     summary."""
     prepared = client.submit(_prepare_on_worker, job, key=f"prepare-{tag}", pure=False)
     state = client.submit(_first_round, prepared, key=f"plan-{tag}", pure=False)
-    for number in range(gather_rounds(job.options)):
+    # as many rounds as the gather may take: those after its last carry its parts to `finish`
+    for number in range(most_gather_rounds(job.options.sparse_levels)):
         if number:
             state = client.submit(_next_round_on_worker, state, *parts, key=f"round-{tag}-{number}", pure=False)
         parts = [client.submit(_part_on_worker, state, job.split_texels, share, key=f"part-{tag}-{number}-{share}",
@@ -155,11 +157,16 @@ class _Round:
     sums: GatherSums | None
     error: Exception | None = None
     most_parts: int = 0  # the most parts a round before it was evaluated in
+    carried: tuple = ()  # after the gather's last round (its plan took fewer than were laid out): that round's parts
+
+    def over(self) -> bool:
+        """Was the plan's round the gather's last?"""
+        return self.plan is not None and self.plan.round + 1 >= gather_rounds(self.plan.levels)
 
 
 def _first_round(prepared: _Prepared) -> _Round:
     plan = prepared.bake.plan if prepared.bake is not None else None
-    rounds = plan is not None and gather_rounds(plan.options) > 1
+    rounds = plan is not None and gather_rounds(plan.levels) > 1
     return _Round(plan, gather_sums(plan) if rounds else None)
 
 
@@ -167,6 +174,8 @@ def _next_round_on_worker(state: _Round, *parts: _Part) -> _Round:
     error = state.error or next((part.error for part in parts if part.error is not None), None)
     if state.plan is None or error is not None:
         return _Round(None, None, error)
+    if state.over():
+        return replace(state, carried=state.carried or parts)
     done = [part.part for part in parts if part.part is not None]
     try:
         plan = next_round(state.plan, state.sums, done)
@@ -179,7 +188,7 @@ def _part_on_worker(state: _Round, count: int, number: int) -> _Part:
     started = time.perf_counter()
     part, error = None, None
     plan = state.plan
-    if plan is not None:
+    if plan is not None and not state.carried:
         shares = indirect_parts(plan, count)
         if number < len(shares):
             with _ONE_BAKE:
@@ -192,6 +201,7 @@ def _part_on_worker(state: _Round, count: int, number: int) -> _Part:
 
 def _finish_on_worker(job, record, prepared: _Prepared, state: _Round, *parts: _Part) -> dict:
     started = time.perf_counter()
+    parts = state.carried or parts
     evaluated = sum(part.seconds for part in parts)
     error = prepared.error or state.error or next((part.error for part in parts if part.error is not None), None)
     if error is None:
