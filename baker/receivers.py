@@ -16,6 +16,8 @@ The interpolation's error is measured, not assumed: blocks of texels around rand
 interpolated ones are gathered too, and the report gives the relative error between the
 interpolated texels' light and the same texels gathered (`interpolation_measured`); where that
 exceeds what interpolation_allowed lets stand, gather.next_round gathers every texel again.
+--sparse-levels auto (chosen_sparse_levels) takes AUTO_LEVELS where the gather casts rays and
+the charts are wide, else 0.
 """
 
 from __future__ import annotations
@@ -75,7 +77,7 @@ def chosen_sparse_levels(texels: TexelGBuffer, asked: int | str, rays: bool) -> 
     level = receiver_level(texels, base, base // 2)
     share = float((level.parent[:, 0] >= 0).mean()) if len(level.texel) else 0.0
     verdict = (f"auto: {share:.1%} of grid {base // 2}'s texels lie on one smooth surface with a neighbour on grid "
-               f"{base} (AUTO_INTERPOLABLE {AUTO_INTERPOLABLE:.0%})")
+               f"{base} (auto interpolates from {AUTO_INTERPOLABLE:.0%} on)")
     if share < AUTO_INTERPOLABLE:
         return 0, f"{verdict}: the charts are too small to interpolate across, every texel gathered"
     return AUTO_LEVELS, verdict
