@@ -279,12 +279,12 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
                              "interpolation_threshold": options.interpolation_threshold, "gathered": len(receivers),
                              "interpolated": 0, "per_grid": [{"step": levels[0], "texels": len(receivers),
                                                              "gathered": len(receivers)}]}
+        if sparse_why is not None:
+            info["receivers"]["why"] = sparse_why
     elif sparse_why is not None and method == "tree":
         info["receivers"] = {"sparse_levels": 0, "why": sparse_why}
     elif options.sparse_levels:
         info["receivers"] = {"sparse_levels": 0, "why": f"{method} gathers every texel"}
-    if levels and sparse_why is not None:
-        info["receivers"]["why"] = sparse_why
     if use_rays:  # the rays that decided; evaluation adds its own
         info["visibility"]["rays"] = occluder.rays - rays_before
         info["visibility"]["ray_seconds"] = round(occluder.seconds - seconds_before, 4)

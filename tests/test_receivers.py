@@ -12,12 +12,17 @@ from baker.geometry import build_soup
 from baker.unwrap import unwrap
 
 
-@pytest.fixture(scope="module")
-def cornell_texels():
-    options = baker.BakeOptions(resolution=96).validated()
-    scene = load_scene(ASSETS / "cornell_box.glb")
+def _texels(path, resolution):
+    """The texel G-buffer of the asset at `path` unwrapped at `resolution`."""
+    options = baker.BakeOptions(resolution=resolution).validated()
+    scene = load_scene(path)
     atlas = unwrap(scene, options)
     return build_texel_gbuffer(build_soup(scene, atlas), atlas.width, atlas.height)
+
+
+@pytest.fixture(scope="module")
+def cornell_texels():
+    return _texels(ASSETS / "cornell_box.glb", 96)
 
 
 def _slow_parents(texels, step, row, column):
@@ -131,25 +136,19 @@ def test_sparse_levels_and_threshold_are_checked():
             baker.BakeOptions(**bad).validated()
 
 
-def _texels(path, resolution=1024):
-    options = baker.BakeOptions(resolution=resolution).validated()
-    scene = load_scene(path)
-    atlas = unwrap(scene, options)
-    return build_texel_gbuffer(build_soup(scene, atlas), atlas.width, atlas.height)
-
-
 def test_auto_interpolates_wide_charts_where_rays_make_texels_costly():
     # At 1024², the Cornell box's walls are wide charts: with rays, auto gathers on grids;
     # without, every texel (the gather is cheap). A floor tile's many small parts lie mostly on
     # chart borders, where interpolation fails its check and every texel is gathered twice
     # (measured: 29.0 s against 8.4 s): auto gathers every texel.
-    wide = _texels(ASSETS / "cornell_box.glb")
+    wide = _texels(ASSETS / "cornell_box.glb", 1024)
     levels, why = chosen_sparse_levels(wide, "auto", rays=True)
     assert levels == AUTO_LEVELS and "smooth surface" in why, why
     levels, why = chosen_sparse_levels(wide, "auto", rays=False)
     assert levels == 0 and "no visibility rays" in why
     assert chosen_sparse_levels(wide, 1, rays=True) == (1, None)  # asked: as asked
-    levels, why = chosen_sparse_levels(_texels(real_asset("quaternius_modular_scifi/FloorTile_Basic.glb")), "auto", rays=True)
+    small = _texels(real_asset("quaternius_modular_scifi/FloorTile_Basic.glb"), 1024)
+    levels, why = chosen_sparse_levels(small, "auto", rays=True)
     assert levels == 0 and "too small" in why, why
 
 
