@@ -34,8 +34,9 @@ from .kernels.tree_build import VplArrays
 from .light_gbuffer import LightGBuffers
 from .light_tree import LEAF_PIXELS, TILE_TEXELS, TexelTiles, build_light_tree, build_texel_tiles
 from .options import BakeOptions
-from .receivers import (MOST_GATHERED, checked_texels, chosen_sparse_levels, gather_rounds, grid_steps, interpolate,
-                        interpolation_allowed, interpolation_error, receiver_level, texel_grids)
+from .receivers import (MOST_GATHERED, checked_texels, chosen_sparse_levels, combined_measurements, gather_rounds,
+                        grid_steps, interpolate, interpolation_allowed, interpolation_error, receiver_level,
+                        texel_grids)
 from .sky_vpls import CELL_PIXELS, merge_sky_vpls, sky_vpl_mask
 from .traversal import TreeSums, choose_method, exact_kept, prunes, traverse
 from .visibility import decide_indirect_visibility
@@ -79,9 +80,9 @@ def gather_light(texels: TexelGBuffer, vpls: "VplSet", options: BakeOptions, bou
 def evaluated(plan: "IndirectPlan", occluder=None, progress=None) -> SecondBounce:
     """A plan evaluated here, round by round (one part each), with its approximation measured."""
     sums = gather_sums(plan) if plan.levels else None
-    for number in range(gather_rounds(plan.levels)):
-        if number:
-            plan = next_round(plan, sums, parts)
+    parts = [evaluate_indirect(plan, occluder=occluder, progress=progress, into=sums)]
+    while not plan.last_round():
+        plan = next_round(plan, sums, parts)
         parts = [evaluate_indirect(plan, occluder=occluder, progress=progress, into=sums)]
     return with_measured_approximation(plan, assemble_indirect(plan, parts, sums))
 
@@ -107,8 +108,16 @@ class IndirectPlan:
     vpl_triangle: np.ndarray | None = None  # triangle of every tree VPL, in tree order
     naive: tuple = ()  # naive: (light G-buffers, every VPL's weight)
     levels: tuple[int, ...] = ()  # sparse receivers' grid steps, base first (receivers.py); (): every texel at once
-    round: int = 0  # the round whose texels `tiles` hold: a grid's, then the check of the interpolated texels
+    round: int = 0  # the round whose texels `tiles` hold: the base grid's, then a check and a grid's for each finer grid
     receivers: np.ndarray | None = None  # (n,) int64 rows the round gathers (None: every texel)
+    checking: bool = False  # the round gathers texels apart to check a grid's interpolation (next_round)
+
+    def last_round(self) -> bool:
+        """Is the plan's round its gather's last? Its grids' rounds are over (gather_rounds), or
+        it gathers every texel left (the interpolation stopped, or its check failed)."""
+        receivers = self.info.get("receivers", {})
+        return (self.round + 1 >= gather_rounds(self.levels) or "stopped" in receivers
+                or "fallback" in receivers)
 
 
 class GatherSums(NamedTuple):
@@ -313,62 +322,91 @@ def _tiles(texels: TexelGBuffer, texel_position: np.ndarray, rows: np.ndarray | 
 
 
 def next_round(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"]) -> IndirectPlan:
-    """The plan of the round after `plan`'s, whose `parts` are put into `sums` (in place): the
-    next grid's texels interpolated where they can be, the rest to gather; after the last
-    grid, blocks of texels around interpolated ones to gather again (receivers.checked_texels);
-    then, from what those measured, every texel again where the interpolation erred by more
-    than --tolerance (relative RMSE), else nothing; after that (or for a plan that gathered
-    every texel in its first round), nothing."""
+    """The plan of the round after `plan`'s, whose `parts` are put into `sums` (in place).
+    Sparse receivers (receivers.py) take two rounds for every grid after the base: the check of
+    the grid's interpolation first (blocks of texels around its interpolated ones, gathered
+    apart: receivers.checked_texels), and then, where that measured no more than
+    interpolation_allowed lets stand, the grid's texels that could not be interpolated; where
+    it measured more, every texel again (the fallback), before the finer grids cost anything.
+    A grid whose texels mostly differ from their neighbours stops the interpolation: it and
+    every finer grid are gathered in one round. After the last grid (or a gather of every
+    texel), nothing."""
     info = _merged_info(plan, parts)
     number = plan.round + 1
     rows = np.zeros(0, dtype=np.int64)
-    if plan.levels and number == len(plan.levels) + 1:  # parts: the check's, gathered apart
-        measured = _interpolation_measured(sums, parts, info.get("tolerance_floor_irradiance", 0.0))
-        receivers = dict(info["receivers"], interpolation_measured=measured)
-        if not interpolation_allowed(measured, plan.options.tolerance):
-            rows = np.arange(plan.texels.count, dtype=np.int64)
-            sums.interpolated[:] = False
-            receivers.update(gathered=plan.texels.count, interpolated=0, fallback=(
-                f"the interpolation erred by {measured['rmse_relative']:.2%} (relative RMSE) on the texels "
-                f"checked, above --tolerance {plan.options.tolerance:g} and the gathered texels' visibility "
-                f"estimate ({measured['gathered_visibility_estimate_rms_relative']:.2%} RMS): every texel gathered"))
-        info["receivers"] = receivers
+    checking = False
+    if plan.checking:
+        rows = _checked(plan, sums, parts, info)
     else:
         _scatter(sums, parts)
-    if number < len(plan.levels) and "stopped" not in info["receivers"]:
-        level = receiver_level(plan.texels, plan.levels[0], plan.levels[number])
-        done = interpolate(level, sums.light, sums.bound, sums.unoccluded, sums.visibility_error,
-                           plan.options.interpolation_threshold, info.get("tolerance_floor_irradiance", 0.0))
-        receivers = dict(info["receivers"])
-        stop = len(level.texel) and 1.0 - done.mean() > MOST_GATHERED  # this grid and every finer one, gathered
-        if stop:
-            rows = np.flatnonzero(texel_grids(plan.texels, plan.levels[0]) <= level.step)
-            receivers.update(gathered=receivers["gathered"] + len(rows), stopped=(
-                f"{1.0 - done.mean():.0%} of grid {level.step}'s texels differ from their neighbours: it and "
-                f"every finer grid gathered"))
-        else:
-            sums.interpolated[level.texel[done]] = True
-            rows = level.texel[~done]
-            receivers.update(gathered=receivers["gathered"] + len(rows),
-                             interpolated=receivers["interpolated"] + int(done.sum()))
-        receivers["per_grid"] = receivers["per_grid"] + [
-            {"step": level.step, "texels": len(level.texel),
-             "gathered": len(level.texel) if stop else int(len(level.texel) - done.sum())}]
-        info["receivers"] = receivers
-    elif plan.levels and number == len(plan.levels):
-        lit = sums.interpolated & (sums.unoccluded > 0)  # where there is light to err on (else any)
-        rows = checked_texels(plan.texels, lit if lit.any() else sums.interpolated)
+        grid = number // 2 + 1 if number % 2 else 0  # the grid whose interpolation is decided now
+        receivers = info.get("receivers", {})
+        if grid and grid < len(plan.levels) and "stopped" not in receivers and "fallback" not in receivers:
+            rows, checking = _interpolated_grid(plan, sums, info, plan.levels[grid])
     tiles = _tiles(plan.texels, plan.texel_position, rows, plan.options) if plan.tiles is not None else None
-    return dataclasses.replace(plan, round=number, tiles=tiles, receivers=rows, info=info)
+    return dataclasses.replace(plan, round=number, tiles=tiles, receivers=rows, info=info, checking=checking)
 
 
-def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor: float) -> dict:
-    """The interpolated texels' light against the same texels gathered in the check's `parts`."""
+def _interpolated_grid(plan: IndirectPlan, sums: GatherSums, info: dict, step: int) -> tuple[np.ndarray, bool]:
+    """Interpolate grid `step`'s texels where their parents allow it (in `sums`): the rows the
+    next round gathers, and whether it is the check of the interpolation (else it and every
+    finer grid, the interpolation stopped)."""
+    level = receiver_level(plan.texels, plan.levels[0], step)
+    done = interpolate(level, sums.light, sums.bound, sums.unoccluded, sums.visibility_error,
+                       plan.options.interpolation_threshold, info.get("tolerance_floor_irradiance", 0.0))
+    receivers = dict(info["receivers"])
+    stop = len(level.texel) and 1.0 - done.mean() > MOST_GATHERED  # this grid and every finer one, gathered
+    grid = {"step": step, "texels": len(level.texel),
+            "gathered": len(level.texel) if stop else int(len(level.texel) - done.sum())}
+    receivers["per_grid"] = receivers["per_grid"] + [grid]
+    info["receivers"] = receivers
+    if stop:
+        rows = np.flatnonzero(texel_grids(plan.texels, plan.levels[0]) <= step)
+        receivers.update(gathered=receivers["gathered"] + len(rows), stopped=(
+            f"{1.0 - done.mean():.0%} of grid {step}'s texels differ from their neighbours: it and every finer "
+            f"grid gathered"))
+        return rows, False
+    sums.interpolated[level.texel[done]] = True
+    receivers.update(gathered=receivers["gathered"] + int(len(level.texel) - done.sum()),
+                     interpolated=receivers["interpolated"] + int(done.sum()))
+    on_grid = np.zeros(plan.texels.count, dtype=bool)
+    on_grid[level.texel[done]] = True
+    lit = on_grid & (sums.unoccluded > 0)  # where there is light to err on (else any)
+    return checked_texels(plan.texels, lit if lit.any() else on_grid), True
+
+
+def _checked(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"], info: dict) -> np.ndarray:
+    """After the check of a grid's interpolation (`parts`, gathered apart): its measured error
+    in the report, and the rows the next round gathers: the grid's texels not interpolated, or
+    every texel where the interpolation erred by more than interpolation_allowed lets stand."""
+    step = plan.levels[(plan.round + 1) // 2]
+    grids = texel_grids(plan.texels, plan.levels[0])
+    measured = _interpolation_measured(sums, parts, info.get("tolerance_floor_irradiance", 0.0), grids == step)
+    receivers = dict(info["receivers"])
+    receivers["per_grid"] = receivers["per_grid"][:-1] + [dict(receivers["per_grid"][-1],
+                                                               interpolation_measured=measured)]
+    receivers["interpolation_measured"] = combined_measurements([grid["interpolation_measured"] for grid in
+                                                                 receivers["per_grid"]
+                                                                 if "interpolation_measured" in grid])
+    info["receivers"] = receivers
+    if interpolation_allowed(measured, plan.options.tolerance):
+        return np.flatnonzero((grids == step) & ~sums.interpolated)
+    sums.interpolated[:] = False
+    receivers.update(gathered=plan.texels.count, interpolated=0, fallback=(
+        f"the interpolation of grid {step} erred by {measured['rmse_relative']:.2%} (relative RMSE) on the texels "
+        f"checked, above --tolerance {plan.options.tolerance:g} and the gathered texels' visibility estimate "
+        f"({measured['gathered_visibility_estimate_rms_relative']:.2%} RMS): every texel gathered"))
+    return np.arange(plan.texels.count, dtype=np.int64)
+
+
+def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor: float, grid: np.ndarray) -> dict:
+    """The interpolated texels of the grid `grid` (N,) bool against the same texels gathered in
+    the check's `parts`."""
     checked = [part for part in parts if part.texel is not None and len(part.texel)]
     rows = np.concatenate([part.texel for part in checked]) if checked else np.zeros(0, np.int64)
     gathered = np.concatenate([part.light.sum(axis=1) for part in checked]) if checked else np.zeros(0)
     estimate = np.concatenate([part.visibility_error for part in checked]) if checked else np.zeros(0)
-    was = sums.interpolated[rows]
+    was = sums.interpolated[rows] & grid[rows]
     return interpolation_error(sums.light[rows[was]].sum(axis=1), gathered[was], estimate[was], floor)
 
 
@@ -416,7 +454,7 @@ def evaluate_indirect(plan: IndirectPlan, part: np.ndarray | None = None, occlud
     occluder = (occluder or plan.occluder) if plan.occluder is not None else None
     rays_before = occluder.rays if occluder is not None else 0
     seconds_before = occluder.seconds if occluder is not None else 0.0
-    in_place = into is not None and part is None and plan.round != len(plan.levels)  # the check: apart
+    in_place = into is not None and part is None and not plan.checking
     sums, stats = traverse(texels, plan.texel_position, plan.tree, plan.tiles, frame, options, plan.method,
                            tile_subset=part, occluder=occluder, vpl_triangle=plan.vpl_triangle,
                            into=into if in_place else None, prune=_prunes(plan))

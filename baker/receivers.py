@@ -12,10 +12,13 @@ level's round. So shadow edges, creases and chart borders are computed texel by 
 flat, evenly lit inside of a chart from one texel in S². Where most of a grid's texels must be
 gathered (MOST_GATHERED), the interpolation stops there and every finer texel is gathered.
 
-The interpolation's error is measured, not assumed: blocks of texels around random lit
-interpolated ones are gathered too, and the report gives the relative error between the
-interpolated texels' light and the same texels gathered (`interpolation_measured`); where that
-exceeds what interpolation_allowed lets stand, gather.next_round gathers every texel again.
+The interpolation's error is measured, not assumed, grid by grid, before the grid's texels that
+could not be interpolated are gathered: blocks of texels around random lit interpolated ones of
+the grid are gathered apart, and the report gives the relative error between the interpolated
+texels' light and the same texels gathered (`interpolation_measured`, and each grid's own);
+where that exceeds what interpolation_allowed lets stand, gather.next_round gathers every texel
+again, at the cost of the rounds before it alone (a floor tile's small parts fail the first
+grid's check, after the base's 1/16 of the texels).
 --sparse-levels auto (chosen_sparse_levels) takes AUTO_LEVELS where the gather casts rays and
 the charts are wide, else 0.
 """
@@ -44,12 +47,13 @@ CHECKED_BLOCK = 15
 # at least AUTO_INTERPOLABLE of the texels of grid 2 (below a base grid of 4) lie on one smooth
 # surface with a neighbour on the base grid: wide charts, a level's floors and walls, not a
 # prop's many small parts (their texels lie on chart borders; interpolated, they mostly fail
-# the check and are gathered twice). The share grows with the lightmap's size (the Godot room:
-# 91.1% at 512², 95.3% at 1024², 97.4% at 2048²). 0.96 was chosen on the shared real assets
-# baked at 1024² with --sparse-levels 2 against 0 (README, "sparse receivers"); it is a
-# predictor of the interpolation's worth, not a measure of it: the check stays.
+# the first grid's check or stop there, at the cost of the base round: 1.06-1.43x a gather of
+# every texel). The share grows with the lightmap's size (the Godot room: 91.1% at 512², 95.3%
+# at 1024², 97.4% at 2048²). 0.93 was chosen on the shared real assets baked at 1024² with
+# --sparse-levels 2 against 0 (README, "sparse receivers"); it is a predictor of the
+# interpolation's worth, not a measure of it: the check stays.
 AUTO_LEVELS = 2
-AUTO_INTERPOLABLE = 0.96
+AUTO_INTERPOLABLE = 0.93
 
 
 class ReceiverLevel(NamedTuple):
@@ -85,9 +89,10 @@ def chosen_sparse_levels(texels: TexelGBuffer, asked: int | str, rays: bool) -> 
 
 def gather_rounds(levels: tuple[int, ...]) -> int:
     """How many rounds a gather over the grids `levels` (grid_steps) takes: every texel at once
-    (no grids), or the base and each finer grid, the check of the interpolated texels, and
-    every texel gathered again where the check measured more than --tolerance."""
-    return len(levels) + 2 if levels else 1
+    (no grids), or the base and, for each finer grid, the check of its interpolated texels and
+    its texels that could not be interpolated (or, where the check measured more than
+    interpolation_allowed lets stand, every texel again: gather.next_round)."""
+    return 2 * len(levels) - 1 if levels else 1
 
 
 def most_gather_rounds(asked: int | str) -> int:
@@ -166,6 +171,23 @@ def interpolation_error(interpolated: np.ndarray, gathered: np.ndarray, estimate
             "rmse_relative": float(np.sqrt(np.mean(relative**2))), "p95_relative": float(np.quantile(relative, 0.95)),
             "max_relative": float(relative.max()),
             "gathered_visibility_estimate_rms_relative": float(np.sqrt(np.mean((estimate[lit] / scale) ** 2)))}
+
+
+def combined_measurements(measured: list[dict]) -> dict:
+    """The interpolation_error of every grid's check as one (each grid's 95th percentile stays
+    its own): the root of the mean of their texels' squares, the largest error."""
+    measured = [one for one in measured if one.get("texels")]
+    if not measured:
+        return {"texels": 0}
+    texels = sum(one["texels"] for one in measured)
+
+    def root_mean(key):
+        return float(np.sqrt(sum(one["texels"] * one[key] ** 2 for one in measured) / texels))
+
+    return {"texels": texels, "grids": len(measured), "against": measured[0]["against"],
+            "relative_to": measured[0]["relative_to"], "rmse_relative": root_mean("rmse_relative"),
+            "max_relative": max(one["max_relative"] for one in measured),
+            "gathered_visibility_estimate_rms_relative": root_mean("gathered_visibility_estimate_rms_relative")}
 
 
 def interpolation_allowed(measured: dict, tolerance: float) -> bool:

@@ -93,6 +93,12 @@ def test_a_sparse_bake_gathers_few_texels_and_stays_close_to_every_texel_gathere
     assert sum(grid["texels"] for grid in receivers["per_grid"]) == sparse.texels.count
     measured = receivers["interpolation_measured"]
     assert measured["texels"] > 100 and measured["rmse_relative"] <= 0.01  # else every texel is gathered again
+    # Each grid's interpolation was checked on its own texels; the whole measure is all of them.
+    checked = [grid["interpolation_measured"] for grid in receivers["per_grid"][1:]]
+    assert [grid["step"] for grid in receivers["per_grid"]] == [4, 2, 1] and all(one["texels"] for one in checked)
+    assert measured["texels"] == sum(one["texels"] for one in checked)
+    assert min(one["rmse_relative"] for one in checked) <= measured["rmse_relative"]
+    assert measured["rmse_relative"] <= max(one["rmse_relative"] for one in checked)
     assert np.all(np.isfinite(sparse.indirect)) and np.all(sparse.indirect >= 0)
     value, reference = sparse.indirect.sum(axis=1), dense.indirect.sum(axis=1)
     lit = reference > 1e-3 * reference.max()
@@ -105,7 +111,8 @@ def test_a_sparse_bake_gathers_few_texels_and_stays_close_to_every_texel_gathere
 
 def test_where_the_interpolation_errs_by_more_than_the_tolerance_every_texel_is_gathered():
     # Every texel whose neighbours lie on its surface interpolated, however their light differs
-    # (threshold 1): the check measures the error, and every texel is gathered again.
+    # (threshold 1): the check of grid 2 measures the error, and every texel is gathered again
+    # before grid 1 costs anything.
     options = dict(resolution=256, light_resolution=96)
     dense = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(sparse_levels=0, **options))
     sparse = baker.bake(ASSETS / "cornell_box.glb",
@@ -114,6 +121,7 @@ def test_where_the_interpolation_errs_by_more_than_the_tolerance_every_texel_is_
     measured = receivers["interpolation_measured"]
     assert measured["rmse_relative"] > max(0.01, measured["gathered_visibility_estimate_rms_relative"])
     assert "every texel gathered" in receivers["fallback"] and receivers["interpolated"] == 0
+    assert "grid 2" in receivers["fallback"] and [grid["step"] for grid in receivers["per_grid"]] == [4, 2]
     assert np.array_equal(sparse.indirect, dense.indirect)
     assert [w["name"] for w in sparse.report["warnings"]].count("sparse_receivers_gathered_again") == 1
 
@@ -139,8 +147,8 @@ def test_sparse_levels_and_threshold_are_checked():
 def test_auto_interpolates_wide_charts_where_rays_make_texels_costly():
     # At 1024², the Cornell box's walls are wide charts: with rays, auto gathers on grids;
     # without, every texel (the gather is cheap). A floor tile's many small parts lie mostly on
-    # chart borders, where interpolation fails its check and every texel is gathered twice
-    # (measured: 29.0 s against 8.4 s): auto gathers every texel.
+    # chart borders, where interpolation fails its first check and every texel is gathered after
+    # the base grid's (measured: 13.8 s against 10.8 s): auto gathers every texel.
     wide = _texels(ASSETS / "cornell_box.glb", 1024)
     levels, why = chosen_sparse_levels(wide, "auto", rays=True)
     assert levels == AUTO_LEVELS and "smooth surface" in why, why

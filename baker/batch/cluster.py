@@ -33,7 +33,7 @@ from typing import Callable
 from ..errors import BakeWarning, ClusterError
 from ..gather import GatherSums, IndirectPart, evaluate_indirect, gather_sums, indirect_parts, next_round
 from ..pipeline import PreparedBake, finish_bake, prepare_bake
-from ..receivers import gather_rounds, most_gather_rounds
+from ..receivers import most_gather_rounds
 from .task import asset_summary, bake_job, failed_summary, write_job
 
 _INSTALL_HINT = "pip install 'baker[cluster]'"
@@ -161,12 +161,12 @@ class _Round:
 
     def over(self) -> bool:
         """Was the plan's round the gather's last?"""
-        return self.plan is not None and self.plan.round + 1 >= gather_rounds(self.plan.levels)
+        return self.plan is not None and self.plan.last_round()
 
 
 def _first_round(prepared: _Prepared) -> _Round:
     plan = prepared.bake.plan if prepared.bake is not None else None
-    rounds = plan is not None and gather_rounds(plan.levels) > 1
+    rounds = plan is not None and not plan.last_round()
     return _Round(plan, gather_sums(plan) if rounds else None)
 
 
