@@ -327,10 +327,11 @@ def next_round(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"]
     the grid's interpolation first (blocks of texels around its interpolated ones, gathered
     apart: receivers.checked_texels), and then, where that measured no more than
     interpolation_allowed lets stand, the grid's texels that could not be interpolated; where
-    it measured more, every texel again (the fallback), before the finer grids cost anything.
-    A grid whose texels mostly differ from their neighbours stops the interpolation: it and
-    every finer grid are gathered in one round. After the last grid (or a gather of every
-    texel), nothing."""
+    it measured more, every texel again (the fallback, at the first grid) or the grid's and
+    every finer grid's texels (_checked), before the finer grids cost anything. A grid whose
+    texels mostly differ from their neighbours stops the interpolation too: it and every finer
+    grid are gathered in one round. After the last grid (or a round of every texel left),
+    nothing."""
     info = _merged_info(plan, parts)
     number = plan.round + 1
     rows = np.zeros(0, dtype=np.int64)
@@ -377,26 +378,39 @@ def _interpolated_grid(plan: IndirectPlan, sums: GatherSums, info: dict, step: i
 
 def _checked(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"], info: dict) -> np.ndarray:
     """After the check of a grid's interpolation (`parts`, gathered apart): its measured error
-    in the report, and the rows the next round gathers: the grid's texels not interpolated, or
-    every texel where the interpolation erred by more than interpolation_allowed lets stand."""
-    step = plan.levels[(plan.round + 1) // 2]
+    in the report, and the rows the next round gathers: the grid's texels not interpolated;
+    where the interpolation erred by more than interpolation_allowed lets stand, every texel
+    (the first grid checked: the bake is then a gather of every texel's), or this grid's and
+    every finer grid's texels (a later one: the coarser grids' interpolation passed its own
+    check and stands)."""
+    grid = (plan.round + 1) // 2
+    step = plan.levels[grid]
     grids = texel_grids(plan.texels, plan.levels[0])
     measured = _interpolation_measured(sums, parts, info.get("tolerance_floor_irradiance", 0.0), grids == step)
     receivers = dict(info["receivers"])
-    receivers["per_grid"] = receivers["per_grid"][:-1] + [dict(receivers["per_grid"][-1],
-                                                               interpolation_measured=measured)]
-    receivers["interpolation_measured"] = combined_measurements([grid["interpolation_measured"] for grid in
-                                                                 receivers["per_grid"]
-                                                                 if "interpolation_measured" in grid])
     info["receivers"] = receivers
-    if interpolation_allowed(measured, plan.options.tolerance):
+    per_grid = receivers["per_grid"][:-1] + [dict(receivers["per_grid"][-1], interpolation_measured=measured)]
+    receivers["per_grid"] = per_grid
+    allowed = interpolation_allowed(measured, plan.options.tolerance)
+    standing = per_grid if allowed else per_grid[:-1]
+    receivers["interpolation_measured"] = combined_measurements([entry["interpolation_measured"] for entry in standing
+                                                                 if "interpolation_measured" in entry])
+    if allowed:
         return np.flatnonzero((grids == step) & ~sums.interpolated)
-    sums.interpolated[:] = False
-    receivers.update(gathered=plan.texels.count, interpolated=0, fallback=(
-        f"the interpolation of grid {step} erred by {measured['rmse_relative']:.2%} (relative RMSE) on the texels "
-        f"checked, above --tolerance {plan.options.tolerance:g} and the gathered texels' visibility estimate "
-        f"({measured['gathered_visibility_estimate_rms_relative']:.2%} RMS): every texel gathered"))
-    return np.arange(plan.texels.count, dtype=np.int64)
+    erred = (f"the interpolation of grid {step} erred by {measured['rmse_relative']:.2%} (relative RMSE) on the "
+             f"texels checked, above --tolerance {plan.options.tolerance:g} and the gathered texels' visibility "
+             f"estimate ({measured['gathered_visibility_estimate_rms_relative']:.2%} RMS)")
+    if grid == 1:
+        sums.interpolated[:] = False
+        receivers.update(gathered=plan.texels.count, interpolated=0, fallback=f"{erred}: every texel gathered")
+        return np.arange(plan.texels.count, dtype=np.int64)
+    finer = grids <= step
+    again = int((sums.interpolated & finer).sum())
+    sums.interpolated[finer] = False
+    per_grid[-1] = dict(per_grid[-1], gathered=per_grid[-1]["texels"])
+    receivers.update(gathered=receivers["gathered"] + again, interpolated=receivers["interpolated"] - again,
+                     stopped=f"{erred}: it and every finer grid gathered")
+    return np.flatnonzero(finer)
 
 
 def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor: float, grid: np.ndarray) -> dict:

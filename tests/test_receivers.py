@@ -1,12 +1,16 @@
 """Sparse receivers: the grid hierarchy, the interpolation, and a bake gathered in rounds."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import ASSETS, real_asset
 
 import baker
+from baker.gather import evaluate_indirect, gather_sums, next_round
 from baker.gbuffer import build_texel_gbuffer
-from baker.receivers import AUTO_LEVELS, chosen_sparse_levels, grid_steps, interpolate, receiver_level
+from baker.pipeline import prepare_bake
+from baker.receivers import AUTO_LEVELS, chosen_sparse_levels, grid_steps, interpolate, receiver_level, texel_grids
 from baker.scene import load_scene
 from baker.geometry import build_soup
 from baker.unwrap import unwrap
@@ -118,8 +122,9 @@ def test_where_the_interpolation_errs_by_more_than_the_tolerance_every_texel_is_
     sparse = baker.bake(ASSETS / "cornell_box.glb",
                         baker.BakeOptions(sparse_levels=2, interpolation_threshold=1.0, **options))
     receivers = sparse.report["second_bounce"]["receivers"]
-    measured = receivers["interpolation_measured"]
+    measured = receivers["per_grid"][1]["interpolation_measured"]
     assert measured["rmse_relative"] > max(0.01, measured["gathered_visibility_estimate_rms_relative"])
+    assert receivers["interpolation_measured"] == {"texels": 0}  # no interpolated texel is left
     assert "every texel gathered" in receivers["fallback"] and receivers["interpolated"] == 0
     assert "grid 2" in receivers["fallback"] and [grid["step"] for grid in receivers["per_grid"]] == [4, 2]
     assert np.array_equal(sparse.indirect, dense.indirect)
@@ -167,3 +172,29 @@ def test_a_bake_says_what_auto_chose_for_its_receivers():
     assert report["second_bounce"]["visibility"]["mode"] == "embree"
     assert receivers["sparse_levels"] == 0 and receivers["why"].startswith("auto:"), receivers
     assert "too small" in receivers["why"]
+
+
+def test_a_later_grid_that_fails_its_check_is_gathered_with_the_finer_ones_and_the_coarser_grids_stand():
+    # Grid 2 passes its check; grid 1's check is handed gathered light 1.5x its interpolation.
+    options = baker.BakeOptions(resolution=512, light_resolution=128, sparse_levels=2)
+    plan = prepare_bake(ASSETS / "cornell_box.glb", options).plan
+    sums = gather_sums(plan)
+    parts = [evaluate_indirect(plan, into=sums)]
+    for _ in range(3):  # the base, grid 2's check, grid 2's texels, then grid 1's check
+        plan = next_round(plan, sums, parts)
+        parts = [evaluate_indirect(plan, into=sums)]
+    assert plan.checking and plan.round == 3 and not plan.last_round()
+    grids = texel_grids(plan.texels, 4)
+    interpolated_on_grid_2 = sums.interpolated & (grids == 2)
+    assert interpolated_on_grid_2.any() and (sums.interpolated & (grids == 1)).any()
+    plan = next_round(plan, sums, [dataclasses.replace(part, light=1.5 * part.light) for part in parts])
+    receivers = plan.info["receivers"]
+    assert plan.last_round() and "fallback" not in receivers
+    assert "grid 1 erred by" in receivers["stopped"] and "every finer grid gathered" in receivers["stopped"]
+    assert np.array_equal(plan.receivers, np.flatnonzero(grids == 1))
+    assert np.array_equal(sums.interpolated, interpolated_on_grid_2)  # grid 2's interpolation stands
+    assert receivers["interpolated"] == interpolated_on_grid_2.sum()
+    assert receivers["gathered"] + receivers["interpolated"] == plan.texels.count
+    grid_2, grid_1 = receivers["per_grid"][1], receivers["per_grid"][2]
+    assert grid_1["interpolation_measured"]["rmse_relative"] > 0.2 and grid_1["gathered"] == grid_1["texels"]
+    assert receivers["interpolation_measured"]["texels"] == grid_2["interpolation_measured"]["texels"]
