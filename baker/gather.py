@@ -357,9 +357,9 @@ def _interpolated_grid(plan: IndirectPlan, sums: GatherSums, info: dict, step: i
                        plan.options.interpolation_threshold, info.get("tolerance_floor_irradiance", 0.0))
     receivers = dict(info["receivers"])
     stop = len(level.texel) and 1.0 - done.mean() > MOST_GATHERED  # this grid and every finer one, gathered
-    grid = {"step": step, "texels": len(level.texel),
-            "gathered": len(level.texel) if stop else int(len(level.texel) - done.sum())}
-    receivers["per_grid"] = receivers["per_grid"] + [grid]
+    entry = {"step": step, "texels": len(level.texel),
+             "gathered": len(level.texel) if stop else int(len(level.texel) - done.sum())}
+    receivers["per_grid"] = receivers["per_grid"] + [entry]
     info["receivers"] = receivers
     if stop:
         rows = np.flatnonzero(texel_grids(plan.texels, plan.levels[0]) <= step)
