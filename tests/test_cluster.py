@@ -20,7 +20,9 @@ from baker.export import read_exr
 BAKE = [sys.executable, "-m", "baker"]
 # cornell_box: the tree with visibility rays, split in 3, and a third bounce (baked by the task that
 # assembles the second), its second bounce in rounds of sparse receivers (at 64² its grid 2 stops
-# the interpolation: the rounds run, their texels gathered); spot_room: the exact sum, split in 2;
+# the interpolation: the rounds laid out after it carry its texels on); doghouse at 768², split in
+# 2: every grid's interpolation passes its check, so the base, then a check and a grid's texels
+# for grids 2 and 1, each round's tasks the split's; spot_room: the exact sum, split in 2;
 # cube_lights (24 light views, the tree without rays) and two_rooms: one task each.
 MANIFEST = """
 [defaults]
@@ -35,12 +37,18 @@ split_texels = 3
 bounces = 3
 sparse_levels = 2
 [[asset]]
+input = "in/doghouse.glb"
+resolution = 768
+light_resolution = 128
+split_texels = 2
+sparse_levels = 2
+[[asset]]
 input = "in/spot_room.glb"
 gather = "exact"
 split_texels = 2
 """
-STEMS = ("cornell_box", "cube_lights", "spot_room", "two_rooms")
-SPLIT = {"cornell_box": 3, "spot_room": 2}
+STEMS = ("cornell_box", "cube_lights", "doghouse", "spot_room", "two_rooms")
+SPLIT = {"cornell_box": 3, "doghouse": 2, "spot_room": 2}
 
 
 def lightmaps(out: Path) -> dict:
@@ -62,7 +70,7 @@ def batch(tmp_path_factory):
     proc = subprocess.run([*BAKE, "--manifest", str(root / "bake.toml"), "--out-dir", str(root / "local")],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert "split_texels applies to cluster bakes (--scheduler): baking 2 asset(s) whole" in proc.stderr
+    assert "split_texels applies to cluster bakes (--scheduler): baking 3 asset(s) whole" in proc.stderr
     return root / "bake.toml", lightmaps(root / "local")
 
 
@@ -76,6 +84,9 @@ def check_cluster_bake(out: Path, summary: Path, local: dict) -> dict:
         assert second_bounce.get("evaluated_in_parts") == SPLIT.get(stem), stem
     receivers = json.loads((out / "cornell_box" / "report.json").read_text())["second_bounce"]["receivers"]
     assert [grid["step"] for grid in receivers["per_grid"]] == [4, 2] and "stopped" in receivers
+    receivers = json.loads((out / "doghouse" / "report.json").read_text())["second_bounce"]["receivers"]
+    assert [grid["step"] for grid in receivers["per_grid"]] == [4, 2, 1] and receivers["interpolated"] > 0
+    assert "stopped" not in receivers and "fallback" not in receivers
     assert entries["spot_room"]["methods"]["second_bounce"] == "exact"
     assert entries["cornell_box"]["methods"]["indirect_visibility"] == "embree"
     bounces = json.loads((out / "cornell_box" / "report.json").read_text())["bounces"]
