@@ -286,8 +286,8 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
     if levels:
         info["receivers"] = {"sparse_levels": len(levels) - 1, "base_step": levels[0],
                              "interpolation_threshold": options.interpolation_threshold, "gathered": len(receivers),
-                             "interpolated": 0, "per_grid": [{"step": levels[0], "texels": len(receivers),
-                                                             "gathered": len(receivers)}]}
+                             "interpolated": 0, "interpolation_measured": {"texels": 0},
+                             "per_grid": [{"step": levels[0], "texels": len(receivers), "gathered": len(receivers)}]}
         if sparse_why is not None:
             info["receivers"]["why"] = sparse_why
     elif sparse_why is not None and method == "tree":
@@ -331,7 +331,7 @@ def next_round(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"]
     every finer grid's texels (_checked), before the finer grids cost anything. A grid whose
     texels mostly differ from their neighbours stops the interpolation too: it and every finer
     grid are gathered in one round. After the last grid (or a round of every texel left),
-    nothing."""
+    nothing (IndirectPlan.last_round)."""
     info = _merged_info(plan, parts)
     number = plan.round + 1
     rows = np.zeros(0, dtype=np.int64)
@@ -340,15 +340,21 @@ def next_round(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"]
         rows = _checked(plan, sums, parts, info)
     else:
         _scatter(sums, parts)
-        grid = number // 2 + 1 if number % 2 else 0  # the grid whose interpolation is decided now
-        receivers = info.get("receivers", {})
-        if grid and grid < len(plan.levels) and "stopped" not in receivers and "fallback" not in receivers:
-            rows, checking = _interpolated_grid(plan, sums, info, plan.levels[grid])
+        index = _grid_decided_after(plan.round)
+        if index < len(plan.levels) and not plan.last_round():
+            rows, checking = _interpolate_grid(plan, sums, info, plan.levels[index])
     tiles = _tiles(plan.texels, plan.texel_position, rows, plan.options) if plan.tiles is not None else None
     return dataclasses.replace(plan, round=number, tiles=tiles, receivers=rows, info=info, checking=checking)
 
 
-def _interpolated_grid(plan: IndirectPlan, sums: GatherSums, info: dict, step: int) -> tuple[np.ndarray, bool]:
+def _grid_decided_after(number: int) -> int:
+    """The index in IndirectPlan.levels of the grid whose interpolation is decided after round
+    `number` (the base's 0, or a grid's texels), or checked after it (a check): round 2k - 1
+    checks grid k, round 2k gathers its texels."""
+    return number // 2 + 1
+
+
+def _interpolate_grid(plan: IndirectPlan, sums: GatherSums, info: dict, step: int) -> tuple[np.ndarray, bool]:
     """Interpolate grid `step`'s texels where their parents allow it (in `sums`): the rows the
     next round gathers, and whether it is the check of the interpolation (else it and every
     finer grid, the interpolation stopped)."""
@@ -356,17 +362,12 @@ def _interpolated_grid(plan: IndirectPlan, sums: GatherSums, info: dict, step: i
     done = interpolate(level, sums.light, sums.bound, sums.unoccluded, sums.visibility_error,
                        plan.options.interpolation_threshold, info.get("tolerance_floor_irradiance", 0.0))
     receivers = dict(info["receivers"])
-    stop = len(level.texel) and 1.0 - done.mean() > MOST_GATHERED  # this grid and every finer one, gathered
-    entry = {"step": step, "texels": len(level.texel),
-             "gathered": len(level.texel) if stop else int(len(level.texel) - done.sum())}
-    receivers["per_grid"] = receivers["per_grid"] + [entry]
     info["receivers"] = receivers
-    if stop:
-        rows = np.flatnonzero(texel_grids(plan.texels, plan.levels[0]) <= step)
-        receivers.update(gathered=receivers["gathered"] + len(rows), stopped=(
-            f"{1.0 - done.mean():.0%} of grid {step}'s texels differ from their neighbours: it and every finer "
-            f"grid gathered"))
-        return rows, False
+    receivers["per_grid"] = receivers["per_grid"] + [
+        {"step": step, "texels": len(level.texel), "gathered": int(len(level.texel) - done.sum())}]
+    if len(level.texel) and 1.0 - done.mean() > MOST_GATHERED:
+        return _stopped(plan, sums, receivers, step, f"{1.0 - done.mean():.0%} of grid {step}'s texels differ "
+                                                      f"from their neighbours"), False
     sums.interpolated[level.texel[done]] = True
     receivers.update(gathered=receivers["gathered"] + int(len(level.texel) - done.sum()),
                      interpolated=receivers["interpolated"] + int(done.sum()))
@@ -383,8 +384,8 @@ def _checked(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"], 
     (the first grid checked: the bake is then a gather of every texel's), or this grid's and
     every finer grid's texels (a later one: the coarser grids' interpolation passed its own
     check and stands)."""
-    grid = (plan.round + 1) // 2
-    step = plan.levels[grid]
+    index = _grid_decided_after(plan.round - 1)
+    step = plan.levels[index]
     grids = texel_grids(plan.texels, plan.levels[0])
     measured = _interpolation_measured(sums, parts, info.get("tolerance_floor_irradiance", 0.0), grids == step)
     receivers = dict(info["receivers"])
@@ -400,27 +401,34 @@ def _checked(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"], 
     erred = (f"the interpolation of grid {step} erred by {measured['rmse_relative']:.2%} (relative RMSE) on the "
              f"texels checked, above --tolerance {plan.options.tolerance:g} and the gathered texels' visibility "
              f"estimate ({measured['gathered_visibility_estimate_rms_relative']:.2%} RMS)")
-    if grid == 1:
-        sums.interpolated[:] = False
-        receivers.update(gathered=plan.texels.count, interpolated=0, fallback=f"{erred}: every texel gathered")
-        return np.arange(plan.texels.count, dtype=np.int64)
-    finer = grids <= step
-    again = int((sums.interpolated & finer).sum())
-    sums.interpolated[finer] = False
+    if index > 1:
+        return _stopped(plan, sums, receivers, step, erred)
+    sums.interpolated[:] = False
     per_grid[-1] = dict(per_grid[-1], gathered=per_grid[-1]["texels"])
-    receivers.update(gathered=receivers["gathered"] + again, interpolated=receivers["interpolated"] - again,
-                     stopped=f"{erred}: it and every finer grid gathered")
-    return np.flatnonzero(finer)
+    receivers.update(gathered=plan.texels.count, interpolated=0, fallback=f"{erred}: every texel gathered")
+    return np.arange(plan.texels.count, dtype=np.int64)
 
 
-def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor: float, grid: np.ndarray) -> dict:
-    """The interpolated texels of the grid `grid` (N,) bool against the same texels gathered in
-    the check's `parts`."""
+def _stopped(plan: IndirectPlan, sums: GatherSums, receivers: dict, step: int, why: str) -> np.ndarray:
+    """Stop the interpolation at grid `step` (receivers: the report's entry, updated): the rows
+    of its texels and every finer grid's, all of them gathered in the next round."""
+    this_and_finer = texel_grids(plan.texels, plan.levels[0]) <= step
+    sums.interpolated[this_and_finer] = False
+    interpolated = int(sums.interpolated.sum())
+    receivers["per_grid"][-1] = dict(receivers["per_grid"][-1], gathered=receivers["per_grid"][-1]["texels"])
+    receivers.update(gathered=plan.texels.count - interpolated, interpolated=interpolated,
+                     stopped=f"{why}: it and every finer grid gathered")
+    return np.flatnonzero(this_and_finer)
+
+
+def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor: float, on_grid: np.ndarray) -> dict:
+    """The interpolated texels on the grid `on_grid` (N,) bool against the same texels gathered
+    in the check's `parts`."""
     checked = [part for part in parts if part.texel is not None and len(part.texel)]
     rows = np.concatenate([part.texel for part in checked]) if checked else np.zeros(0, np.int64)
     gathered = np.concatenate([part.light.sum(axis=1) for part in checked]) if checked else np.zeros(0)
     estimate = np.concatenate([part.visibility_error for part in checked]) if checked else np.zeros(0)
-    was = sums.interpolated[rows] & grid[rows]
+    was = sums.interpolated[rows] & on_grid[rows]
     return interpolation_error(sums.light[rows[was]].sum(axis=1), gathered[was], estimate[was], floor)
 
 

@@ -344,8 +344,8 @@ def _finished(prepared, second: SecondBounce | None, timer, occluder, occluder_m
     fallback = second.info.get("receivers", {}).get("fallback") if second is not None else None
     if fallback:
         found.append(warning("sparse_receivers_gathered_again", (
-            f"--sparse-levels {options.sparse_levels}: {fallback}, after the rounds before that check (the "
-            "base grid's texels and those of any grid checked before); bake this asset with --sparse-levels 0")))
+            f"--sparse-levels {options.sparse_levels}: {fallback}, after the base grid's round and that "
+            "check; bake this asset with --sparse-levels 0")))
     if bounces.info.get("capped"):
         found.append(warning("bounces_capped", bounces.info["stopped"]))
     if not lit:

@@ -15,10 +15,11 @@ gathered (MOST_GATHERED), the interpolation stops there and every finer texel is
 The interpolation's error is measured, not assumed, grid by grid, before the grid's texels that
 could not be interpolated are gathered: blocks of texels around random lit interpolated ones of
 the grid are gathered apart, and the report gives the relative error between the interpolated
-texels' light and the same texels gathered (`interpolation_measured`, and each grid's own);
-where that exceeds what interpolation_allowed lets stand, gather.next_round gathers every texel
-again, at the cost of the rounds before it alone (a floor tile's small parts fail the first
-grid's check, after the base's 1/16 of the texels).
+texels' light and the same texels gathered (each grid's own, and `interpolation_measured` over
+the grids whose interpolation stands). Where that exceeds what interpolation_allowed lets
+stand, gather.next_round gathers every texel (the first grid: a floor tile's small parts fail
+there, after the base's 1/16 of the texels) or the grid's and every finer grid's texels (a
+later grid: the coarser ones passed their own checks).
 --sparse-levels auto (chosen_sparse_levels) takes AUTO_LEVELS where the gather casts rays and
 the charts are wide, else 0.
 """
@@ -37,8 +38,8 @@ from .kernels.receivers import grid_parents, interpolate_level
 # interpolated ones costs about 3x one of every texel gathered, whose tiles are compact:
 # Cornell box, 1024², 50 µs against 15 µs).
 MOST_GATHERED = 0.5
-# The interpolation's error is measured on this many blocks of texels gathered again, each
-# CHECKED_BLOCK texels square around an interpolated texel: whole blocks, so that they are
+# Each grid's interpolation is measured on this many blocks of texels gathered apart, each
+# CHECKED_BLOCK texels square around an interpolated texel of the grid: whole blocks, so that they are
 # gathered in tiles like any others (scattered texels in one tile see their visibility
 # through probes far apart, an error of their own).
 CHECKED_BLOCKS = 16
@@ -89,9 +90,10 @@ def chosen_sparse_levels(texels: TexelGBuffer, asked: int | str, rays: bool) -> 
 
 def gather_rounds(levels: tuple[int, ...]) -> int:
     """How many rounds a gather over the grids `levels` (grid_steps) takes: every texel at once
-    (no grids), or the base and, for each finer grid, the check of its interpolated texels and
-    its texels that could not be interpolated (or, where the check measured more than
-    interpolation_allowed lets stand, every texel again: gather.next_round)."""
+    (no grids), or at most the base and, for each finer grid, the check of its interpolated
+    texels and its texels that could not be interpolated (where a check measured more than
+    interpolation_allowed lets stand, that round gathers every texel, or the grid's and every
+    finer grid's, and is the last: gather.next_round)."""
     return 2 * len(levels) - 1 if levels else 1
 
 
@@ -145,7 +147,7 @@ def interpolate(level: ReceiverLevel, light: np.ndarray, bound: np.ndarray, unoc
 
 
 def checked_texels(texels: TexelGBuffer, interpolated: np.ndarray) -> np.ndarray:
-    """(n,) int64 sorted rows: the texels gathered again to measure the interpolation, every
+    """(n,) int64 sorted rows: the texels gathered apart to measure an interpolation, every
     covered texel of CHECKED_BLOCKS blocks around random texels of `interpolated` (N,) bool."""
     chosen = np.flatnonzero(interpolated)
     if len(chosen) > CHECKED_BLOCKS:

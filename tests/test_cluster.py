@@ -19,8 +19,9 @@ from baker.export import read_exr
 
 BAKE = [sys.executable, "-m", "baker"]
 # cornell_box: the tree with visibility rays, split in 3, and a third bounce (baked by the task that
-# assembles the second), its second bounce in rounds of sparse receivers (at 64² its grid 2 stops
-# the interpolation: the rounds laid out after it carry its texels on); doghouse at 768², split in
+# assembles the second), its second bounce in rounds of sparse receivers (at 256² with every
+# texel beside its neighbours interpolated, the check of grid 2 fails: the round after it gathers
+# every texel, and the rounds laid out after that carry its parts on); doghouse at 768², split in
 # 2: every grid's interpolation passes its check, so the base, then a check and a grid's texels
 # for grids 2 and 1, each round's tasks the split's; spot_room: the exact sum, split in 2;
 # cube_lights (24 light views, the tree without rays) and two_rooms: one task each.
@@ -33,9 +34,11 @@ float = true  # equal pixels then mean equal lightmaps, not lightmaps rounded to
 input = "in"
 [[asset]]
 input = "in/cornell_box.glb"
+resolution = 256
 split_texels = 3
 bounces = 3
 sparse_levels = 2
+interpolation_threshold = 1.0
 [[asset]]
 input = "in/doghouse.glb"
 resolution = 768
@@ -83,7 +86,7 @@ def check_cluster_bake(out: Path, summary: Path, local: dict) -> dict:
         second_bounce = json.loads((out / stem / "report.json").read_text())["second_bounce"]
         assert second_bounce.get("evaluated_in_parts") == SPLIT.get(stem), stem
     receivers = json.loads((out / "cornell_box" / "report.json").read_text())["second_bounce"]["receivers"]
-    assert [grid["step"] for grid in receivers["per_grid"]] == [4, 2] and "stopped" in receivers
+    assert [grid["step"] for grid in receivers["per_grid"]] == [4, 2] and "every texel gathered" in receivers["fallback"]
     receivers = json.loads((out / "doghouse" / "report.json").read_text())["second_bounce"]["receivers"]
     assert [grid["step"] for grid in receivers["per_grid"]] == [4, 2, 1] and receivers["interpolated"] > 0
     assert "stopped" not in receivers and "fallback" not in receivers

@@ -174,27 +174,32 @@ def test_a_bake_says_what_auto_chose_for_its_receivers():
     assert "too small" in receivers["why"]
 
 
-def test_a_later_grid_that_fails_its_check_is_gathered_with_the_finer_ones_and_the_coarser_grids_stand():
-    # Grid 2 passes its check; grid 1's check is handed gathered light 1.5x its interpolation.
-    options = baker.BakeOptions(resolution=512, light_resolution=128, sparse_levels=2)
+@pytest.mark.parametrize("levels, resolution, step", [(2, 512, 1), (3, 1024, 2)])
+def test_a_later_grid_that_fails_its_check_is_gathered_with_the_finer_ones_and_the_coarser_grids_stand(
+        levels, resolution, step):
+    # Every grid coarser than `step` passes its check; grid `step`'s check is handed gathered light
+    # 1.5x its interpolation (levels 2: grid 1 is the finest; levels 3: grid 1 lies below grid 2).
+    options = baker.BakeOptions(resolution=resolution, light_resolution=128, sparse_levels=levels)
     plan = prepare_bake(ASSETS / "cornell_box.glb", options).plan
     sums = gather_sums(plan)
-    parts = [evaluate_indirect(plan, into=sums)]
-    for _ in range(3):  # the base, grid 2's check, grid 2's texels, then grid 1's check
+    parts = [evaluate_indirect(plan, into=sums)]  # the base
+    while not (plan.checking and plan.levels[(plan.round + 1) // 2] == step):  # coarser grids: check, texels
         plan = next_round(plan, sums, parts)
         parts = [evaluate_indirect(plan, into=sums)]
-    assert plan.checking and plan.round == 3 and not plan.last_round()
-    grids = texel_grids(plan.texels, 4)
-    interpolated_on_grid_2 = sums.interpolated & (grids == 2)
-    assert interpolated_on_grid_2.any() and (sums.interpolated & (grids == 1)).any()
+    assert not plan.last_round() and "stopped" not in plan.info["receivers"]
+    grids = texel_grids(plan.texels, plan.levels[0])
+    standing = sums.interpolated & (grids > step)
+    assert standing.any() and (sums.interpolated & (grids == step)).any()
     plan = next_round(plan, sums, [dataclasses.replace(part, light=1.5 * part.light) for part in parts])
     receivers = plan.info["receivers"]
     assert plan.last_round() and "fallback" not in receivers
-    assert "grid 1 erred by" in receivers["stopped"] and "every finer grid gathered" in receivers["stopped"]
-    assert np.array_equal(plan.receivers, np.flatnonzero(grids == 1))
-    assert np.array_equal(sums.interpolated, interpolated_on_grid_2)  # grid 2's interpolation stands
-    assert receivers["interpolated"] == interpolated_on_grid_2.sum()
+    assert f"grid {step} erred by" in receivers["stopped"] and "every finer grid gathered" in receivers["stopped"]
+    assert np.array_equal(plan.receivers, np.flatnonzero(grids <= step))
+    assert np.array_equal(sums.interpolated, standing)  # the coarser grids' interpolation stands
+    assert receivers["interpolated"] == standing.sum()
     assert receivers["gathered"] + receivers["interpolated"] == plan.texels.count
-    grid_2, grid_1 = receivers["per_grid"][1], receivers["per_grid"][2]
-    assert grid_1["interpolation_measured"]["rmse_relative"] > 0.2 and grid_1["gathered"] == grid_1["texels"]
-    assert receivers["interpolation_measured"]["texels"] == grid_2["interpolation_measured"]["texels"]
+    failed = receivers["per_grid"][-1]
+    assert failed["step"] == step and failed["gathered"] == failed["texels"]
+    assert failed["interpolation_measured"]["rmse_relative"] > 0.2
+    assert receivers["interpolation_measured"]["texels"] == sum(
+        grid["interpolation_measured"]["texels"] for grid in receivers["per_grid"][1:-1])

@@ -14,7 +14,8 @@ share of the texel tiles (gather.indirect_parts), the plan sent to every worker 
 one, and `finish` assembles the parts, bakes the bounces after the second (each needs the one
 before it whole), dilates and writes the outputs as a whole bake does. With sparse receivers
 (--sparse-levels, receivers.py) the gather runs in rounds, each N parts: a `round` task
-between two puts the parts into every texel's sums and plans the next round's texels.
+between two puts the parts into every texel's sums (a check's parts measure the interpolation
+instead, gather.next_round) and plans the next round's texels.
 The lightmap is the whole bake's, bit for bit (tests/test_cluster.py).
 
 dask.distributed is imported only here, when a batch asks for a cluster.
