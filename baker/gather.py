@@ -366,8 +366,9 @@ def _interpolate_grid(plan: IndirectPlan, sums: GatherSums, info: dict, step: in
     receivers["per_grid"] = receivers["per_grid"] + [
         {"step": step, "texels": len(level.texel), "gathered": int(len(level.texel) - done.sum())}]
     if len(level.texel) and 1.0 - done.mean() > MOST_GATHERED:
-        return _stopped(plan, sums, receivers, step, f"{1.0 - done.mean():.0%} of grid {step}'s texels differ "
-                                                      f"from their neighbours"), False
+        this_and_finer = texel_grids(plan.texels, plan.levels[0]) <= step
+        return _stopped(sums, receivers, this_and_finer, f"{1.0 - done.mean():.0%} of grid {step}'s texels differ "
+                                                         f"from their neighbours"), False
     sums.interpolated[level.texel[done]] = True
     receivers.update(gathered=receivers["gathered"] + int(len(level.texel) - done.sum()),
                      interpolated=receivers["interpolated"] + int(done.sum()))
@@ -402,21 +403,20 @@ def _checked(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"], 
              f"texels checked, above --tolerance {plan.options.tolerance:g} and the gathered texels' visibility "
              f"estimate ({measured['gathered_visibility_estimate_rms_relative']:.2%} RMS)")
     if index > 1:
-        return _stopped(plan, sums, receivers, step, erred)
+        return _stopped(sums, receivers, grids <= step, erred)
     sums.interpolated[:] = False
     per_grid[-1] = dict(per_grid[-1], gathered=per_grid[-1]["texels"])
     receivers.update(gathered=plan.texels.count, interpolated=0, fallback=f"{erred}: every texel gathered")
     return np.arange(plan.texels.count, dtype=np.int64)
 
 
-def _stopped(plan: IndirectPlan, sums: GatherSums, receivers: dict, step: int, why: str) -> np.ndarray:
-    """Stop the interpolation at grid `step` (receivers: the report's entry, updated): the rows
-    of its texels and every finer grid's, all of them gathered in the next round."""
-    this_and_finer = texel_grids(plan.texels, plan.levels[0]) <= step
+def _stopped(sums: GatherSums, receivers: dict, this_and_finer: np.ndarray, why: str) -> np.ndarray:
+    """Stop the interpolation at a grid (receivers: the report's entry, updated): the rows of its
+    texels and every finer grid's (`this_and_finer` (N,) bool), all gathered in the next round."""
     sums.interpolated[this_and_finer] = False
     interpolated = int(sums.interpolated.sum())
     receivers["per_grid"][-1] = dict(receivers["per_grid"][-1], gathered=receivers["per_grid"][-1]["texels"])
-    receivers.update(gathered=plan.texels.count - interpolated, interpolated=interpolated,
+    receivers.update(gathered=len(this_and_finer) - interpolated, interpolated=interpolated,
                      stopped=f"{why}: it and every finer grid gathered")
     return np.flatnonzero(this_and_finer)
 
