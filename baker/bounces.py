@@ -67,11 +67,25 @@ class Bounces:
     info: dict  # the report's `bounces`
 
 
+def stored_besides(direct: np.ndarray, options: BakeOptions, *gathered: np.ndarray) -> np.ndarray | None:
+    """(N,) channel sum of the light the lightmap stores besides a gather that is known before
+    it: the direct light (N, 3) where --lightmap-content keeps it, and the irradiance (N, 3) of
+    each gather before it; None where --tolerance-of gather asks for none (gather.IndirectPlan)."""
+    if options.tolerance_of != "lightmap":
+        return None
+    known = direct.sum(axis=1) if options.lightmap_content == "all" else np.zeros(len(direct))
+    for irradiance in gathered:
+        known += irradiance.sum(axis=1)
+    return known
+
+
 def emitted_light(texels: TexelGBuffer, emitters: VplSet, options: BakeOptions, bounds: np.ndarray,
-                  progress=None, occluder=None, occluder_missing: str | None = None) -> SecondBounce:
-    """Bounce 1 of the emitting surfaces: their emitter VPLs gathered at every texel."""
+                  progress=None, occluder=None, occluder_missing: str | None = None,
+                  known_light: np.ndarray | None = None) -> SecondBounce:
+    """Bounce 1 of the emitting surfaces: their emitter VPLs gathered at every texel
+    (known_light: stored_besides's, the direct light)."""
     return gather_light(texels, emitters, options, bounds, progress, occluder, occluder_missing,
-                        what="emitting surfaces' VPLs")
+                        what="emitting surfaces' VPLs", known_light=known_light)
 
 
 def run_bounces(texels: TexelGBuffer, direct: np.ndarray, emission: SecondBounce | None,
@@ -102,8 +116,9 @@ def run_bounces(texels: TexelGBuffer, direct: np.ndarray, emission: SecondBounce
             break
         began = time.perf_counter()
         last, previous, last_carried = gathered[-1][0], gathered[-1][1], gathered[-1][2]
+        known = stored_besides(direct, options, *(entry.irradiance for entry, _, _ in gathered))
         following = gather_light(texels, texel_vpls(texels, last.irradiance), options, bounds, None, occluder,
-                                 occluder_missing, what=f"texels' light of bounce {bounce}")
+                                 occluder_missing, what=f"texels' light of bounce {bounce}", known_light=known)
         carried = _carried(texels, previous, last_carried[:2], options, bounds)
         bounce += 1
         gathered.append((BounceLight(bounce, "reflected", following.irradiance, time.perf_counter() - began),

@@ -58,23 +58,27 @@ class SecondBounce:
 
 def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
                    bounds: np.ndarray, progress=None, occluder=None, occluder_missing: str | None = None,
-                   surface_vpls: "VplSet | None" = None) -> SecondBounce:
+                   surface_vpls: "VplSet | None" = None, known_light: np.ndarray | None = None) -> SecondBounce:
     """Second-bounce irradiance of every covered texel, the certified bound of the tree's
     approximation and the estimate of the visibility rays' error (SecondBounce).
 
     progress, if given, is called with the fraction of texels done (exact method). occluder
     (visibility.Occluder), if given, lets --indirect-visibility cast rays; occluder_missing
     says why there is none. surface_vpls join the light images' VPLs (plan_indirect).
+    known_light: (N,) the light each texel stores besides this gather's (IndirectPlan.known_light).
     """
-    plan = plan_indirect(texels, light_gbuffers, lights, options, bounds, occluder, occluder_missing, surface_vpls)
+    plan = plan_indirect(texels, light_gbuffers, lights, options, bounds, occluder, occluder_missing, surface_vpls,
+                         known_light)
     return evaluated(plan, occluder, progress)
 
 
 def gather_light(texels: TexelGBuffer, vpls: "VplSet", options: BakeOptions, bounds: np.ndarray, progress=None,
-                 occluder=None, occluder_missing: str | None = None, what: str = "surface VPLs") -> SecondBounce:
+                 occluder=None, occluder_missing: str | None = None, what: str = "surface VPLs",
+                 known_light: np.ndarray | None = None) -> SecondBounce:
     """The irradiance `vpls` send every covered texel, as indirect_light gathers the second
     bounce's (plan_gather): emitting texels' light, or a later bounce's."""
-    return evaluated(plan_gather(texels, vpls, options, bounds, occluder, occluder_missing, what), occluder, progress)
+    return evaluated(plan_gather(texels, vpls, options, bounds, occluder, occluder_missing, what, known_light),
+                     occluder, progress)
 
 
 def evaluated(plan: "IndirectPlan", occluder=None, progress=None) -> SecondBounce:
@@ -111,6 +115,9 @@ class IndirectPlan:
     round: int = 0  # the round whose texels `tiles` hold: the base grid's, then a check and a grid's for each finer grid
     receivers: np.ndarray | None = None  # (n,) int64 rows the round gathers (None: every texel)
     checking: bool = False  # the round gathers texels apart to check a grid's interpolation (next_round)
+    # tree, --tolerance-of lightmap: (N,) float64 channel sum, the bake's units, the light each
+    # texel stores besides this gather's that is known before it (stored_besides); None: none
+    known_light: np.ndarray | None = None
 
     def last_round(self) -> bool:
         """Is the plan's round its gather's last? Its grids' rounds are over (gather_rounds), or
@@ -185,7 +192,7 @@ def _reflecting(weight: np.ndarray) -> np.ndarray:
 
 def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, options: BakeOptions,
                   bounds: np.ndarray, occluder=None, occluder_missing: str | None = None,
-                  surface_vpls: VplSet | None = None) -> IndirectPlan:
+                  surface_vpls: VplSet | None = None, known_light: np.ndarray | None = None) -> IndirectPlan:
     """Decide the second bounce (method, light trees and texel tiles, visibility) without
     evaluating it; arguments as indirect_light's. surface_vpls, where given, join the light
     images' VPLs: the light emitting surfaces sent that their texels reflect (texel VPLs)."""
@@ -225,24 +232,29 @@ def plan_indirect(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, o
         light = light.joined(surface_vpls.take(np.flatnonzero(reflecting)))
         naive = ()  # the naive double loop sums light images alone
     return _plan(texels, light, info, options, bounds, occluder, occluder_missing, naive,
-                 "no VPL reflects any light (black albedo everywhere it is lit)")
+                 "no VPL reflects any light (black albedo everywhere it is lit)", known_light)
 
 
 def plan_gather(texels: TexelGBuffer, vpls: VplSet, options: BakeOptions, bounds: np.ndarray, occluder=None,
-                occluder_missing: str | None = None, what: str = "surface VPLs") -> IndirectPlan:
+                occluder_missing: str | None = None, what: str = "surface VPLs",
+                known_light: np.ndarray | None = None) -> IndirectPlan:
     """Decide a gather of `vpls` (emitting texels, or the texels' light after a bounce) as
     plan_indirect decides the second bounce's: the same methods, trees and visibility."""
     reflects = _reflecting(vpls.weight)
     info = {"method": options.gather, "falloff": options.falloff, "vpls": len(vpls),
             "vpls_used": int(reflects.sum()), "vpls_skipped": {"no light to send": int((~reflects).sum())}}
     return _plan(texels, vpls.take(np.flatnonzero(reflects)), info, options, bounds, occluder, occluder_missing,
-                 (), f"none of the {what} sends any light")
+                 (), f"none of the {what} sends any light", known_light)
 
 
-def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missing, naive, nothing) -> IndirectPlan:
+def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missing, naive, nothing,
+          known_light=None) -> IndirectPlan:
     """The plan of a gather of `vpls` (all of them with light); naive: the light G-buffers and
-    every VPL's weight where the naive double loop can sum them, else () (exact instead)."""
+    every VPL's weight where the naive double loop can sum them, else () (exact instead);
+    known_light as IndirectPlan's, where --tolerance-of lightmap takes it."""
     frame = _Frame.of(bounds, options)
+    if options.tolerance_of != "lightmap" or known_light is None or not known_light.any():
+        known_light = None
     if not len(vpls):
         info["skipped"] = nothing
         info["pairs_evaluated"] = 0
@@ -277,9 +289,11 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
         receivers = receiver_level(texels, levels[0], levels[0]).texel if levels else None
         tiles = _tiles(texels, texel_position, receivers, options)
         info["tree"] = {"nodes": int(len(tree.vpl_start)), "levels": tree.depth + 1, "leaf_pixels": leaf_pixels,
-                        "tiles": int(len(tiles.radius)), "tile_texels": options.tile_texels or TILE_TEXELS}
+                        "tiles": int(len(tiles.radius)), "tile_texels": options.tile_texels or TILE_TEXELS,
+                        "tolerance_of": _tolerance_of(known_light)}
     if method == "auto":
-        method, info["auto"] = choose_method(texels, texel_position, tree, tiles, frame, options, len(vpls))
+        method, info["auto"] = choose_method(texels, texel_position, tree, tiles, frame, options, len(vpls),
+                                             known_light)
     info["method"] = method
     if method != "tree":  # auto chose the exact sum, which reads no tiles
         levels, receivers = (), None
@@ -306,7 +320,15 @@ def _plan(texels, vpls: VplSet, info, options, bounds, occluder, occluder_missin
     return IndirectPlan(method, options, frame, texels, info, tree=tree, tiles=tiles, texel_position=texel_position,
                         occluder=occluder if use_rays else None,
                         vpl_triangle=vpl_triangle[tree.order] if use_rays else None, levels=levels,
-                        receivers=receivers)
+                        receivers=receivers, known_light=known_light if method == "tree" else None)
+
+
+def _tolerance_of(known_light) -> str:
+    """What the report says --tolerance is a fraction of."""
+    if known_light is None:
+        return "each texel's light from this gather"
+    return ("each texel's light from this gather plus the light the lightmap stores besides it (direct light, "
+            "earlier bounces), the least of a tile's texels' (--tolerance-of lightmap)")
 
 
 def _tiles(texels: TexelGBuffer, texel_position: np.ndarray, rows: np.ndarray | None, options: BakeOptions):
@@ -388,7 +410,8 @@ def _checked(plan: IndirectPlan, sums: GatherSums, parts: list["IndirectPart"], 
     index = _grid_decided_after(plan.round - 1)
     step = plan.levels[index]
     grids = texel_grids(plan.texels, plan.levels[0])
-    measured = _interpolation_measured(sums, parts, info.get("tolerance_floor_irradiance", 0.0), grids == step)
+    measured = _interpolation_measured(sums, parts, info.get("tolerance_floor_irradiance", 0.0), grids == step,
+                                       plan.known_light)
     receivers = dict(info["receivers"])
     info["receivers"] = receivers
     per_grid = receivers["per_grid"][:-1] + [dict(receivers["per_grid"][-1], interpolation_measured=measured)]
@@ -421,15 +444,17 @@ def _stopped(sums: GatherSums, receivers: dict, this_and_finer: np.ndarray, why:
     return np.flatnonzero(this_and_finer)
 
 
-def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor: float, on_grid: np.ndarray) -> dict:
+def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor: float, on_grid: np.ndarray,
+                            known_light: np.ndarray | None = None) -> dict:
     """The interpolated texels on the grid `on_grid` (N,) bool against the same texels gathered
-    in the check's `parts`."""
+    in the check's `parts`, relative to their light plus known_light's (IndirectPlan's)."""
     checked = [part for part in parts if part.texel is not None and len(part.texel)]
     rows = np.concatenate([part.texel for part in checked]) if checked else np.zeros(0, np.int64)
     gathered = np.concatenate([part.light.sum(axis=1) for part in checked]) if checked else np.zeros(0)
     estimate = np.concatenate([part.visibility_error for part in checked]) if checked else np.zeros(0)
     was = sums.interpolated[rows] & on_grid[rows]
-    return interpolation_error(sums.light[rows[was]].sum(axis=1), gathered[was], estimate[was], floor)
+    stored = None if known_light is None else known_light[rows[was]]
+    return interpolation_error(sums.light[rows[was]].sum(axis=1), gathered[was], estimate[was], floor, stored)
 
 
 def _scatter(sums: GatherSums, parts: list["IndirectPart"]) -> None:
@@ -479,7 +504,7 @@ def evaluate_indirect(plan: IndirectPlan, part: np.ndarray | None = None, occlud
     in_place = into is not None and part is None and not plan.checking
     sums, stats = traverse(texels, plan.texel_position, plan.tree, plan.tiles, frame, options, plan.method,
                            tile_subset=part, occluder=occluder, vpl_triangle=plan.vpl_triangle,
-                           into=into if in_place else None, prune=_prunes(plan))
+                           into=into if in_place else None, prune=_prunes(plan), known_light=plan.known_light)
     if occluder is not None:
         stats["visibility"] = dict(stats.get("visibility", {}), rays=occluder.rays - rays_before,
                                    ray_seconds=round(occluder.seconds - seconds_before, 4))
@@ -558,7 +583,7 @@ def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> Sec
         against = "the exact sum over every VPL, without visibility"
         if _prunes(plan):
             value = exact_kept(plan.texels, plan.texel_position, plan.tree, plan.tiles, plan.frame, plan.options,
-                               plan.method, plan.occluder, plan.vpl_triangle, rows)
+                               plan.method, plan.occluder, plan.vpl_triangle, rows, plan.known_light)
             against = ("the exact sum over every VPL but those of the nodes pruned from the texel's tile as "
                        "blocked (second_bounce.visibility.pruned_*), without visibility")
         else:
@@ -577,6 +602,11 @@ def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> Sec
                     "texels_below_floor": int((value[lit] < floor).sum()),
                     "rmse_relative": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
                     "max_relative": float(relative.max()) if lit.any() else 0.0}
+        if plan.known_light is not None and lit.any():  # what --tolerance is of (--tolerance-of lightmap)
+            stored = np.abs(unoccluded[rows][lit] - value[lit]) / (value[lit] + plan.known_light[rows][lit])
+            measured["of_stored_light"] = {
+                "relative_to": "each texel's exact sum plus the light the lightmap stores besides it",
+                "rmse_relative": float(np.sqrt(np.mean(stored**2))), "max_relative": float(stored.max())}
     second.info["approximation_measured"] = measured
     return second
 

@@ -17,6 +17,7 @@ GATHERS = ("naive", "exact", "intensity", "distance", "tree", "auto")
 VISIBILITIES = ("none", "embree", "auto")
 SHADOWS = ("auto", "shadowmap", "embree")
 LIGHTMAP_CONTENTS = ("all", "indirect")
+TOLERANCES_OF = ("lightmap", "gather")
 BAKE_INTO = ("lightmap", "basecolor")
 ATLAS_LAYOUTS = ("auto", "shared", "per-mesh")
 EMISSIVE = ("on", "off")
@@ -105,6 +106,14 @@ class BakeOptions:
         metadata={"help": "tree: texels darker than this fraction of the scene's indirect scale (all "
                   "reflected flux seen from one scene diagonal away) are held to --tolerance of that "
                   "floor, absolutely, instead of to --tolerance of their own (near-zero) value"},
+    )
+    tolerance_of: str = field(
+        default="lightmap",
+        metadata={"help": "tree: what --tolerance is a fraction of. lightmap: the light each texel stores, the "
+                  "gather's own and what the lightmap holds besides it that is known before it (the direct "
+                  "light and the bounces gathered before, as --lightmap-content keeps them), so that a bounce "
+                  "under a sun is not refined for light the lightmap does not show; gather: the gather's own "
+                  "light alone (stricter where direct light dominates)", "choices": TOLERANCES_OF},
     )
     leaf_pixels: int = field(
         default=0,
@@ -335,6 +344,8 @@ class BakeOptions:
         _require(0 <= self.shared_ray_angle < 1.5,
                  f"--shared-ray-angle must be 0 to 1.5 radians, got {self.shared_ray_angle}")
         _require(0 <= self.texel_rays_share <= 1, f"--texel-rays-share must be 0 to 1, got {self.texel_rays_share}")
+        _require(self.tolerance_of in TOLERANCES_OF,
+                 f"--tolerance-of must be lightmap or gather, got {self.tolerance_of!r}")
         _require(0 <= self.own_probes_share <= 1, f"--own-probes-share must be 0 to 1, got {self.own_probes_share}")
         _require(0 <= self.shared_ray_group_share <= 1,
                  f"--shared-ray-group-share must be 0 to 1, got {self.shared_ray_group_share}")

@@ -28,7 +28,7 @@ from .atomic import atomic_path
 from .errors import BakeError, BakeWarning, ExportError, OptionsError, SceneError, UnwrapError
 from .export import (EXR_ATTRIBUTES, EXR_CONTENT, choose_exr_format, png_bytes, write_exr, write_mask_png,
                      write_preview_png, write_report)
-from .bounces import BounceLight, emitted_light, error_report, run_bounces
+from .bounces import BounceLight, emitted_light, error_report, run_bounces, stored_besides
 from .gather import (GatherSums, IndirectPart, IndirectPlan, SecondBounce, assemble_indirect, indirect_light,
                      plan_indirect, with_measured_approximation)
 from .gbuffer import TexelGBuffer, build_texel_gbuffer
@@ -127,8 +127,15 @@ def bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_file: st
         with timer.stage("indirect") as stage_progress:
             second = indirect_light(prepared.texels, prepared.light_gbuffers, prepared.lights, options,
                                     prepared.scene.bounds, progress=stage_progress, occluder=occluder,
-                                    occluder_missing=occluder_missing, surface_vpls=_emitted_texel_vpls(prepared))
+                                    occluder_missing=occluder_missing, surface_vpls=_emitted_texel_vpls(prepared),
+                                    known_light=_known_before_second(prepared))
     return _finished(prepared, second, timer, occluder, occluder_missing)
+
+
+def _known_before_second(prepared: "PreparedBake") -> np.ndarray | None:
+    """What the lightmap stores besides the second bounce, known before it (bounces.stored_besides)."""
+    emission = () if prepared.emission is None else (prepared.emission.irradiance,)
+    return stored_besides(prepared.direct, prepared.options, *emission)
 
 
 def _skipped_stages(options: BakeOptions) -> tuple[str, ...]:
@@ -177,7 +184,8 @@ def prepare_bake(path: str | Path, options: BakeOptions = BakeOptions(), lights_
         return prepared
     with timer.stage("indirect"):
         plan = plan_indirect(prepared.texels, prepared.light_gbuffers, prepared.lights, options,
-                             prepared.scene.bounds, occluder, occluder_missing, _emitted_texel_vpls(prepared))
+                             prepared.scene.bounds, occluder, occluder_missing, _emitted_texel_vpls(prepared),
+                             _known_before_second(prepared))
     return dataclasses.replace(prepared, plan=plan, timings=dict(timer.timings))
 
 
@@ -247,7 +255,7 @@ def _up_to_second_bounce(path, options, lights_file, extra_lights, timer):
     else:
         with timer.stage("emission") as stage_progress:
             emission = emitted_light(texels, emitters, options, scene.bounds, stage_progress, occluder,
-                                     occluder_missing)
+                                     occluder_missing, stored_besides(direct, options))
     shadows = {"direct_shadows": "embree" if occluder is not None and options.direct_shadows != "shadowmap"
                else "shadowmap",
                "rays": occluder.rays if occluder is not None else 0,

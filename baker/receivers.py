@@ -159,17 +159,25 @@ def checked_texels(texels: TexelGBuffer, interpolated: np.ndarray) -> np.ndarray
     return np.flatnonzero(inside[texels.texel_index[:, 0], texels.texel_index[:, 1]])
 
 
-def interpolation_error(interpolated: np.ndarray, gathered: np.ndarray, estimate: np.ndarray, floor: float) -> dict:
+def interpolation_error(interpolated: np.ndarray, gathered: np.ndarray, estimate: np.ndarray, floor: float,
+                        stored: np.ndarray | None = None) -> dict:
     """The relative error of the interpolated texels' light (channel sums (n,)) against the
-    same texels gathered, relative to the gathered light or the tolerance floor where larger,
-    beside the gathered texels' own visibility estimate (estimate (n,)) in the same terms."""
+    same texels gathered, relative to the gathered light or the tolerance floor where larger
+    (plus `stored` (n,), what the lightmap stores besides, where --tolerance-of lightmap gives
+    it: gather.IndirectPlan.known_light), beside the gathered texels' own visibility estimate
+    (estimate (n,)) in the same terms."""
     lit = gathered > 0
     scale = np.maximum(gathered[lit], floor)
+    if stored is not None:
+        scale = scale + stored[lit]
     relative = np.abs(interpolated[lit] - gathered[lit]) / scale
     if not relative.size:
         return {"texels": 0}
+    relative_to = "each texel's gathered light, or the tree's tolerance floor where that is larger"
+    if stored is not None:
+        relative_to += ", plus the light the lightmap stores besides it"
     return {"texels": int(lit.sum()), "against": "the same texels gathered as computed ones are",
-            "relative_to": "each texel's gathered light, or the tree's tolerance floor where that is larger",
+            "relative_to": relative_to,
             "rmse_relative": float(np.sqrt(np.mean(relative**2))), "p95_relative": float(np.quantile(relative, 0.95)),
             "max_relative": float(relative.max()),
             "gathered_visibility_estimate_rms_relative": float(np.sqrt(np.mean((estimate[lit] / scale) ** 2)))}

@@ -121,7 +121,7 @@ class TreeSums(NamedTuple):
 
 
 def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=None, occluder=None,
-             vpl_triangle=None, into=None, prune=False) -> tuple[TreeSums, dict]:
+             vpl_triangle=None, into=None, prune=False, known_light=None) -> tuple[TreeSums, dict]:
     """Run the tree gather over all tiles (or `tile_subset`): its sums (TreeSums) and counts;
     position: the texels' in the frame's coordinates. With an occluder, nodes blocked from a
     tile are left out (see the module); vpl_triangle (K,) gives the soup triangle of every
@@ -130,8 +130,10 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
     (TreeSums' arrays by name: gather.GatherSums), holds the sums of every texel already, and
     only the tiles' texels are written (a round of sparse receivers, receivers.py). prune:
     visibility prunes blocked nodes from the cuts (`prunes` decides; gather._prunes says which
-    rounds do)."""
-    tile_arrays, tree_arrays, params = _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset)
+    rounds do). known_light: (N,) float64 the light each texel stores besides the gather's, the
+    bake's units (IndirectPlan.known_light): --tolerance is of the two together."""
+    tile_arrays, tree_arrays, params = _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset,
+                                                      _in_traversal_units(known_light, frame))
     order, tile_start, radius = tile_arrays.texel_order, tile_arrays.tile_start, tile_arrays.radius
     n = len(position)
     stats = np.zeros((len(radius), 5), dtype=np.int64)
@@ -195,9 +197,15 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
     }
 
 
-def _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset=None):
+def _in_traversal_units(known_light, frame):
+    """known_light (bake units) in the traversal's (whose sums are scaled by 1 / frame.size²)."""
+    return None if known_light is None else known_light * frame.size**2
+
+
+def _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset=None, known=None):
     """The kernels' TileArrays (of every tile, or of `tile_subset`'s, numbered from 0 in its
-    order), TreeArrays and TraversalParams."""
+    order), TreeArrays and TraversalParams; known: (N,) each texel's light besides the gather's,
+    the traversal's units (None: none), of which each tile takes its darkest texel's."""
     tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
     seed = float(options.exp) if options.falloff == "seed" else 0.0
     tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
@@ -208,7 +216,11 @@ def _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset=N
         tile_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
         centre, radius, axis = centre[tile_subset], radius[tile_subset], axis[tile_subset]
         angle, thickness = angle[tile_subset], thickness[tile_subset]
-    tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness)
+    known_light = np.zeros(len(radius))
+    if known is not None and len(radius):  # (every tile holds a texel)
+        known_light = np.minimum.reduceat(known[order], tile_start[:-1])
+    tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness,
+                             known_light)
     params = TraversalParams(np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
     return tile_arrays, _tree_arrays(tree), params
 
@@ -307,11 +319,11 @@ def _visible_cuts(group, capacity, tile_arrays, tree_arrays, params, stats, opti
                           0.0, pruned, pruned_start, coarse_cut if resumes else None), known
 
 
-def evaluated_cuts(texels, position, tree, tiles, options, method, occluder, vpl_triangle, group):
+def evaluated_cuts(texels, position, tree, tiles, options, method, occluder, vpl_triangle, group, known=None):
     """The cuts the visible gather evaluates for the tiles `group` (G,), as traverse finds them
     where it prunes (a tile's cut is its own alone): (G, C) nodes, (G, C) their CUT_* kinds,
-    (G,) lengths."""
-    inputs = _kernel_inputs(texels, position, tree, tiles, options, method)
+    (G,) lengths. known: traverse's known_light, in the traversal's units (_in_traversal_units)."""
+    inputs = _kernel_inputs(texels, position, tree, tiles, options, method, known=known)
     cut = _cuts_of(inputs, texels, tree, tiles, options, method, occluder, vpl_triangle, group)
     return cut.nodes, cut.kind, cut.count
 
@@ -328,14 +340,16 @@ def _cuts_of(inputs, texels, tree, tiles, options, method, occluder, vpl_triangl
     return cut
 
 
-def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle, rows):
+def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, vpl_triangle, rows,
+               known_light=None):
     """(n,) float64 the exact unoccluded sum (channels added, the bake's units) of texels
-    `rows` over every VPL but those of the nodes pruned from their tile's cut (evaluated_cuts):
-    what the visible gather's unoccluded sum and bound are about."""
+    `rows` over every VPL but those of the nodes pruned from their tile's cut (evaluated_cuts;
+    known_light as traverse's): what the visible gather's unoccluded sum and bound are about."""
     tile_of = np.empty(texels.count, dtype=np.int64)
     tile_of[tiles.texel_order] = np.repeat(np.arange(len(tiles.radius)), np.diff(tiles.tile_start))
     group, row_tile = np.unique(tile_of[rows], return_inverse=True)
-    inputs = _kernel_inputs(texels, position, tree, tiles, options, method)
+    inputs = _kernel_inputs(texels, position, tree, tiles, options, method,
+                            known=_in_traversal_units(known_light, frame))
     cut = _cuts_of(inputs, texels, tree, tiles, options, method, occluder, vpl_triangle, group)
     starts, stops = [], []
     for g in range(len(group)):
@@ -820,8 +834,9 @@ def _chunks(tiles: int) -> int:
     return max(1, min(tiles, 64 * numba.get_num_threads()))
 
 
-def choose_method(texels, position, tree, tiles, frame, options, vpl_count) -> tuple[str, dict]:
-    """Cost model: run the tree on a sample of tiles and compare its work with the exact sum's."""
+def choose_method(texels, position, tree, tiles, frame, options, vpl_count, known_light=None) -> tuple[str, dict]:
+    """Cost model: run the tree on a sample of tiles (known_light as traverse's) and compare its
+    work with the exact sum's."""
     n_tiles = len(tiles.radius)
     if texels.count < _MIN_TEXELS:
         why = f"only {texels.count} texels: too few to repay the tree's traversal (a small lightmap): exact"
@@ -830,7 +845,8 @@ def choose_method(texels, position, tree, tiles, frame, options, vpl_count) -> t
     # A 2% sample, at least 16 tiles, and never more than there are (a lightmap of a few
     # thousand texels can hold fewer than 16 tiles of 128).
     sample = np.sort(rng.choice(n_tiles, size=min(n_tiles, max(16, n_tiles // 50)), replace=False))
-    _, stats = traverse(texels, position, tree, tiles, frame, options, "tree", tile_subset=sample)
+    _, stats = traverse(texels, position, tree, tiles, frame, options, "tree", tile_subset=sample,
+                        known_light=known_light)
     tree_cost = stats["cost_pairs"] / max(stats["texels"], 1)
     exact_cost = float(vpl_count)
     choice = "tree" if tree_cost < 0.5 * exact_cost else "exact"

@@ -20,7 +20,8 @@ from baker.export import read_exr
 BAKE = [sys.executable, "-m", "baker"]
 # cornell_box: the tree with visibility rays, split in 3, and a third bounce (baked by the task that
 # assembles the second), its second bounce in rounds of sparse receivers (at 256² with every
-# texel beside its neighbours interpolated, the check of grid 2 fails: the round after it gathers
+# texel beside its neighbours interpolated and its cut held to the second bounce's own light,
+# the check of grid 2 fails: the round after it gathers
 # every texel, and the rounds laid out after that carry its parts on); doghouse at 768², split in
 # 2: every grid's interpolation passes its check, so the base, then a check and a grid's texels
 # for grids 2 and 1, each round's tasks the split's; spot_room: the exact sum, split in 2;
@@ -39,6 +40,7 @@ split_texels = 3
 bounces = 3
 sparse_levels = 2
 interpolation_threshold = 1.0
+tolerance_of = "gather"  # the tree's cut as fine as the second bounce alone asks: the check then fails
 [[asset]]
 input = "in/doghouse.glb"
 resolution = 768

@@ -184,6 +184,7 @@ def test_a_later_grid_that_fails_its_check_is_gathered_with_the_finer_ones_and_t
     sums = gather_sums(plan)
     parts = [evaluate_indirect(plan, into=sums)]  # the base
     while not (plan.checking and plan.levels[(plan.round + 1) // 2] == step):  # coarser grids: check, texels
+        assert not plan.last_round(), plan.info["receivers"]
         plan = next_round(plan, sums, parts)
         parts = [evaluate_indirect(plan, into=sums)]
     assert not plan.last_round() and "stopped" not in plan.info["receivers"]

@@ -7,6 +7,7 @@ import pytest
 from conftest import ASSETS
 
 import baker
+from baker.bounces import stored_besides
 from baker.gather import indirect_light
 from baker.light_tree import CELL_SPACINGS, build_light_tree, build_texel_tiles
 from baker.scene_builder import part, point_light, quad, write_scene
@@ -119,6 +120,42 @@ def test_approximation_error_stays_within_its_bound(exact_bakes, asset, toleranc
     assert np.all(error <= bound * (1 + 1e-9) + 1e-5 * value + 1e-9 * value.max())
     if tolerance == 0.1:
         assert info["nodes_approximated"] > 0  # the approximation does happen
+
+
+@pytest.mark.parametrize("asset", ["cornell_box.glb", "doghouse.glb"])
+def test_a_tolerance_of_the_lightmap_counts_the_direct_light_the_texel_stores(exact_bakes, asset):
+    # --tolerance-of lightmap (the default): the tree's nodes stand for their VPLs once their
+    # bounds are under --tolerance of what the texel stores, direct light included. Under direct
+    # light it refines less; its error, relative to the texel's whole light, stays within the
+    # tolerance; and its bound is as certified as ever.
+    result = exact_bakes[asset]
+    options = dataclasses.replace(SMALL, gather="tree", tolerance=0.01, tile_texels=16)
+    known = stored_besides(result.direct, options)
+    run = (result.texels, result.light_gbuffers, result.scene.lights, options, result.scene.bounds)
+    of_gather, of_lightmap = indirect_light(*run), indirect_light(*run, known_light=known)
+    assert of_lightmap.info["cost_pairs"] < of_gather.info["cost_pairs"]
+    assert "lightmap stores" in of_lightmap.info["tree"]["tolerance_of"]
+    assert "lightmap stores" not in of_gather.info["tree"]["tolerance_of"]
+    value = result.indirect.sum(1)
+    error = np.abs(of_lightmap.irradiance.sum(1) - value)
+    assert np.all(error <= of_lightmap.bound * (1 + 1e-9) + 1e-5 * value + 1e-9 * value.max())
+    stored = value + known
+    lit = stored > 1e-3 * stored.max()
+    assert np.sqrt(np.mean((error[lit] / stored[lit]) ** 2)) <= options.tolerance
+    measured = of_lightmap.info["approximation_measured"]["of_stored_light"]
+    assert measured["rmse_relative"] <= options.tolerance
+
+
+def test_what_the_lightmap_stores_besides_a_gather():
+    direct = np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
+    earlier = np.array([[0.5, 0.5, 0.5], [1.0, 0.0, 0.0]])
+    options = baker.BakeOptions()
+    assert stored_besides(direct, options).tolist() == [6.0, 0.0]
+    assert stored_besides(direct, options, earlier).tolist() == [7.5, 1.0]
+    # the direct light is no part of an indirect-only lightmap; with --tolerance-of gather, nothing counts
+    indirect_only = dataclasses.replace(options, lightmap_content="indirect")
+    assert stored_besides(direct, indirect_only, earlier).tolist() == [1.5, 1.0]
+    assert stored_besides(direct, dataclasses.replace(options, tolerance_of="gather"), earlier) is None
 
 
 def test_a_surface_and_its_own_light_are_proved_to_exchange_nothing(tmp_path):

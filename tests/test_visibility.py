@@ -304,6 +304,7 @@ def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     of the nodes pruned from its tile's cut: what the bound is about), in the bake's units."""
     import math
 
+    from baker.bounces import stored_besides
     from baker.gather import plan_indirect
     from baker.geometry import build_soup
     from baker.kernels.tree_gather import CUT_EXACT, CUT_PRUNED
@@ -313,14 +314,16 @@ def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     texels, scene = result.texels, result.scene
     occluder = Occluder.build(build_soup(scene, result.atlas).positions, 0.5 * (scene.bounds[0] + scene.bounds[1]),
                               scene.extent)
-    plan = plan_indirect(texels, result.light_gbuffers, scene.lights, options, scene.bounds, occluder)
+    plan = plan_indirect(texels, result.light_gbuffers, scene.lights, options, scene.bounds, occluder,
+                         known_light=stored_besides(result.direct, options))
     tree, cells, size = plan.tree, plan.tiles, plan.frame.size
     rng = np.random.default_rng(seed)
     # `tiles` tiles, drawn at random (with repeats where the lightmap has fewer, each draw a
     # texel of its own)
     group = np.sort(rng.choice(len(cells.radius), tiles, replace=len(cells.radius) < tiles)).astype(np.int64)
+    known = None if plan.known_light is None else plan.known_light * size**2  # the traversal's units
     nodes, kind, count = evaluated_cuts(texels, plan.texel_position, tree, cells, options, plan.method, occluder,
-                                        plan.vpl_triangle, group)
+                                        plan.vpl_triangle, group, known)
     light = tree.weight.sum(1)
 
     def term(p, n, q, m, disk):  # the gather's G, tree units (0 where the two points coincide, as there)
@@ -369,8 +372,11 @@ def test_the_visibility_estimate_holds_against_one_ray_per_vpl(asset):
     # One texel of each of 300 tiles of every bundled asset, against its own cut traced VPL by
     # VPL: the estimate is at least the visibility's error at 90% of them and, on average, at
     # most 4x that error (or, where visibility errs by nothing, below 0.1% of the light).
-    # Differences of 1e-5 of a texel are the float32 evaluation's rounding, in neither. The
-    # certified bound holds against the unoccluded sum over every VPL the cut kept.
+    # Differences of 1e-5 of the light a texel stores (what the lightmap holds, direct light
+    # too: --tolerance-of lightmap) are in neither. Relative to the second bounce alone, 80% of
+    # the doghouse's texels are covered: its coarse cuts in direct light have tiles whose nodes
+    # all agree, estimated at 0, and miss by 5.6e-4 of the bounce (median), 1.5e-6 of what the
+    # texel stores. The certified bound holds against the unoccluded sum over every VPL the cut kept.
     options = dataclasses.replace(SMALL, gather="tree", indirect_visibility="embree")
     result = baker.bake(ASSETS / asset, options)
     rows, traced, unoccluded = _one_ray_per_vpl_of_the_cut(result, options, 300)
@@ -378,15 +384,19 @@ def test_the_visibility_estimate_holds_against_one_ray_per_vpl(asset):
     estimate, error = result.visibility_error[rows], np.abs(value - traced)
     lit = (value > 0) | (traced > 0)
     assert lit.sum() > 80
-    value, estimate, error = value[lit], estimate[lit], error[lit]
-    assert np.mean(estimate + 1e-5 * value >= error) >= 0.9
+    stored = value + result.direct[rows].sum(1)
+    value, estimate, error, stored = value[lit], estimate[lit], error[lit], stored[lit]
+    assert np.mean(estimate + 1e-5 * stored >= error) >= 0.9
     assert estimate.mean() <= 4 * error.mean() + 1e-3 * value.mean()
     bake_unoccluded = result.indirect_unoccluded[rows]
     assert np.all(np.abs(bake_unoccluded - unoccluded) <= result.indirect_bound[rows] * (1 + 1e-9) + 1e-5 * unoccluded)
     info = result.report["second_bounce"]["error"]
     assert set(info) == {"certified", "approximation_measured", "visibility_estimate"}
     assert info["approximation_measured"]["rmse_relative"] <= info["certified"]["mean_relative"]
-    assert info["approximation_measured"]["rmse_relative"] < 0.01  # --tolerance 0.01
+    # --tolerance 0.01 of the light the texel stores (--tolerance-of lightmap), or of the
+    # gather's own where the lightmap stores nothing besides it
+    measured = info["approximation_measured"]
+    assert measured.get("of_stored_light", measured)["rmse_relative"] < 0.01
     assert info["visibility_estimate"]["mean_relative"] < 0.05
 
 
@@ -406,8 +416,10 @@ def test_light_nodes_under_one_coarse_ancestor_share_a_ray_per_texel(tmp_path):
     lights = rig(asset, tmp_path)
     errors, visibility = {}, {}
     for angle in (0.0, 0.4):
+        # (cuts as fine as the bounce's own light asks: at the defaults' coarser ones in direct
+        # light, fewer light nodes share an ancestor, and the shared rays were 0.61 of the pairs)
         options = baker.BakeOptions(resolution=128, light_resolution=128, gather="tree", indirect_visibility="embree",
-                                    shared_ray_angle=angle)
+                                    shared_ray_angle=angle, tolerance_of="gather")
         result = baker.bake(asset, options, lights_file=lights)
         rows, traced, _ = _one_ray_per_vpl_of_the_cut(result, options, 300)
         error = result.indirect[rows].sum(1) - traced

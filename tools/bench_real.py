@@ -80,6 +80,9 @@ def bake_one(asset: Path, folder: Path, extra: list[str], lights: Path | None = 
         "rays": second.get("visibility", {}).get("rays", 0),
         "indirect_s": data["timings_s"].get("indirect", 0.0),
         "approx_rmse": (error.get("approximation_measured") or {}).get("rmse_relative"),
+        # the same error relative to what the texel stores (--tolerance-of lightmap: direct light too)
+        "approx_stored_rmse": ((error.get("approximation_measured") or {}).get("of_stored_light") or {})
+        .get("rmse_relative"),
         "visibility_mean": (error.get("visibility_estimate") or {}).get("mean_relative"),
         # sparse receivers (--sparse-levels): the share of texels gathered, the interpolation's measured error
         "gathered": second.get("receivers", {}).get("gathered", data["lightmap"]["texels_covered"])
@@ -100,17 +103,18 @@ def percent(value) -> str:
 
 def table(rows: list[dict]) -> str:
     head = ("| asset | triangles | texels | gathered | VPLs | method | visibility | rays | indirect s | total s | peak MB "
-            "| approx. RMSE | visibility est. | interpolation | within targets |\n"
-            "|---|---:|---:|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
+            "| approx. RMSE | of stored light | visibility est. | interpolation | within targets |\n"
+            "|---|---:|---:|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     lines = [head]
     for r in rows:
         if r["exit"] != 0:
-            lines.append(f"| {r['asset']} | | | | | | | | | {r['seconds']} | {r['peak_mb']} | | | | failed: {r['error']} |")
+            lines.append(f"| {r['asset']} | | | | | | | | | {r['seconds']} | {r['peak_mb']} | | | | | failed: {r['error']} |")
             continue
         ok = r["seconds"] <= TARGET_SECONDS and r["peak_mb"] <= TARGET_MB
         lines.append(f"| {r['asset']} | {r['triangles']} | {r['texels']} | {r['gathered']:.0%} | {r['vpls']} | "
                      f"{r['method']} | {r['visibility']} | {r['rays']:.3g} | {r['indirect_s']:.2f} | "
                      f"{r['seconds']:.2f} | {r['peak_mb']:.0f} | {percent(r['approx_rmse'])} | "
+                     f"{percent(r['approx_stored_rmse'])} | "
                      f"{percent(r['visibility_mean'])} | {percent(r['interpolation_rmse'])} | {'yes' if ok else 'NO'} |")
     return "\n".join(lines)
 

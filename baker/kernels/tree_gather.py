@@ -15,7 +15,8 @@ Modes:
   MODE_TREE       refine the node of largest error bound W (hi - lo) until no node's bound
                   is above tolerance x the running estimate (every cut node's representative
                   seen from the tile's centre, or the tile's certified lower bound, or the
-                  absolute floor, whichever is largest): Lightcuts' per-node rule, the issue's "a node may stand for its
+                  absolute floor, whichever is largest) plus the light every texel of the tile
+                  stores besides (TileArrays.known_light, --tolerance-of): Lightcuts' per-node rule, the issue's "a node may stand for its
                   VPLs when the bound of the error it introduces is below the tolerance". An
                   approximated node adds W G(texel, representative), which lies in
                   [W lo, W hi], so every texel's error is at most the sum of its nodes' bounds,
@@ -392,6 +393,7 @@ class TileArrays(NamedTuple):
     axis: np.ndarray  # (T, 3) float64 normal cone axis
     angle: np.ndarray  # (T,) float64 normal cone half-angle, radians
     thickness: np.ndarray  # (T,) float64 largest |axis . (p - centre)|
+    known_light: np.ndarray  # (T,) float64 the least light besides the gather's a texel of the tile stores
 
 
 class TreeArrays(NamedTuple):
@@ -929,7 +931,7 @@ def _traverse_tile(t, tiles, tree, params, stats, keys, items, lows, highs, cut,
                                       batch, n_batch, acc)
         if size == 0:
             break
-        if mode == MODE_TREE and keys[0] <= tolerance * max(total_lo, total_est, floor):
+        if mode == MODE_TREE and keys[0] <= tolerance * (max(total_lo, total_est, floor) + tiles.known_light[t]):
             break
         m, lo, hi, size = _heap_pop(keys, items, lows, highs, size)
         w = weight_sum[m, 0] + weight_sum[m, 1] + weight_sum[m, 2]
