@@ -382,7 +382,8 @@ def _interpolate_grid(plan: IndirectPlan, sums: GatherSums, info: dict, step: in
     finer grid, the interpolation stopped)."""
     level = receiver_level(plan.texels, plan.levels[0], step)
     done = interpolate(level, sums.light, sums.bound, sums.unoccluded, sums.visibility_error,
-                       plan.options.interpolation_threshold, info.get("tolerance_floor_irradiance", 0.0))
+                       plan.options.interpolation_threshold, info.get("tolerance_floor_irradiance", 0.0),
+                       plan.known_light)
     receivers = dict(info["receivers"])
     info["receivers"] = receivers
     receivers["per_grid"] = receivers["per_grid"] + [
@@ -603,9 +604,11 @@ def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> Sec
                     "rmse_relative": float(np.sqrt(np.mean(relative**2))) if lit.any() else 0.0,
                     "max_relative": float(relative.max()) if lit.any() else 0.0}
         if plan.known_light is not None and lit.any():  # what --tolerance is of (--tolerance-of lightmap)
-            stored = np.abs(unoccluded[rows][lit] - value[lit]) / (value[lit] + plan.known_light[rows][lit])
+            stored = (np.abs(unoccluded[rows][lit] - value[lit])
+                      / np.maximum(value[lit] + plan.known_light[rows][lit], floor))
             measured["of_stored_light"] = {
-                "relative_to": "each texel's exact sum plus the light the lightmap stores besides it",
+                "relative_to": "each texel's exact sum plus the light the lightmap stores besides it, or the "
+                               "tree's tolerance floor where that is larger",
                 "rmse_relative": float(np.sqrt(np.mean(stored**2))), "max_relative": float(stored.max())}
     second.info["approximation_measured"] = measured
     return second

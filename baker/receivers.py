@@ -135,14 +135,17 @@ def _texel_size(texels: TexelGBuffer) -> float:
 
 
 def interpolate(level: ReceiverLevel, light: np.ndarray, bound: np.ndarray, unoccluded: np.ndarray,
-                visibility_error: np.ndarray, threshold: float, floor: float) -> np.ndarray:
+                visibility_error: np.ndarray, threshold: float, floor: float,
+                known_light: np.ndarray | None = None) -> np.ndarray:
     """Interpolate `level`'s texels in place where their parents allow it (module docstring);
-    the arrays are a gather's over every texel, its parents' already known. Returns (n,) bool
+    the arrays are a gather's over every texel, its parents' already known; the threshold is
+    of their light plus known_light's (gather.IndirectPlan's, None: nothing). Returns (n,) bool
     which of the level's texels were interpolated (the others are to be gathered)."""
     interpolated = np.zeros(len(level.texel), dtype=np.bool_)
+    known = np.zeros(len(light)) if known_light is None else known_light
     if len(level.texel):
         interpolate_level(level.texel, level.parent, light, bound, unoccluded, visibility_error, float(threshold),
-                          float(floor), interpolated)
+                          float(floor), known, interpolated)
     return interpolated
 
 

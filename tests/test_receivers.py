@@ -10,7 +10,8 @@ import baker
 from baker.gather import evaluate_indirect, gather_sums, next_round
 from baker.gbuffer import build_texel_gbuffer
 from baker.pipeline import prepare_bake
-from baker.receivers import AUTO_LEVELS, chosen_sparse_levels, grid_steps, interpolate, receiver_level, texel_grids
+from baker.receivers import (AUTO_LEVELS, chosen_sparse_levels, grid_steps, interpolate, interpolation_allowed,
+                             receiver_level, texel_grids)
 from baker.scene import load_scene
 from baker.geometry import build_soup
 from baker.unwrap import unwrap
@@ -96,7 +97,8 @@ def test_a_sparse_bake_gathers_few_texels_and_stays_close_to_every_texel_gathere
     assert receivers["gathered"] < 0.5 * sparse.texels.count  # 31% measured
     assert sum(grid["texels"] for grid in receivers["per_grid"]) == sparse.texels.count
     measured = receivers["interpolation_measured"]
-    assert measured["texels"] > 100 and measured["rmse_relative"] <= 0.01  # else every texel is gathered again
+    # within --tolerance or the gathered texels' visibility estimate, else every texel is gathered again
+    assert measured["texels"] > 100 and interpolation_allowed(measured, 0.01)
     # Each grid's interpolation was checked on its own texels; the whole measure is all of them.
     checked = [grid["interpolation_measured"] for grid in receivers["per_grid"][1:]]
     assert [grid["step"] for grid in receivers["per_grid"]] == [4, 2, 1] and all(one["texels"] for one in checked)
@@ -132,9 +134,10 @@ def test_where_the_interpolation_errs_by_more_than_the_tolerance_every_texel_is_
 
 
 def test_a_grid_whose_texels_mostly_differ_from_their_neighbours_stops_the_interpolation():
-    # A 384² Cornell box: 61% of grid 2's texels differ from their neighbours by over 5%.
+    # A 384² Cornell box: 61% of grid 2's texels differ from their neighbours by over 5% of their
+    # second bounce (of the light they store, direct light too, fewer: --tolerance-of gather).
     sparse = baker.bake(ASSETS / "cornell_box.glb", baker.BakeOptions(resolution=384, light_resolution=128,
-                                                                       sparse_levels=2))
+                                                                       sparse_levels=2, tolerance_of="gather"))
     receivers = sparse.report["second_bounce"]["receivers"]
     assert "it and every finer grid gathered" in receivers["stopped"]
     assert receivers["interpolated"] == 0 and receivers["gathered"] == sparse.texels.count
