@@ -68,15 +68,17 @@ class Bounces:
 
 
 def stored_besides(direct: np.ndarray, options: BakeOptions, *gathered: np.ndarray) -> np.ndarray | None:
-    """(N,) channel sum of the light the lightmap stores besides a gather that is known before
-    it: the direct light (N, 3) where --lightmap-content keeps it, and the irradiance (N, 3) of
-    each gather before it; None where --tolerance-of gather asks for none (gather.IndirectPlan)."""
+    """(N, 3) the light the lightmap stores besides a gather that is known before it: the direct
+    light (N, 3) where --lightmap-content keeps it, and the irradiance (N, 3) of each gather
+    before it; None where --tolerance-of gather asks for none, or none is stored
+    (gather.IndirectPlan.known_light). One of them alone is that array itself, not a copy (a
+    4096² lightmap's is 300 MB)."""
     if options.tolerance_of != "lightmap":
         return None
-    known = direct.sum(axis=1) if options.lightmap_content == "all" else np.zeros(len(direct))
-    for irradiance in gathered:
-        known += irradiance.sum(axis=1)
-    return known
+    parts = ([direct] if options.lightmap_content == "all" else []) + list(gathered)
+    if len(parts) <= 1:
+        return parts[0] if parts else None
+    return sum(parts[1:], parts[0].copy())
 
 
 def emitted_light(texels: TexelGBuffer, emitters: VplSet, options: BakeOptions, bounds: np.ndarray,

@@ -65,7 +65,7 @@ def indirect_light(texels: TexelGBuffer, light_gbuffers: LightGBuffers, lights, 
     progress, if given, is called with the fraction of texels done (exact method). occluder
     (visibility.Occluder), if given, lets --indirect-visibility cast rays; occluder_missing
     says why there is none. surface_vpls join the light images' VPLs (plan_indirect).
-    known_light: (N,) the light each texel stores besides this gather's (IndirectPlan.known_light).
+    known_light: (N, 3) the light each texel stores besides this gather's (IndirectPlan.known_light).
     """
     plan = plan_indirect(texels, light_gbuffers, lights, options, bounds, occluder, occluder_missing, surface_vpls,
                          known_light)
@@ -115,8 +115,8 @@ class IndirectPlan:
     round: int = 0  # the round whose texels `tiles` hold: the base grid's, then a check and a grid's for each finer grid
     receivers: np.ndarray | None = None  # (n,) int64 rows the round gathers (None: every texel)
     checking: bool = False  # the round gathers texels apart to check a grid's interpolation (next_round)
-    # tree, --tolerance-of lightmap: (N,) float64 channel sum, the bake's units, the light each
-    # texel stores besides this gather's that is known before it (stored_besides); None: none
+    # tree, --tolerance-of lightmap: (N, 3) float64, the bake's units, the light each texel
+    # stores besides this gather's that is known before it (bounces.stored_besides); None: none
     known_light: np.ndarray | None = None
 
     def last_round(self) -> bool:
@@ -454,7 +454,7 @@ def _interpolation_measured(sums: GatherSums, parts: list["IndirectPart"], floor
     gathered = np.concatenate([part.light.sum(axis=1) for part in checked]) if checked else np.zeros(0)
     estimate = np.concatenate([part.visibility_error for part in checked]) if checked else np.zeros(0)
     was = sums.interpolated[rows] & on_grid[rows]
-    stored = None if known_light is None else known_light[rows[was]]
+    stored = None if known_light is None else known_light[rows[was]].sum(axis=1)
     return interpolation_error(sums.light[rows[was]].sum(axis=1), gathered[was], estimate[was], floor, stored)
 
 
@@ -605,7 +605,7 @@ def with_measured_approximation(plan: IndirectPlan, second: SecondBounce) -> Sec
                     "max_relative": float(relative.max()) if lit.any() else 0.0}
         if plan.known_light is not None and lit.any():  # what --tolerance is of (--tolerance-of lightmap)
             stored = (np.abs(unoccluded[rows][lit] - value[lit])
-                      / np.maximum(value[lit] + plan.known_light[rows][lit], floor))
+                      / np.maximum(value[lit] + plan.known_light[rows][lit].sum(axis=1), floor))
             measured["of_stored_light"] = {
                 "relative_to": "each texel's exact sum plus the light the lightmap stores besides it, or the "
                                "tree's tolerance floor where that is larger",

@@ -142,10 +142,10 @@ def interpolate(level: ReceiverLevel, light: np.ndarray, bound: np.ndarray, unoc
     of their light plus known_light's (gather.IndirectPlan's, None: nothing). Returns (n,) bool
     which of the level's texels were interpolated (the others are to be gathered)."""
     interpolated = np.zeros(len(level.texel), dtype=np.bool_)
-    known = np.zeros(len(light)) if known_light is None else known_light
+    known = np.zeros((1, 3)) if known_light is None else known_light
     if len(level.texel):
         interpolate_level(level.texel, level.parent, light, bound, unoccluded, visibility_error, float(threshold),
-                          float(floor), known, interpolated)
+                          float(floor), known, known_light is not None, interpolated)
     return interpolated
 
 

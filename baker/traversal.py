@@ -52,6 +52,7 @@ import numpy as np
 
 from .kernels.cut_pairs import (NO_PROBE_LIT, coarse_verdicts, cut_node_light, mixed_pairs, probe_texels,
                                 probe_verdicts, sampled_by_ancestor, share_models, visibility_ancestors)
+from .kernels.texel_tiles import tile_least_light
 from .kernels.tree_gather import (
     CUT_COARSE,
     CUT_PRUNED,
@@ -130,10 +131,10 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
     (TreeSums' arrays by name: gather.GatherSums), holds the sums of every texel already, and
     only the tiles' texels are written (a round of sparse receivers, receivers.py). prune:
     visibility prunes blocked nodes from the cuts (`prunes` decides; gather._prunes says which
-    rounds do). known_light: (N,) float64 the light each texel stores besides the gather's, the
+    rounds do). known_light: (N, 3) float64 the light each texel stores besides the gather's, the
     bake's units (IndirectPlan.known_light): --tolerance is of the two together."""
     tile_arrays, tree_arrays, params = _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset,
-                                                      _in_traversal_units(known_light, frame))
+                                                      known_light, frame.size**2)
     order, tile_start, radius = tile_arrays.texel_order, tile_arrays.tile_start, tile_arrays.radius
     n = len(position)
     stats = np.zeros((len(radius), 5), dtype=np.int64)
@@ -197,15 +198,10 @@ def traverse(texels, position, tree, tiles, frame, options, method, tile_subset=
     }
 
 
-def _in_traversal_units(known_light, frame):
-    """known_light (bake units) in the traversal's (whose sums are scaled by 1 / frame.size²)."""
-    return None if known_light is None else known_light * frame.size**2
-
-
-def _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset=None, known=None):
+def _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset=None, known_light=None, scale=1.0):
     """The kernels' TileArrays (of every tile, or of `tile_subset`'s, numbered from 0 in its
-    order), TreeArrays and TraversalParams; known: (N,) each texel's light besides the gather's,
-    the traversal's units (None: none), of which each tile takes its darkest texel's."""
+    order), TreeArrays and TraversalParams; known_light: traverse's, of which each tile takes
+    its darkest texel's, times `scale` (frame.size²: the traversal's units)."""
     tolerance = {"tree": options.tolerance, "distance": options.discard_threshold, "intensity": 0.0}[method]
     seed = float(options.exp) if options.falloff == "seed" else 0.0
     tile_start, centre, radius, axis, angle, thickness = (tiles.tile_start, tiles.centre, tiles.radius,
@@ -216,11 +212,12 @@ def _kernel_inputs(texels, position, tree, tiles, options, method, tile_subset=N
         tile_start = np.r_[0, np.cumsum(counts)].astype(np.int64)
         centre, radius, axis = centre[tile_subset], radius[tile_subset], axis[tile_subset]
         angle, thickness = angle[tile_subset], thickness[tile_subset]
-    known_light = np.zeros(len(radius))
-    if known is not None and len(radius):  # (every tile holds a texel)
-        known_light = np.minimum.reduceat(known[order], tile_start[:-1])
+    tile_known = np.zeros(len(radius))
+    if known_light is not None:
+        tile_least_light(known_light, order, tile_start, tile_known)
+        tile_known *= scale
     tile_arrays = TileArrays(position, texels.normal, order, tile_start, centre, radius, axis, angle, thickness,
-                             known_light)
+                             tile_known)
     params = TraversalParams(np.int64(_MODES[method]), float(tolerance), _floor(tree, options), seed)
     return tile_arrays, _tree_arrays(tree), params
 
@@ -319,11 +316,13 @@ def _visible_cuts(group, capacity, tile_arrays, tree_arrays, params, stats, opti
                           0.0, pruned, pruned_start, coarse_cut if resumes else None), known
 
 
-def evaluated_cuts(texels, position, tree, tiles, options, method, occluder, vpl_triangle, group, known=None):
+def evaluated_cuts(texels, position, tree, tiles, options, method, occluder, vpl_triangle, group, known_light=None,
+                   frame=None):
     """The cuts the visible gather evaluates for the tiles `group` (G,), as traverse finds them
     where it prunes (a tile's cut is its own alone): (G, C) nodes, (G, C) their CUT_* kinds,
-    (G,) lengths. known: traverse's known_light, in the traversal's units (_in_traversal_units)."""
-    inputs = _kernel_inputs(texels, position, tree, tiles, options, method, known=known)
+    (G,) lengths. known_light as traverse's (with the plan's frame)."""
+    inputs = _kernel_inputs(texels, position, tree, tiles, options, method, None, known_light,
+                            1.0 if frame is None else frame.size**2)
     cut = _cuts_of(inputs, texels, tree, tiles, options, method, occluder, vpl_triangle, group)
     return cut.nodes, cut.kind, cut.count
 
@@ -348,8 +347,7 @@ def exact_kept(texels, position, tree, tiles, frame, options, method, occluder, 
     tile_of = np.empty(texels.count, dtype=np.int64)
     tile_of[tiles.texel_order] = np.repeat(np.arange(len(tiles.radius)), np.diff(tiles.tile_start))
     group, row_tile = np.unique(tile_of[rows], return_inverse=True)
-    inputs = _kernel_inputs(texels, position, tree, tiles, options, method,
-                            known=_in_traversal_units(known_light, frame))
+    inputs = _kernel_inputs(texels, position, tree, tiles, options, method, None, known_light, frame.size**2)
     cut = _cuts_of(inputs, texels, tree, tiles, options, method, occluder, vpl_triangle, group)
     starts, stops = [], []
     for g in range(len(group)):

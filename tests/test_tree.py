@@ -139,7 +139,7 @@ def test_a_tolerance_of_the_lightmap_counts_the_direct_light_the_texel_stores(ex
     value = result.indirect.sum(1)
     error = np.abs(of_lightmap.irradiance.sum(1) - value)
     assert np.all(error <= of_lightmap.bound * (1 + 1e-9) + 1e-5 * value + 1e-9 * value.max())
-    stored = value + known
+    stored = value + known.sum(1)
     lit = stored > 1e-3 * stored.max()
     assert np.sqrt(np.mean((error[lit] / stored[lit]) ** 2)) <= options.tolerance
     measured = of_lightmap.info["approximation_measured"]["of_stored_light"]
@@ -150,11 +150,13 @@ def test_what_the_lightmap_stores_besides_a_gather():
     direct = np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
     earlier = np.array([[0.5, 0.5, 0.5], [1.0, 0.0, 0.0]])
     options = baker.BakeOptions()
-    assert stored_besides(direct, options).tolist() == [6.0, 0.0]
-    assert stored_besides(direct, options, earlier).tolist() == [7.5, 1.0]
+    assert stored_besides(direct, options) is direct  # alone, itself: no copy of a big lightmap's
+    assert stored_besides(direct, options, earlier).tolist() == (direct + earlier).tolist()
+    assert direct.sum() == 6.0  # added into a new array, not into the direct light
     # the direct light is no part of an indirect-only lightmap; with --tolerance-of gather, nothing counts
     indirect_only = dataclasses.replace(options, lightmap_content="indirect")
-    assert stored_besides(direct, indirect_only, earlier).tolist() == [1.5, 1.0]
+    assert stored_besides(direct, indirect_only, earlier) is earlier
+    assert stored_besides(direct, indirect_only) is None
     assert stored_besides(direct, dataclasses.replace(options, tolerance_of="gather"), earlier) is None
 
 

@@ -321,9 +321,8 @@ def _one_ray_per_vpl_of_the_cut(result, options, tiles, seed=0):
     # `tiles` tiles, drawn at random (with repeats where the lightmap has fewer, each draw a
     # texel of its own)
     group = np.sort(rng.choice(len(cells.radius), tiles, replace=len(cells.radius) < tiles)).astype(np.int64)
-    known = None if plan.known_light is None else plan.known_light * size**2  # the traversal's units
     nodes, kind, count = evaluated_cuts(texels, plan.texel_position, tree, cells, options, plan.method, occluder,
-                                        plan.vpl_triangle, group, known)
+                                        plan.vpl_triangle, group, plan.known_light, plan.frame)
     light = tree.weight.sum(1)
 
     def term(p, n, q, m, disk):  # the gather's G, tree units (0 where the two points coincide, as there)

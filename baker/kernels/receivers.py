@@ -51,11 +51,11 @@ def grid_parents(texel, texel_index, row_of, step, position, normal, instance, t
 
 
 @njit(parallel=True, cache=True)
-def interpolate_level(texel, parent, light, bound, unoccluded, visibility_error, threshold, floor, known,
+def interpolate_level(texel, parent, light, bound, unoccluded, visibility_error, threshold, floor, known, with_known,
                       interpolated):
     """Where texel[i]'s four parents' light (channel sums of light (N, 3)) spreads by at
-    most `threshold` of its mean (or of `floor`, where that is larger) plus known[texel[i]],
-    the light the lightmap stores there besides (N,), and so does their
+    most `threshold` of its mean (or of `floor`, where that is larger) plus, with_known, the
+    light the lightmap stores there besides (known (N, 3), channels added), and so does their
     unoccluded light (the light the tree's bound is about: a shadow's inside is not smooth
     because its light is all zero), give texel[i] the parents' mean of light, bound,
     unoccluded and visibility_error, and set interpolated[i]; elsewhere (or with a parent of
@@ -74,8 +74,9 @@ def interpolate_level(texel, parent, light, bound, unoccluded, visibility_error,
             low_unoccluded, high_unoccluded = min(low_unoccluded, value), max(high_unoccluded, value)
             mean_unoccluded += 0.25 * value
         t = texel[i]
-        if (high - low > threshold * (max(mean, floor) + known[t])
-                or high_unoccluded - low_unoccluded > threshold * (max(mean_unoccluded, floor) + known[t])):
+        besides = known[t, 0] + known[t, 1] + known[t, 2] if with_known else 0.0
+        if (high - low > threshold * (max(mean, floor) + besides)
+                or high_unoccluded - low_unoccluded > threshold * (max(mean_unoccluded, floor) + besides)):
             continue
         for c in range(3):
             light[t, c] = 0.0

@@ -91,3 +91,15 @@ def tile_shapes(position, normal, order, tile_start, centre, radius, axis, angle
         radius[t] = far
         angle[t] = widest if ok else math.pi
         thickness[t] = thick
+
+
+@njit(cache=True)
+def tile_least_light(light, order, tile_start, out):
+    """out[t]: the least channel sum of light (N, 3) over tile t's texels
+    (order[tile_start[t]:tile_start[t + 1]]), 0 for a tile of none."""
+    for t in range(out.shape[0]):
+        least = math.inf
+        for j in range(tile_start[t], tile_start[t + 1]):
+            i = order[j]
+            least = min(least, light[i, 0] + light[i, 1] + light[i, 2])
+        out[t] = least if least < math.inf else 0.0
