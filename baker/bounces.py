@@ -78,7 +78,10 @@ def stored_besides(direct: np.ndarray, options: BakeOptions, *gathered: np.ndarr
     parts = ([direct] if options.lightmap_content == "all" else []) + list(gathered)
     if len(parts) <= 1:
         return parts[0] if parts else None
-    return sum(parts[1:], parts[0].copy())
+    known = parts[0].copy()
+    for irradiance in parts[1:]:
+        known += irradiance
+    return known
 
 
 def emitted_light(texels: TexelGBuffer, emitters: VplSet, options: BakeOptions, bounds: np.ndarray,

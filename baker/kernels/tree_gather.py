@@ -16,13 +16,14 @@ Modes:
                   is above tolerance x the running estimate (every cut node's representative
                   seen from the tile's centre, or the tile's certified lower bound, or the
                   absolute floor, whichever is largest) plus the light every texel of the tile
-                  stores besides (TileArrays.known_light, --tolerance-of): Lightcuts' per-node rule, the issue's "a node may stand for its
-                  VPLs when the bound of the error it introduces is below the tolerance". An
-                  approximated node adds W G(texel, representative), which lies in
-                  [W lo, W hi], so every texel's error is at most the sum of its nodes' bounds,
-                  which is reported per texel (certified; it may exceed the tolerance, the
-                  measured error is far smaller). Requiring the sum itself under the tolerance
-                  (DESIGN.md's sketch) made the cut cover almost every VPL: slower than exact.
+                  stores besides (TileArrays.known_light, --tolerance-of): Lightcuts' per-node
+                  rule, the issue's "a node may stand for its VPLs when the bound of the error it
+                  introduces is below the tolerance". An approximated node adds
+                  W G(texel, representative), which lies in [W lo, W hi], so every texel's
+                  error is at most the sum of its nodes' bounds, which is reported per texel
+                  (certified; it may exceed the tolerance, the measured error is far smaller).
+                  Requiring the sum itself under the tolerance (DESIGN.md's sketch) made the
+                  cut cover almost every VPL: slower than exact.
   MODE_INTENSITY  the report's intensity discard: skip nodes whose largest weight is 0,
                   evaluate every other VPL exactly (lossless);
   MODE_DISTANCE   the report's distance discard, certified: skip nodes whose upper bounds
