@@ -171,14 +171,13 @@ def interpolation_error(interpolated: np.ndarray, gathered: np.ndarray, estimate
     (estimate (n,)) in the same terms."""
     lit = gathered > 0
     scale = np.maximum(gathered[lit], floor)
+    relative_to = "each texel's gathered light, or the tree's tolerance floor where that is larger"
     if stored is not None:
         scale = scale + stored[lit]
+        relative_to += ", plus the light the lightmap stores besides it"
     relative = np.abs(interpolated[lit] - gathered[lit]) / scale
     if not relative.size:
         return {"texels": 0}
-    relative_to = "each texel's gathered light, or the tree's tolerance floor where that is larger"
-    if stored is not None:
-        relative_to += ", plus the light the lightmap stores besides it"
     return {"texels": int(lit.sum()), "against": "the same texels gathered as computed ones are",
             "relative_to": relative_to,
             "rmse_relative": float(np.sqrt(np.mean(relative**2))), "p95_relative": float(np.quantile(relative, 0.95)),
