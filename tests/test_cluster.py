@@ -116,8 +116,9 @@ def test_a_local_cluster_bakes_the_lightmaps_local_workers_bake(batch, tmp_path,
         # A bad asset split into tasks fails in one line, in its summary entry and on stderr.
         assert main([str(tmp_path / "bad"), "--out-dir", str(tmp_path / "bad_out"), "--split-texels", "2",
                      "--scheduler", cluster.scheduler_address, "--summary", str(summary), "--quiet"]) == 1
+        # read before the cluster closes: its workers' shutdown may log a closed stream's traceback
+        err = capfd.readouterr().err
     assert "truncated GLB" in summary_of(summary)["corrupt"]["error"]
-    err = capfd.readouterr().err
     assert "bake: error: " in err and "truncated GLB" in err and "Traceback" not in err
 
 
